@@ -1,0 +1,49 @@
+"""ament_python package: ``ros2 run spherical_joint_sim node`` and ``spherical-joint-sim``."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "spherical_joint_sim"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    python_requires=">=3.10",
+    install_requires=[
+        "setuptools",
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "numba>=0.59",
+        "PyYAML>=6",
+        "statsmodels>=0.14",
+        "matplotlib>=3.7",
+        "mcap>=1.1",
+        "mcap-ros2-support>=0.5",
+        "dask[distributed]>=2024.1",
+        "ros-jazzy-rclpy[fastrtps]",
+        "ros-jazzy-common-interfaces",
+    ],
+    extras_require={
+        "test": ["pytest>=7", "rosbags>=0.10", "colcon-common-extensions"],
+        "bench": ["exudyn"],
+    },
+    zip_safe=True,
+    maintainer="spherical_joint_sim maintainers",
+    maintainer_email="maintainers@users.noreply.sphericaljointsim.example",
+    description="Spherical joint with clearance and friction in a jointed truss cell (ROS 2 Jazzy).",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "node = spherical_joint_sim.node:main",
+            "replay = spherical_joint_sim.replay:main",
+            "spherical-joint-sim = spherical_joint_sim.cli:main",
+        ],
+    },
+)
