@@ -1,4 +1,4 @@
-"""``spherical-joint-sim`` command line: one module per subcommand.
+"""``spherical-joint-sim`` command line: one module per subcommand, imported only when chosen.
 
 Each subcommand module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
 """
@@ -9,28 +9,31 @@ import importlib
 import sys
 
 SUBCOMMANDS = {
-    "simulate": "spherical_joint_sim.cli.simulate",
-    "analyze": "spherical_joint_sim.cli.analyze",
-    "sweep": "spherical_joint_sim.cli.sweep",
-    "bench": "spherical_joint_sim.cli.bench",
+    "simulate": ("spherical_joint_sim.cli.simulate", "run a scene offline; write CSV or MCAP"),
+    "analyze": ("spherical_joint_sim.cli.analyze", "ARMA eigenvalue analysis of a recording"),
+    "sweep": ("spherical_joint_sim.cli.sweep", "stochastic parametric study (Monte Carlo runs per point)"),
+    "bench": ("spherical_joint_sim.cli.bench", "speed against error of every method, beside peers"),
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="spherical-joint-sim",
         description="Spherical joint with clearance and friction in a jointed truss cell.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, module_name in SUBCOMMANDS.items():
-        module = importlib.import_module(module_name)
-        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
-        module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == only:
+            module = importlib.import_module(module_name)
+            module.add_arguments(p)
+            p.set_defaults(_run=module.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(chosen if chosen in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)

@@ -1,0 +1,59 @@
+"""Friction on the ball at the contact point (eq. 6-13) and the dissipative default law.
+
+Vectors are 3-tuples of floats (numba-friendly). Each law returns the friction force on the ball F_f;
+its torque about the ball centre is R2 n x F_f (eq. 13).
+
+* ``PAPER`` (eq. 8-12): F_f = mu |F_c| sigma, sigma = (d x dphi) / |d x dphi|, dphi the relative
+  angular velocity (eq. 7). sigma is 0/0 at zero relative spin (perpendicular to n); we regularise
+  it: sigma = (d x dphi) / sqrt(|d x dphi|^2 + (U v_reg / R2)^2), i.e. the rotational slip speed
+  R2 |dphi x n| is compared with v_reg. Without relative spin the printed law exerts no friction.
+  The direction ignores the translational slip, so the law can do positive work.
+* ``COULOMB``: F_f = -mu |F_c| v_t / sqrt(|v_t|^2 + v_reg^2), v_t the tangential part of the full slip
+  velocity of the ball's contact point against the socket's (translation + rotation of both). Its
+  power F_f . v_t <= 0: it never gains energy. Smooth (C-infinity) regularised Coulomb.
+"""
+from __future__ import annotations
+
+import math
+
+from .._jit import njit
+
+NONE = 0
+PAPER = 1
+COULOMB = 2
+
+LAW_CODES = {"none": NONE, "paper": PAPER, "coulomb": COULOMB}
+
+
+@njit
+def cross(ax, ay, az, bx, by, bz):
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@njit
+def friction_force(law, mu_fn, radius, U, nx, ny, nz, dvx, dvy, dvz,
+                   w2x, w2y, w2z, w1x, w1y, w1z, v_reg):
+    """F_f on the ball. mu_fn = mu |F_c|; dv = v_ball - v_socket; w2, w1 ball and socket spins."""
+    if law == PAPER:
+        # eq. 8, 10, 12: direction of d x dphi, d = U n
+        sx, sy, sz = cross(nx, ny, nz, w2x - w1x, w2y - w1y, w2z - w1z)   # n x dphi
+        scale = math.sqrt(sx * sx + sy * sy + sz * sz + (v_reg / radius) ** 2)
+        if scale == 0.0:
+            return 0.0, 0.0, 0.0
+        k = mu_fn / scale
+        return k * sx, k * sy, k * sz
+    if law == COULOMB:
+        # slip of the ball's material point at r2 + R2 n against the socket's at the same place
+        bx, by, bz = cross(w2x, w2y, w2z, radius * nx, radius * ny, radius * nz)
+        arm = U + radius
+        sx, sy, sz = cross(w1x, w1y, w1z, arm * nx, arm * ny, arm * nz)
+        vx = dvx + bx - sx
+        vy = dvy + by - sy
+        vz = dvz + bz - sz
+        vn = vx * nx + vy * ny + vz * nz
+        vx -= vn * nx
+        vy -= vn * ny
+        vz -= vn * nz
+        k = -mu_fn / math.sqrt(vx * vx + vy * vy + vz * vz + v_reg * v_reg)
+        return k * vx, k * vy, k * vz
+    return 0.0, 0.0, 0.0

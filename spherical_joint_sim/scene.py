@@ -1,0 +1,361 @@
+"""Scene: the validated, frozen parameter set of one truss-cell run.
+
+One table (``PARAMETERS``) names every parameter of DESIGN.md with its type, default, allowed range
+and meaning. The same table validates YAML files, ROS parameter overrides and sweep values, and gives
+the node its parameter descriptors. A ``Scene`` is built once by a factory (``from_yaml``,
+``from_parameters``) and never changes; ``with_values`` returns a new one.
+
+YAML layout is a ROS 2 parameters file::
+
+    spherical_joint_sim:
+      ros__parameters:
+        joint:
+          clearance: 1.0e-3
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+import yaml
+
+NODE_NAME = "spherical_joint_sim"
+
+
+class ParameterError(ValueError):
+    """A parameter is unknown, of the wrong type or out of range. The message names it."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Type, default, range and meaning of one parameter."""
+
+    name: str
+    kind: str                     # "float", "int", "bool", "str", "vec3", "floats"
+    default: Any
+    description: str
+    unit: str = ""
+    low: float | None = None      # inclusive lower bound (or exclusive if low_open)
+    high: float | None = None     # inclusive upper bound
+    low_open: bool = False
+    choices: tuple[str, ...] = ()
+    runtime: bool = False         # may change while the node runs (takes effect at the next step)
+
+    def range_text(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.low is None and self.high is None:
+            return "any value"
+        lo = "-inf" if self.low is None else repr(self.low)
+        hi = "inf" if self.high is None else repr(self.high)
+        return f"{'(' if self.low_open else '['}{lo}, {hi}]"
+
+
+CONTACT_LAWS = ("kelvin_voigt", "kelvin_voigt_clamped", "hunt_crossley")
+FRICTION_LAWS = ("none", "paper", "coulomb")
+SOLVER_METHODS_HINT = "a name from spherical_joint_sim.integrators.METHODS"
+
+
+def _p(name, kind, default, description, unit="", **kw) -> ParamSpec:
+    return ParamSpec(name, kind, default, description, unit, **kw)
+
+
+PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
+    _p("model.dimension", "str", "spatial", "planar (x-y plane, spin about z) or spatial",
+       choices=("planar", "spatial")),
+    _p("model.contact_law", "str", "kelvin_voigt_clamped",
+       "normal contact law: kelvin_voigt (eq. 1 as printed, can pull at separation), "
+       "kelvin_voigt_clamped (eq. 1, never tensile), hunt_crossley (Kp lambda^n (1 + alpha dlambda/dt), never tensile)",
+       choices=CONTACT_LAWS, runtime=True),
+    _p("model.friction", "str", "coulomb",
+       "friction law: none, paper (eq. 8-12: direction d x dphi/dt, not dissipative), "
+       "coulomb (regularised Coulomb opposing the full slip velocity at the contact point)",
+       choices=FRICTION_LAWS),
+    _p("joint.clearance", "float", 1.0e-3, "delta = R1 - R2", "m", low=0.0, high=1.0, runtime=True),
+    _p("joint.ball_radius", "float", 0.01, "R2", "m", low=0.0, high=10.0, low_open=True),
+    _p("joint.contact_stiffness", "float", 5.0e5, "Kp (N/m^n for hunt_crossley)", "N/m",
+       low=0.0, high=1.0e13, runtime=True),
+    _p("joint.contact_damping", "float", 8.0, "Cp (kelvin_voigt laws)", "N s/m",
+       low=0.0, high=1.0e9, runtime=True),
+    _p("joint.contact_exponent", "float", 1.0, "n of the hunt_crossley law", "",
+       low=1.0, high=3.0, runtime=True),
+    _p("joint.hunt_crossley_damping", "float", 0.0, "alpha of the hunt_crossley law", "s/m",
+       low=0.0, high=1.0e4, runtime=True),
+    _p("joint.friction_coefficient", "float", 0.1, "mu_c, nominal friction coefficient (eq. 26)", "",
+       low=0.0, high=10.0, runtime=True),
+    _p("joint.friction_variation", "float", 0.0,
+       "D of eq. 26: mu = mu_c + D R(u), R standard normal, drawn once per output interval", "",
+       low=0.0, high=10.0, runtime=True),
+    _p("joint.friction_regularization", "float", 1.0e-3,
+       "slip speed below which friction is regularised (coulomb: |v_t|; paper: R2 |dphi/dt x n|)",
+       "m/s", low=0.0, high=100.0, low_open=True, runtime=True),
+    _p("ball.mass", "float", 0.05, "m, joint (ball) mass", "kg", low=0.0, high=1.0e6, low_open=True),
+    _p("ball.inertia", "float", 1.0e-3,
+       "I, rotational inertia of the ball and the link 2 that carries it, about the ball centre",
+       "kg m^2", low=0.0, high=1.0e6, low_open=True),
+    _p("ball.link_stiffness", "float", 1.0e4, "Ks, link 2 to ground (eq. 19)", "N/m",
+       low=0.0, high=1.0e13, runtime=True),
+    _p("ball.link_damping", "float", 2.0, "Cs, link 2 to ground (eq. 19)", "N s/m",
+       low=0.0, high=1.0e9, runtime=True),
+    _p("ball.initial_position", "vec3", [0.0, 0.0, 0.0], "r2(0)", "m"),
+    _p("ball.initial_velocity", "vec3", [0.0, 0.0, 0.0], "dr2/dt(0)", "m/s"),
+    _p("ball.initial_angular_velocity", "vec3", [0.0, 0.0, 0.0], "omega2(0)", "rad/s"),
+    _p("socket.mode", "str", "prescribed",
+       "prescribed: socket motion is the excitation (eq. 20-24); dynamic: mass m1 on its own link to a moving base",
+       choices=("prescribed", "dynamic")),
+    _p("socket.mass", "float", 0.1, "m1 (dynamic socket)", "kg", low=0.0, high=1.0e6, low_open=True),
+    _p("socket.link_stiffness", "float", 1.0e4, "K1, socket link to base (dynamic socket)", "N/m",
+       low=0.0, high=1.0e13, runtime=True),
+    _p("socket.link_damping", "float", 2.0, "C1, socket link to base (dynamic socket)", "N s/m",
+       low=0.0, high=1.0e9, runtime=True),
+    _p("socket.angular_velocity", "vec3", [0.0, 0.0, 50.0], "constant spin of the socket", "rad/s"),
+    _p("excitation.source", "str", "harmonic", "harmonic, arma, topic or none",
+       choices=("harmonic", "arma", "topic", "none")),
+    _p("excitation.amplitude", "float", 1.5e-3, "A of A sin(w t) along the direction", "m",
+       low=0.0, high=1.0, runtime=True),
+    _p("excitation.frequency", "float", 800.0, "w of A sin(w t)", "rad/s", low=0.0, high=1.0e7, runtime=True),
+    _p("excitation.direction", "vec3", [0.8, 0.0, 0.6], "unit vector of the excitation", ""),
+    _p("excitation.arma_ar", "floats", [1.5, -0.9], "AR coefficients phi_1..phi_p of the ARMA generator", ""),
+    _p("excitation.arma_ma", "floats", [0.3], "MA coefficients theta_1..theta_q of the ARMA generator", ""),
+    _p("excitation.arma_sigma", "float", 1.0e-4, "standard deviation of the ARMA white noise", "m",
+       low=0.0, high=1.0),
+    _p("excitation.seed", "int", 1, "seed of the random excitation and random friction", "",
+       low=0, high=2**63 - 1),
+    _p("solver.method", "str", "paper_euler", "integration method (" + SOLVER_METHODS_HINT + ")"),
+    _p("solver.time_step", "float", 1.0e-6, "step of fixed-step methods; initial step of adaptive ones", "s",
+       low=0.0, high=1.0, low_open=True),
+    _p("solver.rtol", "float", 1.0e-8, "relative tolerance of adaptive methods", "",
+       low=0.0, high=1.0, low_open=True),
+    _p("solver.atol", "float", 1.0e-12, "absolute tolerance of adaptive methods (state units)", "",
+       low=0.0, high=1.0, low_open=True),
+    _p("node.rate", "float", 1000.0, "output sample and publish rate", "Hz", low=0.0, high=1.0e6, low_open=True),
+    _p("node.realtime", "bool", True, "pace to the wall clock (true) or run as fast as possible with /clock"),
+    _p("node.record", "str", "", "MCAP path to record to ('' = off)"),
+    _p("node.input_timeout", "float", 0.5,
+       "excitation topic: after this long without a message the input decays to zero (documented fallback)",
+       "s", low=0.0, high=1.0e6, low_open=True, runtime=True),
+]}
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def coerce(spec: ParamSpec, value: Any) -> Any:
+    """Check one value against its spec; return it in canonical Python form or raise ParameterError."""
+    name = spec.name
+    if spec.kind == "float":
+        if not _is_number(value):
+            raise ParameterError(f"{name}: expected a number [{spec.unit}], got {value!r} ({type(value).__name__})")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f"{name}: must be finite, got {value!r}")
+        too_low = spec.low is not None and (value <= spec.low if spec.low_open else value < spec.low)
+        too_high = spec.high is not None and value > spec.high
+        if too_low or too_high:
+            raise ParameterError(f"{name} = {value!r} is out of range: allowed {spec.range_text()} {spec.unit}".rstrip())
+        return value
+    if spec.kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f"{name}: expected an integer, got {value!r} ({type(value).__name__})")
+        if (spec.low is not None and value < spec.low) or (spec.high is not None and value > spec.high):
+            raise ParameterError(f"{name} = {value!r} is out of range: allowed {spec.range_text()}")
+        return int(value)
+    if spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise ParameterError(f"{name}: expected true or false, got {value!r} ({type(value).__name__})")
+        return value
+    if spec.kind == "str":
+        if not isinstance(value, str):
+            raise ParameterError(f"{name}: expected a string, got {value!r} ({type(value).__name__})")
+        if spec.choices and value not in spec.choices:
+            raise ParameterError(f"{name} = {value!r} is not allowed: {spec.range_text()}")
+        return value
+    if spec.kind in ("vec3", "floats"):
+        if not isinstance(value, (list, tuple)) or not all(_is_number(v) for v in value):
+            raise ParameterError(f"{name}: expected a list of numbers, got {value!r}")
+        out = [float(v) for v in value]
+        if not all(math.isfinite(v) for v in out):
+            raise ParameterError(f"{name}: all components must be finite, got {value!r}")
+        if spec.kind == "vec3" and len(out) != 3:
+            raise ParameterError(f"{name}: expected 3 components [x, y, z], got {len(out)}: {value!r}")
+        return out
+    raise AssertionError(f"unknown kind {spec.kind} of {name}")
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested maps -> dotted names (``{'joint': {'clearance': x}}`` -> ``{'joint.clearance': x}``)."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        if not isinstance(key, str):
+            raise ParameterError(f"parameter name {key!r} under {prefix or 'the top level'!r} is not a string")
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted names -> nested maps (inverse of :func:`flatten`)."""
+    tree: dict[str, Any] = {}
+    for name, value in flat.items():
+        node = tree
+        *groups, leaf = name.split(".")
+        for g in groups:
+            node = node.setdefault(g, {})
+        node[leaf] = list(value) if isinstance(value, (list, tuple)) else value
+    return tree
+
+
+class _Yaml12Loader(yaml.SafeLoader):
+    """SafeLoader that reads 1e-3 and 5.0e5 as floats, as ROS 2's parameter parser does (YAML 1.2)."""
+
+
+_Yaml12Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+def load_yaml(text: str):
+    return yaml.load(text, Loader=_Yaml12Loader)
+
+
+def ros_parameters_from_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
+    """The ``ros__parameters`` map of ``node_name`` (or ``/**``) in a ROS 2 parameters file."""
+    path = Path(path)
+    try:
+        doc = load_yaml(path.read_text())
+    except FileNotFoundError:
+        raise ParameterError(f"parameters file {str(path)!r} does not exist") from None
+    except yaml.YAMLError as exc:
+        raise ParameterError(f"parameters file {str(path)!r} is not valid YAML: {exc}") from None
+    if not isinstance(doc, Mapping):
+        raise ParameterError(f"parameters file {str(path)!r}: expected '{node_name}: ros__parameters: ...'")
+    for key in (node_name, "/" + node_name, "/**"):
+        section = doc.get(key)
+        if isinstance(section, Mapping) and "ros__parameters" in section:
+            params = section["ros__parameters"]
+            if not isinstance(params, Mapping):
+                raise ParameterError(f"parameters file {str(path)!r}: '{key}.ros__parameters' is not a map")
+            return dict(params)
+    raise ParameterError(f"parameters file {str(path)!r} has no '{node_name}: ros__parameters:' section "
+                         f"(top-level keys: {sorted(map(str, doc))})")
+
+
+def _check_unit(name: str, vec: list[float]) -> None:
+    norm = math.sqrt(sum(v * v for v in vec))
+    if abs(norm - 1.0) > 1e-6:
+        raise ParameterError(f"{name} = {vec!r} is not a unit vector (norm {norm:.9g}); give it normalised")
+
+
+def _check_scene(v: Mapping[str, Any]) -> None:
+    """Checks that involve more than one parameter."""
+    _check_unit("excitation.direction", v["excitation.direction"])
+    if v["model.dimension"] == "planar":
+        for name in ("excitation.direction", "ball.initial_position", "ball.initial_velocity"):
+            if v[name][2] != 0.0:
+                raise ParameterError(f"{name} = {v[name]!r}: a planar scene (model.dimension: planar) "
+                                     "lies in the x-y plane, the z component must be 0")
+        for name in ("ball.initial_angular_velocity", "socket.angular_velocity"):
+            if v[name][0] != 0.0 or v[name][1] != 0.0:
+                raise ParameterError(f"{name} = {v[name]!r}: a planar scene keeps only the spin about z, "
+                                     "the x and y components must be 0")
+    from .integrators import METHODS  # light: no kernel is compiled by the import
+    if v["solver.method"] not in METHODS:
+        raise ParameterError(f"solver.method = {v['solver.method']!r} is not allowed: one of "
+                             + ", ".join(repr(m) for m in METHODS))
+    if v["excitation.source"] == "arma":
+        from .arma import check_arma_coefficients
+        check_arma_coefficients(v["excitation.arma_ar"], v["excitation.arma_ma"])
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated parameter set: ``scene['joint.clearance']``."""
+
+    values: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+    # ---- factories -------------------------------------------------------------------------
+    @classmethod
+    def from_parameters(cls, params: Mapping[str, Any] | None = None) -> "Scene":
+        """From a nested ``ros__parameters`` map or a flat dotted-name map; missing names take defaults."""
+        flat = flatten(params or {})
+        unknown = sorted(set(flat) - set(PARAMETERS))
+        if unknown:
+            raise ParameterError("unknown parameter(s): " + ", ".join(unknown)
+                                 + " (known: see spherical_joint_sim.scene.PARAMETERS or the README)")
+        values = {name: coerce(spec, flat[name]) if name in flat else _copy(spec.default)
+                  for name, spec in PARAMETERS.items()}
+        _check_scene(values)
+        return cls(values)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, node_name: str = NODE_NAME) -> "Scene":
+        """From a ROS 2 parameters file (the one ``--ros-args --params-file`` takes)."""
+        try:
+            return cls.from_parameters(ros_parameters_from_file(path, node_name))
+        except ParameterError as exc:
+            if str(path) in str(exc):
+                raise
+            raise ParameterError(f"{path}: {exc}") from None
+
+    @classmethod
+    def default(cls) -> "Scene":
+        return cls.from_parameters({})
+
+    def with_values(self, changes: Mapping[str, Any]) -> "Scene":
+        """A new scene with some parameters changed (dotted names), validated as a whole."""
+        merged = dict(self.values)
+        for name, value in flatten(changes).items():
+            if name not in PARAMETERS:
+                raise ParameterError(f"unknown parameter: {name}")
+            merged[name] = coerce(PARAMETERS[name], value)
+        _check_scene(merged)
+        return Scene(merged)
+
+    # ---- views -----------------------------------------------------------------------------
+    def to_parameters(self) -> dict[str, Any]:
+        """Nested ``ros__parameters`` map of every parameter."""
+        return nest(self.values)
+
+    def to_yaml(self, node_name: str = NODE_NAME) -> str:
+        return yaml.safe_dump({node_name: {"ros__parameters": self.to_parameters()}}, sort_keys=False)
+
+    @property
+    def planar(self) -> bool:
+        return self["model.dimension"] == "planar"
+
+    @property
+    def dynamic_socket(self) -> bool:
+        return self["socket.mode"] == "dynamic"
+
+    @property
+    def has_friction(self) -> bool:
+        """False when friction can never act: law 'none', or mu_c = D = 0."""
+        return (self["model.friction"] != "none"
+                and (self["joint.friction_coefficient"] > 0.0 or self["joint.friction_variation"] > 0.0))
+
+    @property
+    def sample_interval(self) -> float:
+        return 1.0 / self["node.rate"]
+
+
+def _copy(value: Any) -> Any:
+    return list(value) if isinstance(value, list) else value

@@ -1,0 +1,192 @@
+"""The run loop: a scene advanced to fixed output times t_k = k / node.rate, yielding ``Samples``.
+
+Per output interval the loop sets the excitation segment (sampled sources) and draws the random
+friction coefficient mu = mu_c + D R(u) (eq. 26; once per output interval, R standard normal,
+mu clipped at 0), then the integration method advances the state exactly to the next sample.
+The first sample is the initial state at t = 0. The node and ``simulate`` share this loop, so the
+same parameters give the same samples.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from typing import Callable, Iterator
+
+import numpy as np
+
+from .excitation import HeldInput, make_source
+from .integrators import get_method
+from .physics import TrussCellModel
+from .physics import truss_cell as tc
+from .samples import Samples
+from .scene import PARAMETERS, ParameterError, Scene
+
+
+def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """(excitation, friction) generators from one seed: the one way a seed is split."""
+    a, b = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(a), np.random.default_rng(b)
+
+
+class Simulation:
+    """Mutable run state for one scene (model + method + excitation + time)."""
+
+    def __init__(self, scene: Scene, method=None):
+        self.scene = scene
+        self.model = TrussCellModel(scene)
+        self.method = get_method(method or scene["solver.method"])(self.model, scene)
+        self.dt = scene.sample_interval
+        self.reset()
+
+    # ---- state ---------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to t = 0 and the initial state, with the same random streams."""
+        ex_rng, self._friction_rng = seed_streams(self.scene["excitation.seed"])
+        self.source = make_source(self.scene, ex_rng)
+        self.model.set_excitation_harmonic(self.scene)
+        self.model.set_friction_coefficient(self.scene["joint.friction_coefficient"])
+        self.k = 0
+        self.y = self.model.initial_state()
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    @property
+    def varies_per_interval(self) -> bool:
+        return self.source.sampled or self._random_friction
+
+    @property
+    def _random_friction(self) -> bool:
+        return self.model.layout.rotation and self.scene["joint.friction_variation"] > 0.0
+
+    def set_input(self, displacement) -> None:
+        """Excitation topic input (``excitation.source: topic``), held until the next call."""
+        if not isinstance(self.source, HeldInput):
+            raise ValueError("set_input needs excitation.source: topic, "
+                             f"not {self.scene['excitation.source']!r}")
+        self.source.set(displacement)
+
+    def update(self, changes: dict) -> Scene:
+        """Run-time parameter changes (only those marked runtime); effective from the next interval."""
+        for name in changes:
+            spec = PARAMETERS.get(name)
+            if spec is None:
+                raise ParameterError(f"unknown parameter: {name}")
+            if not spec.runtime:
+                raise ParameterError(f"{name} cannot change while running (restart with the new value)")
+        scene = self.scene.with_values(changes)
+        self.scene = scene
+        self.model.scene = scene
+        self.model.set_constants(scene)
+        if scene["excitation.source"] == "harmonic":
+            self.model.set_excitation_harmonic(scene)
+        self.method.configure(scene)
+        return scene
+
+    # ---- stepping ------------------------------------------------------------------------------
+    def _advance_interval(self) -> None:
+        k = self.k
+        seg = self.source.segment(k)
+        if seg is not None:
+            self.model.set_excitation_segment(k * self.dt, seg[0], seg[1], self.dt)
+        if self._random_friction:
+            mu = self.scene["joint.friction_coefficient"] + \
+                self.scene["joint.friction_variation"] * self._friction_rng.standard_normal()
+            self.model.set_friction_coefficient(max(mu, 0.0))
+        self.method.advance(k * self.dt, self.y, (k + 1) * self.dt)
+        self.k = k + 1
+
+    def current_sample(self) -> Samples:
+        """The sample at the current time, without advancing."""
+        return self._samples(np.array([self.t]), self.y[None, :].copy(),
+                             self._outputs(np.array([self.t]), self.y[None, :]))
+
+    def step(self, n: int = 1) -> Samples:
+        """Advance n output intervals; the n samples at their ends."""
+        ts = (self.k + 1 + np.arange(n)) * self.dt
+        Y = np.empty((n, self.y.size))
+        per_sample = self.varies_per_interval
+        out = np.empty((n, 14)) if per_sample else None
+        for i in range(n):
+            self._advance_interval()
+            Y[i] = self.y
+            if per_sample:
+                tc.outputs(ts[i:i + 1], Y[i:i + 1], self.model.p, self.model.cfg, out[i:i + 1])
+        if not per_sample:
+            out = self._outputs(ts, Y)
+        return self._samples(ts, Y, out)
+
+    def run(self, duration: float, chunk: int = 4096,
+            progress: Callable[[float, float], None] | None = None) -> Iterator[Samples]:
+        """Samples from the current time (included) to t + duration, in blocks of at most ``chunk``."""
+        if not duration > 0:
+            raise ValueError(f"duration must be positive, got {duration!r}")
+        n_total = int(round(duration / self.dt))
+        if n_total < 1:
+            raise ValueError(f"duration {duration!r} s is shorter than one sample interval ({self.dt} s)")
+        yield self.current_sample()
+        done = 0
+        while done < n_total:
+            n = min(chunk, n_total - done)
+            block = self.step(n)
+            done += n
+            if progress is not None:
+                progress(done * self.dt, n_total * self.dt)
+            yield block
+
+    # ---- outputs -------------------------------------------------------------------------------
+    def _outputs(self, ts, Y) -> np.ndarray:
+        out = np.empty((ts.shape[0], 14))
+        tc.outputs(ts, np.ascontiguousarray(Y), self.model.p, self.model.cfg, out)
+        return out
+
+    def _samples(self, ts, Y, out) -> Samples:
+        m, L = self.model, self.model.layout
+        return Samples(
+            t=ts,
+            ball_position=m.full_vectors(Y, L.r2),
+            ball_orientation=m.ball_orientation(ts, Y),
+            ball_velocity=m.full_vectors(Y, L.v2),
+            ball_angular_velocity=m.ball_angular_velocity(Y),
+            socket_position=out[:, 0:3].copy(),
+            socket_orientation=m.socket_orientation(ts),
+            force=out[:, 3:6].copy(),
+            torque=out[:, 6:9].copy(),
+            excitation=out[:, 9:12].copy(),
+            penetration=out[:, 12].copy(),
+            energy=out[:, 13].copy(),
+        )
+
+
+def simulate(scene: Scene, duration: float, method=None) -> Samples:
+    """All samples of a run of ``duration`` seconds from t = 0 (t = 0 included)."""
+    return Samples.concatenate(list(Simulation(scene, method).run(duration)))
+
+
+class ProgressBar:
+    """A one-line progress report on stderr for long runs (silent when not a terminal unless forced)."""
+
+    def __init__(self, label: str, stream=sys.stderr, force: bool = False, min_interval: float = 0.5):
+        self.label, self.stream = label, stream
+        self.enabled = force or getattr(stream, "isatty", lambda: False)()
+        self.min_interval = min_interval
+        self._start = time.perf_counter()
+        self._last = 0.0
+
+    def __call__(self, done: float, total: float) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < self.min_interval and done < total:
+            return
+        self._last = now
+        frac = done / total if total else 1.0
+        elapsed = now - self._start
+        eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac)
+        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {done:.3f}/{total:.3f} s simulated"
+                          f"  {elapsed:.1f} s elapsed, ~{eta:.1f} s left")
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
