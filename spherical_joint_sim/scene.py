@@ -132,6 +132,8 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=1.0, low_open=True),
     _p("solver.atol", "float", 1.0e-12, "absolute tolerance of adaptive methods (state units)", "",
        low=0.0, high=1.0, low_open=True),
+    _p("solver.max_step", "float", 0.0, "largest step of adaptive methods (0: the output interval)", "s",
+       low=0.0, high=1.0),
     _p("node.rate", "float", 1000.0, "output sample and publish rate", "Hz", low=0.0, high=1.0e6, low_open=True),
     _p("node.realtime", "bool", True, "pace to the wall clock (true) or run as fast as possible with /clock"),
     _p("node.record", "str", "", "MCAP path to record to ('' = off)"),

@@ -108,12 +108,14 @@ class Simulation:
         Y = np.empty((n, self.y.size))
         per_sample = self.varies_per_interval
         out = np.empty((n, 14)) if per_sample else None
-        for i in range(n):
-            self._advance_interval()
-            Y[i] = self.y
-            if per_sample:
+        if per_sample:
+            for i in range(n):
+                self._advance_interval()
+                Y[i] = self.y
                 tc.outputs(ts[i:i + 1], Y[i:i + 1], self.model.p, self.model.cfg, out[i:i + 1])
-        if not per_sample:
+        else:   # nothing changes per interval: the method runs the whole block (compiled fast path)
+            Y = self.method.advance_many(self.k, self.dt, self.y, n)
+            self.k += n
             out = self._outputs(ts, Y)
         return self._samples(ts, Y, out)
 

@@ -4,6 +4,6 @@ Adding a method: subclass :class:`~.base.Method`, implement ``_advance_impl``, d
 ``@register`` and import the module here.
 """
 from .base import METHODS, IntegrationError, Method, get_method, register
-from . import paper_euler  # noqa: F401  (registers)
+from . import adaptive, paper_euler  # noqa: F401  (register)
 
 __all__ = ["METHODS", "IntegrationError", "Method", "get_method", "register"]

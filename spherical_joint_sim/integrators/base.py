@@ -66,6 +66,16 @@ class Method:
                 f"solver.method = {self.name!r}: the state became non-finite between t = {t:.9g} s and "
                 f"{t_end:.9g} s ({self.diagnose()})")
 
+    def advance_many(self, k0: int, dt: float, y: np.ndarray, n: int) -> np.ndarray:
+        """States at t = (k0 + 1 + i) dt, i < n, advancing y from k0 dt (the run loop's fast path when
+        nothing changes per output interval). This default calls ``advance`` per interval; methods
+        override it to run the whole block in compiled code."""
+        Y = np.empty((n, y.size))
+        for i in range(n):
+            self.advance((k0 + i) * dt, y, (k0 + 1 + i) * dt)
+            Y[i] = y
+        return Y
+
     def diagnose(self) -> str:
         """A hint for the user when integration failed (override per method)."""
         return "reduce solver.time_step or use another method"

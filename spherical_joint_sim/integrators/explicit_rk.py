@@ -1,0 +1,135 @@
+"""Embedded explicit Runge-Kutta steps (numba) on the mode-held field of ``switched``.
+
+Each step function takes (t, y, f0 = f(t, y), h, mode) and writes the new state into ``ynew`` and
+f(t + h, ynew) into ``fnew`` (FSAL: the next step's f0), and returns the scaled RMS error norm
+(<= 1 accepts) with the scale atol + rtol max(|y|, |ynew|) per component (Hairer's norm).
+"""
+from __future__ import annotations
+
+import math
+
+from .._jit import njit
+from .switched import rhs_mode
+from .tableaus import DOP853, DOPRI5
+
+_A8, _B8, _C8, _E3, _E5 = DOP853.A, DOP853.B, DOP853.C, DOP853.E3, DOP853.E5
+_A8X, _C8X, _D8 = DOP853.A_EXTRA, DOP853.C_EXTRA, DOP853.D
+_A5, _B5, _C5, _E, _P5 = DOPRI5.A, DOPRI5.B, DOPRI5.C, DOPRI5.E, DOPRI5.P
+
+
+@njit
+def _stages(t, y, h, p, cfg, sl, sp, K, ytmp, A, C, s_count):
+    n = y.shape[0]
+    for s in range(1, s_count):
+        for i in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += A[s, j] * K[j, i]
+            ytmp[i] = y[i] + h * acc
+        rhs_mode(t + C[s] * h, ytmp, p, cfg, sl, sp, K[s])
+
+
+@njit
+def _combine(y, h, K, B, s_count, ynew):
+    for i in range(y.shape[0]):
+        acc = 0.0
+        for j in range(s_count):
+            acc += B[j] * K[j, i]
+        ynew[i] = y[i] + h * acc
+
+
+@njit
+def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
+    """One DOP853 step; error = SciPy's blend of the 5th and 3rd order estimates (Hairer's DOP853)."""
+    n = y.shape[0]
+    K[0, :] = f0
+    _stages(t, y, h, p, cfg, sl, sp, K, ytmp, _A8, _C8, 12)
+    _combine(y, h, K, _B8, 12, ynew)
+    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
+    K[12, :] = fnew
+    e5 = 0.0
+    e3 = 0.0
+    for i in range(n):
+        a5 = 0.0
+        a3 = 0.0
+        for j in range(13):
+            a5 += _E5[j] * K[j, i]
+            a3 += _E3[j] * K[j, i]
+        sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
+        e5 += (a5 / sc) ** 2
+        e3 += (a3 / sc) ** 2
+    if e5 == 0.0 and e3 == 0.0:
+        return 0.0
+    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * n)
+
+
+@njit
+def dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
+    """One Dormand-Prince 5(4) step (local extrapolation, FSAL)."""
+    n = y.shape[0]
+    K[0, :] = f0
+    _stages(t, y, h, p, cfg, sl, sp, K, ytmp, _A5, _C5, 6)
+    _combine(y, h, K, _B5, 6, ynew)
+    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
+    K[6, :] = fnew
+    err = 0.0
+    for i in range(n):
+        a = 0.0
+        for j in range(7):
+            a += _E[j] * K[j, i]
+        sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
+        err += (h * a / sc) ** 2
+    return math.sqrt(err / n)
+
+
+@njit
+def dop853_dense_prepare(t, y, h, p, cfg, sl, sp, K, ytmp, ynew, F):
+    """Order-7 continuous extension of the last DOP853 step (3 more stages): F (7, n)."""
+    n = y.shape[0]
+    for s in range(3):
+        row = 13 + s
+        for i in range(n):
+            acc = 0.0
+            for j in range(row):
+                acc += _A8X[s, j] * K[j, i]
+            ytmp[i] = y[i] + h * acc
+        rhs_mode(t + _C8X[s] * h, ytmp, p, cfg, sl, sp, K[row])
+    for i in range(n):
+        dy = ynew[i] - y[i]
+        F[0, i] = dy
+        F[1, i] = h * K[0, i] - dy
+        F[2, i] = 2.0 * dy - h * (K[12, i] + K[0, i])
+        for r in range(4):
+            acc = 0.0
+            for j in range(16):
+                acc += _D8[r, j] * K[j, i]
+            F[3 + r, i] = h * acc
+
+
+@njit
+def dop853_dense(theta, y0, F, out, m):
+    """y(t0 + theta h) from F (SciPy's Dop853DenseOutput), first m components."""
+    for i in range(m):
+        acc = 0.0
+        for r in range(6, -1, -1):
+            acc += F[r, i]
+            acc *= theta if (6 - r) % 2 == 0 else 1.0 - theta
+        out[i] = y0[i] + acc
+
+
+@njit
+def dopri5_dense_prepare(h, K, Q):
+    """Free order-4 continuous extension of the last DOPRI5 step: Q (4, n) = h K^T P."""
+    n = K.shape[1]
+    for r in range(4):
+        for i in range(n):
+            acc = 0.0
+            for j in range(7):
+                acc += K[j, i] * _P5[j, r]
+            Q[r, i] = h * acc
+
+
+@njit
+def dopri5_dense(theta, y0, Q, out, m):
+    for i in range(m):
+        out[i] = y0[i] + theta * (Q[0, i] + theta * (Q[1, i] + theta * (Q[2, i] + theta * Q[3, i])))

@@ -1,0 +1,126 @@
+"""RODAS4 step (numba): linearly implicit, L-stable, for very stiff contact (large Kp or Cp, sticking friction).
+
+The Jacobian J = df/dy and f_t = df/dt of the mode-held field are forward differences (n + 1
+evaluations), formed once per accepted point and reused after rejections; I/(gamma h) - J is
+factorised by LU with partial pivoting (n <= 17, so a small in-house kernel beats LAPACK calls).
+"""
+from __future__ import annotations
+
+import math
+
+from .._jit import njit
+from .switched import rhs_mode
+from .tableaus import RODAS4
+
+_A, _G, _B, _E, _C, _D = RODAS4.A, RODAS4.G, RODAS4.B, RODAS4.E, RODAS4.C, RODAS4.D
+_GAMMA = RODAS4.gamma
+
+
+@njit
+def jacobian(t, y, f0, p, cfg, sl, sp, J, ft, ytmp, ftmp):
+    """Forward-difference df/dy (columns) and df/dt; returns the number of evaluations."""
+    n = y.shape[0]
+    for j in range(n):
+        ytmp[j] = y[j]
+    for j in range(n):
+        d = 1.5e-8 * max(abs(y[j]), 1e-3)
+        ytmp[j] = y[j] + d
+        rhs_mode(t, ytmp, p, cfg, sl, sp, ftmp)
+        ytmp[j] = y[j]
+        for i in range(n):
+            J[i, j] = (ftmp[i] - f0[i]) / d
+    dt = 1.5e-8 * max(abs(t), 1e-3)
+    rhs_mode(t + dt, y, p, cfg, sl, sp, ftmp)
+    for i in range(n):
+        ft[i] = (ftmp[i] - f0[i]) / dt
+    return n + 1
+
+
+@njit
+def lu_factor(M, piv):
+    """In-place LU with partial pivoting; False when singular."""
+    n = M.shape[0]
+    for k in range(n):
+        m = k
+        big = abs(M[k, k])
+        for i in range(k + 1, n):
+            if abs(M[i, k]) > big:
+                big = abs(M[i, k])
+                m = i
+        piv[k] = m
+        if big == 0.0:
+            return False
+        if m != k:
+            for j in range(n):
+                M[k, j], M[m, j] = M[m, j], M[k, j]
+        inv = 1.0 / M[k, k]
+        for i in range(k + 1, n):
+            M[i, k] *= inv
+            f = M[i, k]
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    M[i, j] -= f * M[k, j]
+    return True
+
+
+@njit
+def lu_solve(M, piv, b):
+    n = M.shape[0]
+    for k in range(n):
+        m = piv[k]
+        if m != k:
+            b[k], b[m] = b[m], b[k]
+    for i in range(n):
+        acc = b[i]
+        for j in range(i):
+            acc -= M[i, j] * b[j]
+        b[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= M[i, j] * b[j]
+        b[i] = acc / M[i, i]
+
+
+@njit
+def rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, J, M, piv, ft, jac_ok, cnt):
+    """One RODAS4 step; returns the error norm (inf when I/(gamma h) - J is singular)."""
+    n = y.shape[0]
+    if jac_ok[0] == 0:
+        cnt[1] += jacobian(t, y, f0, p, cfg, sl, sp, J, ft, ytmp, fnew)
+        jac_ok[0] = 1
+    fac = 1.0 / (_GAMMA * h)
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = -J[i, j]
+        M[i, i] += fac
+    if not lu_factor(M, piv):
+        return math.inf
+    for s in range(6):
+        if s == 0:
+            for i in range(n):
+                fnew[i] = f0[i]
+        else:
+            for i in range(n):
+                acc = 0.0
+                for j in range(s):
+                    acc += _A[s, j] * K[j, i]
+                ytmp[i] = y[i] + acc
+            rhs_mode(t + _C[s] * h, ytmp, p, cfg, sl, sp, fnew)
+        for i in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += _G[s, j] * K[j, i]
+            K[s, i] = fnew[i] + acc / h + h * _D[s] * ft[i]
+        lu_solve(M, piv, K[s])
+    err = 0.0
+    for i in range(n):
+        acc = 0.0
+        for j in range(6):
+            acc += _B[j] * K[j, i]
+        ynew[i] = y[i] + acc
+        sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
+        err += (K[5, i] / sc) ** 2
+    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
+    cnt[1] += 6
+    return math.sqrt(err / n)

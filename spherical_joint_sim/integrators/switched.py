@@ -1,0 +1,193 @@
+"""The truss cell (eq. 19, 23) with its contact mode held fixed over a step: smooth pieces + switching functions.
+
+``truss_cell.rhs`` re-decides S(lambda) (eq. 4) at every evaluation, so a Runge-Kutta step that
+straddles contact onset or separation differentiates a discontinuous field and its error estimate
+is meaningless there. The event-driven methods instead hold the *mode* over a step and extend each
+piece smoothly beyond its switching surface, locate the switch on the step's interpolant and
+restart there. Two switching functions decide the mode:
+
+* lambda = |r2 - r1| - delta (eq. 5): contact while lambda >= 0 (eq. 4);
+* phi, the sign of the normal force inside contact: Cp dU/dt + Kp lambda (eq. 1, Kelvin-Voigt laws)
+  or 1 + alpha dlambda/dt (Hunt-Crossley). ``kelvin_voigt_clamped`` and ``hunt_crossley`` carry no
+  force while phi < 0; the printed ``kelvin_voigt`` pulls (tensile), and its friction mu |F_c|
+  (eq. 11) has a kink at phi = 0.
+
+In a held mode (``contact`` 1, ``s_phi`` = +-1) the normal force is the raw law F_n (extended to
+lambda < 0, where it pulls) and the friction magnitude is mu s_phi F_n. With the mode that the state
+itself implies, ``rhs_mode`` equals ``truss_cell.rhs`` exactly (tested).
+"""
+from __future__ import annotations
+
+import math
+
+from .._jit import njit
+from ..physics import contact, friction
+from ..physics import truss_cell as tc
+
+
+@njit(inline="always")
+def _relative(t, y, p, cfg):
+    """d = r2 - r1, dv = v2 - v1 and the socket/base kinematics (eq. 2a)."""
+    nd = cfg[tc.C_ND]
+    r2x, r2y, r2z = tc._load3(y, 0, nd)
+    v2x, v2y, v2z = tc._load3(y, nd, nd)
+    bx, by, bz, bdx, bdy, bdz = tc.excitation(t, p)
+    if cfg[tc.C_DYN]:
+        r1x, r1y, r1z = tc._load3(y, 2 * nd, nd)
+        v1x, v1y, v1z = tc._load3(y, 3 * nd, nd)
+    else:
+        r1x, r1y, r1z, v1x, v1y, v1z = bx, by, bz, bdx, bdy, bdz
+    return (r2x - r1x, r2y - r1y, r2z - r1z, v2x - v1x, v2y - v1y, v2z - v1z,
+            r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz)
+
+
+@njit
+def raw_normal_force(law, lam, lam_dot, kp, cp, exponent, alpha):
+    """F_n of eq. 1 without the clamp, extended smoothly to lambda < 0 (where it pulls)."""
+    if law == contact.HUNT_CROSSLEY:
+        lp = lam ** exponent if lam > 0.0 else -((-lam) ** exponent)
+        return kp * lp * (1.0 + alpha * lam_dot)
+    return cp * lam_dot + kp * lam
+
+
+@njit
+def switching(t, y, p, cfg):
+    """(lambda, phi, dlambda/dt): penetration (eq. 5), the normal-force sign function, the rate (eq. 2c).
+
+    Reads the translational states (r, v) only."""
+    j = _relative(t, y, p, cfg)
+    dx, dy, dz, dvx, dvy, dvz = j[0], j[1], j[2], j[3], j[4], j[5]
+    U = math.sqrt(dx * dx + dy * dy + dz * dz)
+    lam = U - p[tc.P_DELTA]
+    u_dot = (dx * dvx + dy * dvy + dz * dvz) / U if U > 0.0 else 0.0
+    if cfg[tc.C_CONTACT] == contact.HUNT_CROSSLEY:
+        return lam, 1.0 + p[tc.P_ALPHA] * u_dot, u_dot
+    return lam, p[tc.P_CP] * u_dot + p[tc.P_KP] * lam, u_dot
+
+
+@njit
+def rates(t, y, f, p, cfg):
+    """(lambda, phi, dlambda/dt, dphi/dt) from a state and its derivative f (for the cubic pre-test).
+
+    d^2U/dt^2 = (|dv|^2 - (dU/dt)^2) / U + n . (a2 - a1), a1 the socket acceleration (prescribed:
+    the excitation's, -w^2 a sin(w t))."""
+    nd = cfg[tc.C_ND]
+    j = _relative(t, y, p, cfg)
+    dx, dy, dz, dvx, dvy, dvz = j[0], j[1], j[2], j[3], j[4], j[5]
+    U = math.sqrt(dx * dx + dy * dy + dz * dz)
+    lam = U - p[tc.P_DELTA]
+    if U == 0.0:
+        return lam, 0.0, 0.0, 0.0
+    ax, ay, az = tc._load3(f, nd, nd)
+    if cfg[tc.C_DYN]:
+        a1x, a1y, a1z = tc._load3(f, 3 * nd, nd)
+    else:
+        w2s = -p[tc.P_EXW] ** 2 * math.sin(p[tc.P_EXW] * t)
+        a1x, a1y, a1z = p[tc.P_EXA] * w2s, p[tc.P_EXA + 1] * w2s, p[tc.P_EXA + 2] * w2s
+    u_dot = (dx * dvx + dy * dvy + dz * dvz) / U
+    u_ddot = ((dvx * dvx + dvy * dvy + dvz * dvz - u_dot * u_dot)
+              + dx * (ax - a1x) + dy * (ay - a1y) + dz * (az - a1z)) / U
+    if cfg[tc.C_CONTACT] == contact.HUNT_CROSSLEY:
+        return lam, 1.0 + p[tc.P_ALPHA] * u_dot, u_dot, p[tc.P_ALPHA] * u_ddot
+    return lam, p[tc.P_CP] * u_dot + p[tc.P_KP] * lam, u_dot, p[tc.P_CP] * u_ddot + p[tc.P_KP] * u_dot
+
+
+@njit
+def monitors_phi(p, cfg):
+    """Whether phi changes the dynamics (a clamp, or the kink of mu |F_c| with the printed law)."""
+    law = cfg[tc.C_CONTACT]
+    if law == contact.KELVIN_VOIGT_CLAMPED:
+        return True
+    if law == contact.HUNT_CROSSLEY:
+        return p[tc.P_ALPHA] != 0.0
+    return cfg[tc.C_ROT] != 0 and cfg[tc.C_FRICTION] != friction.NONE
+
+
+@njit
+def contact_on(s_lam, s_phi, cfg):
+    """Mode from the signs: force active in contact unless the law clamps a negative phi."""
+    if s_lam < 0.0:
+        return False
+    return s_phi > 0.0 or cfg[tc.C_CONTACT] == contact.KELVIN_VOIGT
+
+
+@njit
+def signs_of(t, y, p, cfg):
+    """(s_lambda, s_phi) that the state implies: S(lambda) of eq. 4 and the force sign."""
+    lam, phi, _ = switching(t, y, p, cfg)
+    return (1.0 if lam >= 0.0 else -1.0), (1.0 if phi >= 0.0 else -1.0)
+
+
+@njit
+def rhs_mode(t, y, p, cfg, s_lam, s_phi, out):
+    """dy/dt of eq. 19/23 (reduced state, as ``truss_cell.rhs``) with the contact mode held."""
+    nd = cfg[tc.C_ND]
+    (dx, dy, dz, dvx, dvy, dvz, r1x, r1y, r1z, v1x, v1y, v1z,
+     bx, by, bz, bdx, bdy, bdz) = _relative(t, y, p, cfg)
+    fx = fy = fz = tx = ty = tz = 0.0
+    U = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if contact_on(s_lam, s_phi, cfg) and U > 0.0:
+        nx = dx / U
+        ny = dy / U
+        nz = dz / U
+        u_dot = dvx * nx + dvy * ny + dvz * nz
+        fn = raw_normal_force(cfg[tc.C_CONTACT], U - p[tc.P_DELTA], u_dot, p[tc.P_KP], p[tc.P_CP],
+                              p[tc.P_EXP], p[tc.P_ALPHA])
+        fx = -fn * nx
+        fy = -fn * ny
+        fz = -fn * nz
+        if cfg[tc.C_ROT] and p[tc.P_MU] != 0.0:
+            w2x, w2y, w2z = tc._spins(y, p, cfg)
+            ffx, ffy, ffz = friction.friction_force(
+                cfg[tc.C_FRICTION], p[tc.P_MU] * s_phi * fn, p[tc.P_R2], U, nx, ny, nz, dvx, dvy, dvz,
+                w2x, w2y, w2z, p[tc.P_W1], p[tc.P_W1 + 1], p[tc.P_W1 + 2], p[tc.P_VREG])
+            if nd == 2:
+                ffz = 0.0
+            fx += ffx
+            fy += ffy
+            fz += ffz
+            r = p[tc.P_R2]
+            tx, ty, tz = friction.cross(r * nx, r * ny, r * nz, ffx, ffy, ffz)
+    assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
+             fx, fy, fz, tx, ty, tz, out)
+
+
+@njit(inline="always")
+def assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
+             fx, fy, fz, tx, ty, tz, out):
+    """Derivatives from the joint force/torque on the ball (eq. 13, 19; dq/dt = 1/2 (0, w) q)."""
+    nd = cfg[tc.C_ND]
+    m = p[tc.P_M]
+    for i in range(nd):
+        out[i] = y[nd + i]
+    out[nd] = (fx - p[tc.P_KS] * y[0] - p[tc.P_CS] * y[nd]) / m
+    out[nd + 1] = (fy - p[tc.P_KS] * y[1] - p[tc.P_CS] * y[nd + 1]) / m
+    if nd == 3:
+        out[5] = (fz - p[tc.P_KS] * y[2] - p[tc.P_CS] * y[5]) / m
+    k = 2 * nd
+    if cfg[tc.C_DYN]:
+        m1 = p[tc.P_M1]
+        k1 = p[tc.P_K1]
+        c1 = p[tc.P_C1]
+        for i in range(nd):
+            out[k + i] = y[k + nd + i]
+        out[k + nd] = (-fx - k1 * (r1x - bx) - c1 * (v1x - bdx)) / m1
+        out[k + nd + 1] = (-fy - k1 * (r1y - by) - c1 * (v1y - bdy)) / m1
+        if nd == 3:
+            out[k + nd + 2] = (-fz - k1 * (r1z - bz) - c1 * (v1z - bdz)) / m1
+        k += 2 * nd
+    if cfg[tc.C_ROT]:
+        inv_i = 1.0 / p[tc.P_I]
+        if nd == 2:
+            out[k] = tz * inv_i
+            out[k + 1] = y[k]
+        else:
+            wx, wy, wz = y[k], y[k + 1], y[k + 2]
+            qx, qy, qz, qw = y[k + 3], y[k + 4], y[k + 5], y[k + 6]
+            out[k] = tx * inv_i
+            out[k + 1] = ty * inv_i
+            out[k + 2] = tz * inv_i
+            out[k + 3] = 0.5 * (wx * qw + wy * qz - wz * qy)
+            out[k + 4] = 0.5 * (wy * qw + wz * qx - wx * qz)
+            out[k + 5] = 0.5 * (wz * qw + wx * qy - wy * qx)
+            out[k + 6] = 0.5 * (-wx * qx - wy * qy - wz * qz)
