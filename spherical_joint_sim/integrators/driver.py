@@ -33,6 +33,7 @@ DOP853, DOPRI5, RODAS4 = 0, 1, 2
 ERROR_EXPONENT = np.array([-1.0 / 8.0, -1.0 / 5.0, -1.0 / 4.0])   # -1 / (error order + 1)
 EVALS = np.array([12, 6, 0])                                      # per attempted step (RODAS4 counts itself)
 MAX_STEPS = 50_000_000
+PI_BETA = 0.04                                                    # 0: plain I controller
 S_H, S_RTOL, S_ATOL, S_HMAX, S_LAM, S_PHI, S_TLAST, S_HMODE = 0, 1, 2, 3, 4, 5, 6, 8
 C_STEPS, C_EVALS, C_REJ, C_EVENTS, C_STATUS, C_JAC = 0, 1, 2, 3, 4, 5
 
@@ -59,6 +60,15 @@ def _step(scheme, t, y, f0, h, p, cfg, sl, sp, rtol, atol, W, piv, cnt):
     jac_ok = cnt[C_JAC:C_JAC + 1]
     return rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew,
                        W[32:32 + n], W[32 + n:32 + 2 * n], piv, ft, jac_ok, cnt)
+
+
+@njit
+def _stays_crossed(gs, theta):
+    """The lambda samples after theta all keep the crossed sign (no second crossing in the step)."""
+    for k in range(NS + 1):
+        if k / NS >= theta and gs[0, k] >= 0.0:
+            return False
+    return True
 
 
 @njit
@@ -168,6 +178,8 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
     steps = 0
     zero_events = 0
     i_next = 0
+    err_prev = 1.0
+    first_in_mode = False
     while t < t_end:
         if hmax > 0.0 and h > hmax:
             h = hmax
@@ -192,6 +204,10 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
             continue
         theta, which = locate(t, hs, y, f0, ynew, fnew, yint, m, p, cfg, sl, sp,
                               watch and zero_events < 8, gs, 1e-13 / hs * max(1.0, abs(t)))
+        if which == 0 and sl > 0.0 and not contact_on(sl, sp, cfg) and _stays_crossed(gs, theta):
+            which = -1                             # lambda < 0 after a clamped separation: no force
+            sl = -1.0                              # on either side, so no restart is needed
+            cnt[C_EVENTS] += 1
         if which < 0:                              # accepted, no switch inside
             t_new = t_end if last else t + hs
             i_next, _ = _emit(kind, scheme, t, hs, t_new, y, f0, ynew, fnew, p, cfg, sl, sp, W, Y,
@@ -203,7 +219,12 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
             cnt[C_STEPS] += 1
             cnt[C_JAC] = 0
             zero_events = 0
-            fac = 10.0 if err == 0.0 else min(10.0, 0.9 * err ** expo)
+            # PI step-size control (Gustafsson): err^-(alpha) err_prev^beta, growth <= 6
+            fac = 6.0 if err == 0.0 else min(6.0, 0.9 * err ** (expo + 0.75 * PI_BETA) * err_prev ** PI_BETA)
+            err_prev = max(err, 1e-4)
+            if first_in_mode:
+                st[S_HMODE + int(contact_on(sl, sp, cfg))] = hs
+                first_in_mode = False
             if not last or hs * fac > h:
                 h = hs * fac
             continue
@@ -241,10 +262,10 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
             sp = -sp
         cnt[C_EVENTS] += 1
         now_on = contact_on(sl, sp, cfg)
-        if now_on != was_on:                       # first trial: the last step taken in that mode
-            st[S_HMODE + int(was_on)] = h
+        if now_on != was_on:                       # first trial: the first step of the last visit
             if st[S_HMODE + int(now_on)] > 0.0:
                 h = st[S_HMODE + int(now_on)]
+            first_in_mode = True
         rhs_mode(t, y, p, cfg, sl, sp, f0)
         cnt[C_EVALS] += 1
         cnt[C_JAC] = 0

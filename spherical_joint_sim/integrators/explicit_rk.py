@@ -19,23 +19,30 @@ _A5, _B5, _C5, _E, _P5 = DOPRI5.A, DOPRI5.B, DOPRI5.C, DOPRI5.E, DOPRI5.P
 
 @njit
 def _stages(t, y, h, p, cfg, sl, sp, K, ytmp, A, C, s_count):
+    """Stages 1..s_count-1 (K[0] = f0 given): axpy form, zero coefficients skipped."""
     n = y.shape[0]
     for s in range(1, s_count):
         for i in range(n):
-            acc = 0.0
-            for j in range(s):
-                acc += A[s, j] * K[j, i]
-            ytmp[i] = y[i] + h * acc
+            ytmp[i] = y[i]
+        for j in range(s):
+            a = h * A[s, j]
+            if a != 0.0:
+                for i in range(n):
+                    ytmp[i] += a * K[j, i]
         rhs_mode(t + C[s] * h, ytmp, p, cfg, sl, sp, K[s])
 
 
 @njit
-def _combine(y, h, K, B, s_count, ynew):
-    for i in range(y.shape[0]):
-        acc = 0.0
-        for j in range(s_count):
-            acc += B[j] * K[j, i]
-        ynew[i] = y[i] + h * acc
+def _combine(y, h, K, B, s_count, out):
+    """out = y + h sum_j B_j K_j (B = an error row with y = 0 gives the raw estimate)."""
+    n = y.shape[0]
+    for i in range(n):
+        out[i] = y[i]
+    for j in range(s_count):
+        b = h * B[j]
+        if b != 0.0:
+            for i in range(n):
+                out[i] += b * K[j, i]
 
 
 @njit
@@ -47,17 +54,23 @@ def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
     _combine(y, h, K, _B8, 12, ynew)
     rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
     K[12, :] = fnew
+    e5v = K[13]                      # scratch rows (overwritten by the dense-output stages later)
+    e3v = K[14]
+    for i in range(n):
+        e5v[i] = 0.0
+        e3v[i] = 0.0
+    for j in range(13):
+        c5 = _E5[j]
+        c3 = _E3[j]
+        for i in range(n):
+            e5v[i] += c5 * K[j, i]
+            e3v[i] += c3 * K[j, i]
     e5 = 0.0
     e3 = 0.0
     for i in range(n):
-        a5 = 0.0
-        a3 = 0.0
-        for j in range(13):
-            a5 += _E5[j] * K[j, i]
-            a3 += _E3[j] * K[j, i]
         sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
-        e5 += (a5 / sc) ** 2
-        e3 += (a3 / sc) ** 2
+        e5 += (e5v[i] / sc) ** 2
+        e3 += (e3v[i] / sc) ** 2
     if e5 == 0.0 and e3 == 0.0:
         return 0.0
     return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * n)
@@ -72,13 +85,18 @@ def dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
     _combine(y, h, K, _B5, 6, ynew)
     rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
     K[6, :] = fnew
+    ev = K[7]
+    for i in range(n):
+        ev[i] = 0.0
+    for j in range(7):
+        c = _E[j]
+        if c != 0.0:
+            for i in range(n):
+                ev[i] += c * K[j, i]
     err = 0.0
     for i in range(n):
-        a = 0.0
-        for j in range(7):
-            a += _E[j] * K[j, i]
         sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
-        err += (h * a / sc) ** 2
+        err += (h * ev[i] / sc) ** 2
     return math.sqrt(err / n)
 
 

@@ -127,9 +127,10 @@ def rhs_mode(t, y, p, cfg, s_lam, s_phi, out):
     fx = fy = fz = tx = ty = tz = 0.0
     U = math.sqrt(dx * dx + dy * dy + dz * dz)
     if contact_on(s_lam, s_phi, cfg) and U > 0.0:
-        nx = dx / U
-        ny = dy / U
-        nz = dz / U
+        inv_u = 1.0 / U
+        nx = dx * inv_u
+        ny = dy * inv_u
+        nz = dz * inv_u
         u_dot = dvx * nx + dvy * ny + dvz * nz
         fn = raw_normal_force(cfg[tc.C_CONTACT], U - p[tc.P_DELTA], u_dot, p[tc.P_KP], p[tc.P_CP],
                               p[tc.P_EXP], p[tc.P_ALPHA])
@@ -137,7 +138,11 @@ def rhs_mode(t, y, p, cfg, s_lam, s_phi, out):
         fy = -fn * ny
         fz = -fn * nz
         if cfg[tc.C_ROT] and p[tc.P_MU] != 0.0:
-            w2x, w2y, w2z = tc._spins(y, p, cfg)
+            k = (4 if cfg[tc.C_DYN] else 2) * nd
+            if nd == 3:
+                w2x, w2y, w2z = y[k], y[k + 1], y[k + 2]
+            else:
+                w2x, w2y, w2z = 0.0, 0.0, y[k]
             ffx, ffy, ffz = friction.friction_force(
                 cfg[tc.C_FRICTION], p[tc.P_MU] * s_phi * fn, p[tc.P_R2], U, nx, ny, nz, dvx, dvy, dvz,
                 w2x, w2y, w2z, p[tc.P_W1], p[tc.P_W1 + 1], p[tc.P_W1 + 2], p[tc.P_VREG])
@@ -157,13 +162,13 @@ def assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
              fx, fy, fz, tx, ty, tz, out):
     """Derivatives from the joint force/torque on the ball (eq. 13, 19; dq/dt = 1/2 (0, w) q)."""
     nd = cfg[tc.C_ND]
-    m = p[tc.P_M]
+    inv_m = 1.0 / p[tc.P_M]
     for i in range(nd):
         out[i] = y[nd + i]
-    out[nd] = (fx - p[tc.P_KS] * y[0] - p[tc.P_CS] * y[nd]) / m
-    out[nd + 1] = (fy - p[tc.P_KS] * y[1] - p[tc.P_CS] * y[nd + 1]) / m
+    out[nd] = (fx - p[tc.P_KS] * y[0] - p[tc.P_CS] * y[nd]) * inv_m
+    out[nd + 1] = (fy - p[tc.P_KS] * y[1] - p[tc.P_CS] * y[nd + 1]) * inv_m
     if nd == 3:
-        out[5] = (fz - p[tc.P_KS] * y[2] - p[tc.P_CS] * y[5]) / m
+        out[5] = (fz - p[tc.P_KS] * y[2] - p[tc.P_CS] * y[5]) * inv_m
     k = 2 * nd
     if cfg[tc.C_DYN]:
         m1 = p[tc.P_M1]
