@@ -51,7 +51,9 @@ class EventDriven(Method):
         h = self._st[driver.S_H]
         reason = {1: f"the step size fell below 1e-14 s (last trial {h:.3g} s)",
                   2: "the state became non-finite",
-                  3: f"more than {driver.MAX_STEPS} steps in one call"}[status]
+                  3: f"more than {driver.MAX_STEPS} steps in one call",
+                  4: f"{driver.STIFF_STEPS} consecutive steps were limited by stability, not accuracy "
+                     f"(h = {h:.3g} s): the scene is stiff"}[status]
         raise IntegrationError(
             f"solver.method = {self.name!r}: {reason} between t = {t_from:.9g} s and {t_to:.9g} s "
             f"(solver.rtol = {self.rtol:g}, solver.atol = {self.atol:g}); {self.diagnose()}")

@@ -14,7 +14,8 @@ Arrays shared with the Python side (one set per method instance):
   W   float64[32 + 2n, n]: K stages (rows 0-15), f0, ytmp, ynew, fnew, yint, ylast, ft, -,
                    dense output F (rows 24-30), -, J (n rows), LU (n rows);
   piv int64[n];  gs float64[2, NS + 1]
-Status: 0 ok, 1 step size underflow, 2 non-finite state, 3 too many steps.
+Status: 0 ok, 1 step size underflow, 2 non-finite state, 3 too many steps, 4 too stiff for an
+explicit scheme (STIFF_STEPS consecutive accepted steps limited by stability, not accuracy).
 """
 from __future__ import annotations
 
@@ -31,7 +32,8 @@ from .switched import contact_on, monitors_phi, rhs_mode, signs_of, switching
 
 DOP853, DOPRI5, RODAS4 = 0, 1, 2
 ERROR_EXPONENT = np.array([-1.0 / 8.0, -1.0 / 5.0, -1.0 / 4.0])   # -1 / (error order + 1)
-EVALS = np.array([12, 6, 0])                                      # per attempted step (RODAS4 counts itself)
+STIFF_BOUND = np.array([6.1, 3.3, np.inf])                        # h |lambda| at the stability boundary
+STIFF_STEPS = 1000                 # consecutive stability-limited steps before status 4 (too stiff)
 MAX_STEPS = 50_000_000
 PI_BETA = 0.04                                                    # 0: plain I controller
 S_H, S_RTOL, S_ATOL, S_HMAX, S_LAM, S_PHI, S_TLAST, S_HMODE = 0, 1, 2, 3, 4, 5, 6, 8
@@ -53,10 +55,10 @@ def _step(scheme, t, y, f0, h, p, cfg, sl, sp, rtol, atol, W, piv, cnt):
     ytmp, ynew, fnew, ft = W[17], W[18], W[19], W[22]
     if scheme == DOP853:
         cnt[C_EVALS] += 12
-        return dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew)
+        return dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, W[23, 0:1])
     if scheme == DOPRI5:
         cnt[C_EVALS] += 6
-        return dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew)
+        return dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, W[23, 0:1])
     jac_ok = cnt[C_JAC:C_JAC + 1]
     return rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew,
                        W[32:32 + n], W[32 + n:32 + 2 * n], piv, ft, jac_ok, cnt)
@@ -180,6 +182,7 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
     i_next = 0
     err_prev = 1.0
     first_in_mode = False
+    stiff = 0
     while t < t_end:
         if hmax > 0.0 and h > hmax:
             h = hmax
@@ -219,6 +222,13 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
             cnt[C_STEPS] += 1
             cnt[C_JAC] = 0
             zero_events = 0
+            if W[23, 0] > 0.9 * STIFF_BOUND[scheme]:
+                stiff += 1
+                if stiff >= STIFF_STEPS:
+                    status = 4
+                    break
+            else:
+                stiff = 0
             # PI step-size control (Gustafsson): err^-(alpha) err_prev^beta, growth <= 6
             fac = 6.0 if err == 0.0 else min(6.0, 0.9 * err ** (expo + 0.75 * PI_BETA) * err_prev ** PI_BETA)
             err_prev = max(err, 1e-4)
@@ -285,7 +295,7 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
 @njit
 def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
     """Advance y in place from t to exactly t_end (no intermediate samples)."""
-    return integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, W[0:0], 0, 1.0)
+    return integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, W[0:0], np.int64(0), 1.0)
 
 
 @njit

@@ -3,6 +3,10 @@
 Each step function takes (t, y, f0 = f(t, y), h, mode) and writes the new state into ``ynew`` and
 f(t + h, ynew) into ``fnew`` (FSAL: the next step's f0), and returns the scaled RMS error norm
 (<= 1 accepts) with the scale atol + rtol max(|y|, |ynew|) per component (Hairer's norm).
+
+Stiffness detection (Hairer & Wanner's DOP853/DOPRI5 codes): the last two stages both sit at
+t + h, so h |lambda| ~ h |f(ynew) - f(Y_s)| / |ynew - Y_s| estimates where the step sits in the
+stability region; it is returned in ``hlam[0]`` (boundary ~6.1 for DOP853, ~3.3 for DOPRI5).
 """
 from __future__ import annotations
 
@@ -46,7 +50,17 @@ def _combine(y, h, K, B, s_count, out):
 
 
 @njit
-def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
+def _stiffness(h, f1, fs, y1, ys):
+    num = 0.0
+    den = 0.0
+    for i in range(y1.shape[0]):
+        num += (f1[i] - fs[i]) ** 2
+        den += (y1[i] - ys[i]) ** 2
+    return h * math.sqrt(num / den) if den > 0.0 else 0.0
+
+
+@njit
+def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam):
     """One DOP853 step; error = SciPy's blend of the 5th and 3rd order estimates (Hairer's DOP853)."""
     n = y.shape[0]
     K[0, :] = f0
@@ -54,6 +68,7 @@ def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
     _combine(y, h, K, _B8, 12, ynew)
     rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
     K[12, :] = fnew
+    hlam[0] = _stiffness(h, fnew, K[11], ynew, ytmp)
     e5v = K[13]                      # scratch rows (overwritten by the dense-output stages later)
     e3v = K[14]
     for i in range(n):
@@ -77,7 +92,7 @@ def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
 
 
 @njit
-def dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
+def dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam):
     """One Dormand-Prince 5(4) step (local extrapolation, FSAL)."""
     n = y.shape[0]
     K[0, :] = f0
@@ -85,6 +100,7 @@ def dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew):
     _combine(y, h, K, _B5, 6, ynew)
     rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
     K[6, :] = fnew
+    hlam[0] = _stiffness(h, fnew, K[5], ynew, ytmp)
     ev = K[7]
     for i in range(n):
         ev[i] = 0.0

@@ -1,0 +1,256 @@
+"""Integration methods: tableau identities, the mode-held field, observed order, events, fast path."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from spherical_joint_sim.integrators import METHODS, IntegrationError, driver, switched
+from spherical_joint_sim.integrators.tableaus import DOP853, DOPRI5, RODAS4
+from spherical_joint_sim.physics import TrussCellModel
+from spherical_joint_sim.physics import truss_cell as tc
+from spherical_joint_sim.scene import Scene
+from spherical_joint_sim.simulation import Simulation
+
+ADAPTIVE = ["dop853", "dopri5", "rodas4"]
+
+
+@pytest.fixture(scope="module")
+def base(default_params_file) -> Scene:
+    return Scene.from_yaml(default_params_file)
+
+
+def planar(scene: Scene, **extra) -> Scene:
+    """A frictionless planar prescribed-socket variant of a scene (the peers' scene)."""
+    return scene.with_values({"model.dimension": "planar", "model.friction": "none",
+                              "excitation.direction": [1.0, 0.0, 0.0],
+                              "socket.angular_velocity": [0.0, 0.0, 0.0], **extra})
+
+
+# ---- tableaus ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("tab", [DOP853, DOPRI5], ids=["DOP853", "DOPRI5"])
+def test_explicit_tableau_identities(tab):
+    B, C = tab.B, tab.C
+    A = np.zeros((len(C), len(C)))
+    A[:, :tab.A.shape[1]] = tab.A
+    np.testing.assert_allclose(A.sum(axis=1), C, atol=1e-14)          # row sums = nodes
+    assert np.allclose(np.triu(A), 0.0)                               # explicit
+    for k in range(tab.order):                                        # quadrature conditions
+        assert math.isclose(B @ C[:len(B)] ** k, 1.0 / (k + 1), rel_tol=1e-12, abs_tol=1e-14), k
+    # order-3 tree: b . A c = 1/6
+    assert math.isclose(B @ (A[:len(B), :len(B)] @ C[:len(B)]), 1.0 / 6.0, rel_tol=1e-12)
+    assert math.isclose(B @ (C[:len(B)] * (A[:len(B), :len(B)] @ C[:len(B)])), 1.0 / 8.0, rel_tol=1e-12)
+
+
+def test_error_estimators_vanish_on_constants():
+    assert abs(DOP853.E3.sum()) < 1e-14 and abs(DOP853.E5.sum()) < 1e-14
+    assert abs(DOPRI5.E.sum()) < 1e-14
+
+
+def test_rodas4_is_stiffly_accurate():
+    np.testing.assert_array_equal(RODAS4.B[:4], RODAS4.A[5, :4])
+    assert RODAS4.A[5, 4] == 1.0 and RODAS4.B[4] == 1.0 and RODAS4.B[5] == 1.0
+    np.testing.assert_array_equal(RODAS4.E, [0, 0, 0, 0, 0, 1])
+    # back from the transformed form: Gamma^-1 = I / gamma - G, alpha = A Gamma, b = m Gamma
+    gamma = np.linalg.inv(np.eye(6) / RODAS4.gamma - RODAS4.G)
+    alpha = RODAS4.A @ gamma
+    np.testing.assert_allclose(alpha.sum(axis=1)[:5], RODAS4.C[:5], atol=1e-9)   # nodes
+    b = RODAS4.B @ gamma
+    assert b.sum() == pytest.approx(1.0, abs=1e-9)                                 # order 1
+    full = alpha + gamma                                                             # alpha + Gamma
+    assert b @ full.sum(axis=1) == pytest.approx(0.5, abs=1e-9)                      # order 2
+    np.testing.assert_allclose(gamma.sum(axis=1)[:4], RODAS4.D[:4], atol=1e-9)   # d_i = sum_j gamma_ij
+
+
+def test_registry_names(base):
+    for name in ADAPTIVE + ["paper_euler"]:
+        assert name in METHODS
+        Simulation(base.with_values({"solver.method": name}))
+
+
+# ---- the mode-held field equals the physics kernel in its own mode -------------------------------
+@pytest.mark.parametrize("changes", [
+    {},
+    {"model.contact_law": "kelvin_voigt"},
+    {"model.contact_law": "hunt_crossley", "joint.contact_exponent": 1.5, "joint.hunt_crossley_damping": 0.3},
+    {"model.friction": "paper", "ball.initial_angular_velocity": [1.0, 2.0, 3.0]},
+    {"model.friction": "none"},
+    {"socket.mode": "dynamic"},
+    {"model.dimension": "planar", "excitation.direction": [1.0, 0.0, 0.0]},
+], ids=["clamped-coulomb", "kv", "hunt-crossley", "paper", "frictionless", "dynamic", "planar"])
+def test_rhs_mode_matches_truss_cell(base, changes):
+    model = TrussCellModel(base.with_values(changes))
+    rng = np.random.default_rng(3)
+    out_a = np.empty(model.n_states)
+    out_b = np.empty(model.n_states)
+    nd = model.layout.nd
+    hits = 0
+    for _ in range(300):
+        y = model.initial_state()
+        y[:nd] = rng.uniform(-1.2e-3, 1.2e-3, nd)
+        y[nd:2 * nd] = rng.uniform(-1.0, 1.0, nd)
+        if model.layout.dynamic:
+            y[2 * nd:4 * nd] = rng.uniform(-1e-3, 1e-3, 2 * nd)
+        if model.layout.rotation:
+            y[model.layout.w2] = rng.uniform(-5, 5, model.layout.nr)
+        t = rng.uniform(0, 0.01)
+        tc.rhs(t, y, model.p, model.cfg, out_a)
+        sl, sp = switched.signs_of(t, y, model.p, model.cfg)
+        switched.rhs_mode(t, y, model.p, model.cfg, sl, sp, out_b)
+        np.testing.assert_allclose(out_b, out_a, rtol=1e-12, atol=1e-9)
+        hits += sl > 0
+    assert 30 < hits < 270, hits      # both modes were exercised
+
+
+# ---- observed order on a smooth scene (no contact) --------------------------------------------
+def _smooth_scene(base):
+    """Dynamic socket on a harmonically moving base, clearance never reached: linear, non-autonomous."""
+    return base.with_values({"socket.mode": "dynamic", "joint.clearance": 0.5, "excitation.amplitude": 1e-3,
+                             "ball.initial_velocity": [0.2, -0.1, 0.05]})
+
+
+def _fixed_steps(scheme, model, y0, n_steps, T, held=None):
+    """y(T) after n fixed steps of a scheme's kernel (the mode of y0, or ``held`` = (s_lam, s_phi))."""
+    st, cnt, W, piv, gs = driver.work_arrays(model.n_states)
+    y = y0.copy()
+    h = T / n_steps
+    sl, sp = held if held else switched.signs_of(0.0, y, model.p, model.cfg)
+    f0 = np.empty_like(y)
+    for k in range(n_steps):
+        switched.rhs_mode(k * h, y, model.p, model.cfg, sl, sp, f0)
+        cnt[driver.C_JAC] = 0
+        driver._step(scheme, k * h, y, f0, h, model.p, model.cfg, sl, sp, 1e-6, 1e-9, W, piv, cnt)
+        y[:] = W[18]
+    return y
+
+
+SCHEMES = [(driver.DOP853, 8, (5, 10), (4, 8)), (driver.DOPRI5, 5, (20, 40), (32, 64)),
+           (driver.RODAS4, 4, (40, 80), (16, 32))]
+
+
+@pytest.mark.parametrize("scheme,order,free_steps,contact_steps", SCHEMES, ids=["dop853", "dopri5", "rodas4"])
+def test_observed_order(base, scheme, order, free_steps, contact_steps):
+    """No contact: the smooth linear non-autonomous cell (order >= nominal; DOPRI5 is superconvergent
+    there). Inside contact with friction (mode held, nonlinear): the nominal order."""
+    model = TrussCellModel(_smooth_scene(base))
+    y0 = model.initial_state()
+    T = 0.01
+    ref = solve_ivp(model.rhs, (0, T), y0, method="DOP853", rtol=1e-13, atol=1e-17).y[:6, -1]
+    e1, e2 = (np.max(np.abs(_fixed_steps(scheme, model, y0, n, T)[:6] - ref)) for n in free_steps)
+    assert math.log2(e1 / e2) > order - 0.3, (e1, e2)
+
+    model = TrussCellModel(base.with_values({"excitation.source": "none"}))
+    y0 = model.initial_state()
+    y0[:6] = [1.2e-3, 2e-4, 0.0, -0.3, 0.2, 0.0]
+    y0[6:9] = [1.0, -2.0, 3.0]
+    T = 1e-3
+
+    def held(t, y):
+        out = np.empty_like(y)
+        switched.rhs_mode(t, y, model.p, model.cfg, 1.0, 1.0, out)
+        return out
+
+    ref = solve_ivp(held, (0, T), y0, method="DOP853", rtol=3e-14, atol=1e-18).y[:6, -1]
+    e1, e2 = (np.max(np.abs(_fixed_steps(scheme, model, y0, n, T, (1.0, 1.0))[:6] - ref))
+              for n in contact_steps)
+    assert math.log2(e1 / e2) == pytest.approx(order, abs=0.5), (e1, e2)
+
+
+def test_paper_euler_first_order(base):
+    scene = _smooth_scene(base).with_values({"solver.method": "paper_euler", "node.rate": 1000.0})
+    model = TrussCellModel(scene)
+    ref = solve_ivp(model.rhs, (0, 0.01), model.initial_state(), method="DOP853", rtol=1e-13, atol=1e-17).y[:6, -1]
+    errs = []
+    for h in (1e-6, 5e-7):
+        sim = Simulation(scene.with_values({"solver.time_step": h}))
+        sim.step(10)
+        errs.append(np.max(np.abs(sim.y[:6] - ref)))
+    assert math.log2(errs[0] / errs[1]) == pytest.approx(1.0, abs=0.15)
+
+
+def test_dense_output_endpoints(base):
+    """DOP853's continuous extension reproduces both ends of its step."""
+    from spherical_joint_sim.integrators.explicit_rk import dop853_dense, dop853_dense_prepare, dop853_step
+    model = TrussCellModel(base)
+    y = model.initial_state()
+    y[0], y[3] = 1.1e-3, 0.4
+    st, cnt, W, piv, gs = driver.work_arrays(model.n_states)
+    f0 = np.empty_like(y)
+    switched.rhs_mode(0.0, y, model.p, model.cfg, 1.0, 1.0, f0)
+    dop853_step(0.0, y, f0, 1e-4, model.p, model.cfg, 1.0, 1.0, 1e-8, 1e-11, W[0:16], W[17], W[18], W[19],
+                W[23, 0:1])
+    dop853_dense_prepare(0.0, y, 1e-4, model.p, model.cfg, 1.0, 1.0, W[0:16], W[17], W[18], W[24:31])
+    out = np.empty_like(y)
+    dop853_dense(1.0, y, W[24:31], out, y.size)
+    np.testing.assert_allclose(out, W[18], rtol=1e-13, atol=1e-16)
+    dop853_dense(0.0, y, W[24:31], out, y.size)
+    np.testing.assert_array_equal(out, y)
+
+
+# ---- accuracy against a reference, events ------------------------------------------------------
+def _reference(scene, n):
+    model = TrussCellModel(scene)
+    ts = np.arange(1, n + 1) / scene["node.rate"]
+    sol = solve_ivp(model.rhs, (0, ts[-1]), model.initial_state(), method="DOP853", rtol=1e-13,
+                    atol=1e-17, t_eval=ts, max_step=2e-5)
+    return sol.y.T
+
+
+@pytest.mark.parametrize("method", ADAPTIVE)
+def test_accuracy_follows_tolerance(base, method):
+    n = 20
+    ref = _reference(base, n)
+    errs = []
+    for rtol in (1e-6, 1e-9):
+        sim = Simulation(base.with_values({"solver.method": method, "solver.rtol": rtol, "solver.atol": rtol * 1e-3}))
+        Y = sim.step(n).ball_position
+        errs.append(np.max(np.abs(Y - ref[:, :3])) / base["joint.clearance"])
+    assert errs[1] < 1e-6 and errs[1] < errs[0] / 30, errs
+
+
+def test_fast_path_matches_interval_loop(base):
+    scene = base.with_values({"solver.method": "dop853", "solver.rtol": 1e-10, "solver.atol": 1e-13})
+    a = Simulation(scene)
+    fast = a.step(30).ball_position                    # advance_many (dense output at the samples)
+    b = Simulation(scene)
+    slow = []
+    for k in range(30):
+        b.method.advance(k * b.dt, b.y, (k + 1) * b.dt)
+        slow.append(b.y[:3].copy())
+    assert np.max(np.abs(fast - np.array(slow))) / base["joint.clearance"] < 1e-7
+
+
+@pytest.mark.parametrize("method", ADAPTIVE)
+def test_grazing_contact_inside_one_step_is_found(base, method):
+    """Amplitude a hair above the clearance, the ball at rest: each contact lasts ~1e-5 s while the
+    free steps grow to the output interval. Every one must be seen (onset + separation events)."""
+    eps = 1e-4
+    scene = planar(base, **{"joint.clearance": 1e-3, "excitation.amplitude": 1e-3 * (1 + eps),
+                            "solver.method": method, "solver.rtol": 1e-8, "solver.atol": 1e-12,
+                            "ball.link_damping": 0.0})
+    sim = Simulation(scene)
+    samples = sim.step(40)
+    w = scene["excitation.frequency"]
+    n_contacts = int(0.04 * w / math.pi + 0.5)           # one per half period (|sin| peaks)
+    assert sim.method.events >= 2 * n_contacts - 1
+    assert np.any(np.abs(samples.ball_velocity[:, 0]) > 0)  # the grazes pushed the ball
+    duration = 2 * math.sqrt(2 * eps) / w
+    assert duration < 1e-4                              # shorter than the steps it hides in
+
+
+def test_adaptive_reduces_a_huge_first_step(base):
+    sim = Simulation(base.with_values({"solver.method": "dop853", "solver.time_step": 0.5}))
+    sim.step(10)
+    assert sim.method.rejected > 0 and np.all(np.isfinite(sim.y))
+
+
+def test_stiff_scene_explicit_stops_with_advice(base):
+    """Kp 1e13, Cp 1e9: an explicit method would crawl (39 M steps for 20 ms); it stops and names rodas4."""
+    scene = base.with_values({"solver.method": "dop853", "joint.contact_stiffness": 1e13,
+                              "joint.contact_damping": 1e9})
+    sim = Simulation(scene)
+    with pytest.raises(IntegrationError, match=r"solver.rtol.*stiff.*rodas4"):
+        sim.step(20)
+    assert sim.method.steps < 200_000
