@@ -58,7 +58,16 @@ class EventDriven(Method):
             f"solver.method = {self.name!r}: {reason} between t = {t_from:.9g} s and {t_to:.9g} s "
             f"(solver.rtol = {self.rtol:g}, solver.atol = {self.atol:g}); {self.diagnose()}")
 
+    def _at_centre(self) -> bool:
+        """The state sits at the socket centre with zero clearance (n = d/|d| undefined, eq. 3)."""
+        y = self._W[driver.ROW_YLAST]
+        return self.model.scene["joint.clearance"] == 0.0 and self.model.gap(self._st[driver.S_TLAST], y) < 1e-9
+
     def diagnose(self):
+        if self._at_centre():
+            return ("the ball is at the socket centre with joint.clearance = 0, where the contact "
+                    "direction d/|d| (eq. 3) and the damping of eq. 1 jump; use solver.method: dop853 "
+                    "or a joint.clearance > 0")
         return ("the contact is too stiff for this explicit method: use solver.method: rodas4 "
                 "or relax solver.rtol" if self.scheme != driver.RODAS4 else
                 "check joint.contact_stiffness / joint.contact_damping for extreme values")

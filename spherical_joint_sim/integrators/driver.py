@@ -38,6 +38,7 @@ MAX_STEPS = 50_000_000
 PI_BETA = 0.04                                                    # 0: plain I controller
 S_H, S_RTOL, S_ATOL, S_HMAX, S_LAM, S_PHI, S_TLAST, S_HMODE = 0, 1, 2, 3, 4, 5, 6, 8
 C_STEPS, C_EVALS, C_REJ, C_EVENTS, C_STATUS, C_JAC = 0, 1, 2, 3, 4, 5
+ROW_YLAST = 21                     # W row: the state at the last return (or where it stopped)
 
 
 def work_arrays(n: int):

@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 
 from .._jit import njit
-from .switched import rhs_mode
+from ..physics import truss_cell as tc
+from .switched import contact_on, rhs_mode, switching
 from .tableaus import RODAS4
 
 _A, _G, _B, _E, _C, _D = RODAS4.A, RODAS4.G, RODAS4.B, RODAS4.E, RODAS4.C, RODAS4.D
@@ -29,11 +30,34 @@ def jacobian(t, y, f0, p, cfg, sl, sp, J, ft, ytmp, ftmp):
         ytmp[j] = y[j]
         for i in range(n):
             J[i, j] = (ftmp[i] - f0[i]) / d
+    lam, _, _ = switching(t, y, p, cfg)
+    centre = lam + p[tc.P_DELTA] < 1e-9
+    if centre:
+        _linear_position_columns(p, cfg, contact_on(sl, sp, cfg), J)
     dt = 1.5e-8 * max(abs(t), 1e-3)
     rhs_mode(t + dt, y, p, cfg, sl, sp, ftmp)
     for i in range(n):
-        ft[i] = (ftmp[i] - f0[i]) / dt
+        ft[i] = 0.0 if centre else (ftmp[i] - f0[i]) / dt
     return n + 1
+
+
+@njit
+def _linear_position_columns(p, cfg, on, J):
+    """At the socket centre (|d| < 1 nm, zero clearance) n = d/|d| is not differentiable and the
+    difference quotients blow up; the position columns are replaced by the springs' linear part
+    (Ks, K1, and Kp when in contact) and f_t by 0, which keeps the method stable (a W-method step
+    there, lower order for that one step)."""
+    nd = cfg[tc.C_ND]
+    kp = p[tc.P_KP] if on else 0.0
+    cols = 2 if cfg[tc.C_DYN] else 1
+    for b in range(cols):
+        for i in range(nd):
+            j = 2 * nd * b + i
+            for r in range(J.shape[0]):
+                J[r, j] = 0.0
+            J[nd + i, j] = (-(p[tc.P_KS] + kp) if b == 0 else kp) / p[tc.P_M]
+            if cols == 2:
+                J[3 * nd + i, j] = (kp if b == 0 else -(p[tc.P_K1] + kp)) / p[tc.P_M1]
 
 
 @njit
