@@ -41,10 +41,11 @@ spherical_joint_sim:
       arma_sigma: 1.0e-4              # [m]
       seed: 1
     solver:
-      method: paper_euler
-      time_step: 1.0e-6               # [s]
-      rtol: 1.0e-8
-      atol: 1.0e-12
+      method: dop853                  # dop853 (default) | dopri5 | rodas4 (stiff contact) | paper_euler (eq. 24)
+      time_step: 1.0e-6               # [s] paper_euler's step; first trial step of the adaptive methods
+      rtol: 1.0e-8                    # adaptive methods: error per step <= atol + rtol |y|
+      atol: 1.0e-11
+      max_step: 0.0                   # [s] 0: bounded by the output interval only
     node:
       rate: 1000.0                    # [Hz]
       realtime: true

@@ -139,10 +139,10 @@ def compare_statistics(stat: dict, ref: dict) -> dict:
     """Relative differences |s - s_ref| / |s_ref| of the scalar statistics, and the spectrum's
     relative L2 difference (log-free, over the band where the reference PSD is above 1e-6 of its peak)."""
     out = {}
-    for name, (v, _) in stat.items():
+    for name, value in stat.items():
         if name == "psd":
             continue
-        r = ref[name][0]
+        v, r = value[0], ref[name][0]
         out[name] = abs(v - r) / abs(r) if r != 0 else abs(v - r)
     w, p, _, _ = stat["psd"]
     wr, pr, _, _ = ref["psd"]
