@@ -67,11 +67,6 @@ def test_tiny_and_zero_clearance(base, clearance, method):
     assert s.penetration.max() <= 1.05 * impact_penetration(scene, 0.6) + clearance
     assert_no_energy_gain(s)
     driven = base.with_values({"joint.clearance": clearance})
-    if method == "rodas4" and clearance == 0.0:
-        # the ball starts at the centre, where the field jumps: no Jacobian, a clear error instead
-        with pytest.raises(IntegrationError, match=r"centre with joint.clearance = 0.*dop853"):
-            run(driven, 20, method)
-        return
     _, d = run(driven, 20, method)
     assert d.penetration.max() < 2 * driven["excitation.amplitude"]
 

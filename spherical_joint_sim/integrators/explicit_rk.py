@@ -37,16 +37,24 @@ def _stages(t, y, h, p, cfg, sl, sp, K, ytmp, A, C, s_count):
 
 
 @njit
-def _combine(y, h, K, B, s_count, out):
-    """out = y + h sum_j B_j K_j (B = an error row with y = 0 gives the raw estimate)."""
-    n = y.shape[0]
-    for i in range(n):
-        out[i] = y[i]
+def _lincomb(K, coef, s_count, out):
+    """out = sum_j coef_j K_j over the first s_count stages (zero coefficients skipped)."""
+    for i in range(out.shape[0]):
+        out[i] = 0.0
     for j in range(s_count):
-        b = h * B[j]
-        if b != 0.0:
-            for i in range(n):
-                out[i] += b * K[j, i]
+        c = coef[j]
+        if c != 0.0:
+            for i in range(out.shape[0]):
+                out[i] += c * K[j, i]
+
+
+@njit
+def _scaled_square(v, y, ynew, rtol, atol):
+    """sum_i (v_i / (atol + rtol max(|y_i|, |ynew_i|)))^2."""
+    acc = 0.0
+    for i in range(v.shape[0]):
+        acc += (v[i] / (atol + rtol * max(abs(y[i]), abs(ynew[i])))) ** 2
+    return acc
 
 
 @njit
@@ -60,60 +68,37 @@ def _stiffness(h, f1, fs, y1, ys):
 
 
 @njit
+def _advance(t, y, f0, h, p, cfg, sl, sp, K, ytmp, ynew, fnew, hlam, A, B, C, s_count):
+    """Stages, the new state, its derivative (stored as stage s_count: FSAL), stiffness estimate."""
+    K[0, :] = f0
+    _stages(t, y, h, p, cfg, sl, sp, K, ytmp, A, C, s_count)
+    _lincomb(K, B, s_count, ynew)
+    for i in range(y.shape[0]):
+        ynew[i] = y[i] + h * ynew[i]
+    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
+    K[s_count, :] = fnew
+    hlam[0] = _stiffness(h, fnew, K[s_count - 1], ynew, ytmp)
+
+
+@njit
 def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam):
     """One DOP853 step; error = SciPy's blend of the 5th and 3rd order estimates (Hairer's DOP853)."""
-    n = y.shape[0]
-    K[0, :] = f0
-    _stages(t, y, h, p, cfg, sl, sp, K, ytmp, _A8, _C8, 12)
-    _combine(y, h, K, _B8, 12, ynew)
-    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
-    K[12, :] = fnew
-    hlam[0] = _stiffness(h, fnew, K[11], ynew, ytmp)
-    e5v = K[13]                      # scratch rows (overwritten by the dense-output stages later)
-    e3v = K[14]
-    for i in range(n):
-        e5v[i] = 0.0
-        e3v[i] = 0.0
-    for j in range(13):
-        c5 = _E5[j]
-        c3 = _E3[j]
-        for i in range(n):
-            e5v[i] += c5 * K[j, i]
-            e3v[i] += c3 * K[j, i]
-    e5 = 0.0
-    e3 = 0.0
-    for i in range(n):
-        sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
-        e5 += (e5v[i] / sc) ** 2
-        e3 += (e3v[i] / sc) ** 2
+    _advance(t, y, f0, h, p, cfg, sl, sp, K, ytmp, ynew, fnew, hlam, _A8, _B8, _C8, 12)
+    _lincomb(K, _E5, 13, K[13])      # scratch rows (the dense-output stages overwrite them later)
+    _lincomb(K, _E3, 13, K[14])
+    e5 = _scaled_square(K[13], y, ynew, rtol, atol)
+    e3 = _scaled_square(K[14], y, ynew, rtol, atol)
     if e5 == 0.0 and e3 == 0.0:
         return 0.0
-    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * n)
+    return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * y.shape[0])
 
 
 @njit
 def dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam):
     """One Dormand-Prince 5(4) step (local extrapolation, FSAL)."""
-    n = y.shape[0]
-    K[0, :] = f0
-    _stages(t, y, h, p, cfg, sl, sp, K, ytmp, _A5, _C5, 6)
-    _combine(y, h, K, _B5, 6, ynew)
-    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
-    K[6, :] = fnew
-    hlam[0] = _stiffness(h, fnew, K[5], ynew, ytmp)
-    ev = K[7]
-    for i in range(n):
-        ev[i] = 0.0
-    for j in range(7):
-        c = _E[j]
-        if c != 0.0:
-            for i in range(n):
-                ev[i] += c * K[j, i]
-    err = 0.0
-    for i in range(n):
-        sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
-        err += (h * ev[i] / sc) ** 2
-    return math.sqrt(err / n)
+    _advance(t, y, f0, h, p, cfg, sl, sp, K, ytmp, ynew, fnew, hlam, _A5, _B5, _C5, 6)
+    _lincomb(K, _E, 7, K[7])
+    return abs(h) * math.sqrt(_scaled_square(K[7], y, ynew, rtol, atol) / y.shape[0])
 
 
 @njit
