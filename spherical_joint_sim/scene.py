@@ -359,3 +359,18 @@ class Scene:
 
 def _copy(value: Any) -> Any:
     return list(value) if isinstance(value, list) else value
+
+
+def parameter_table_markdown() -> str:
+    """The parameter reference (docs/parameters.md is this text; a test keeps them equal)."""
+    lines = ["# Parameters", "",
+             "Generated from `spherical_joint_sim.scene.PARAMETERS` by "
+             "`python -c 'from spherical_joint_sim.scene import parameter_table_markdown as t; print(t(), end=\"\")'`.",
+             "Runtime: may change while the node runs (`ros2 param set`), effective at the next step.", "",
+             "| name | type | default | unit | allowed | runtime | meaning |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for s in PARAMETERS.values():
+        allowed = s.range_text() if s.kind in ("float", "int") or s.choices else ""
+        lines.append(f"| `{s.name}` | {s.kind} | `{s.default!r}` | {s.unit} | {allowed} | "
+                     f"{'yes' if s.runtime else ''} | {s.description} |")
+    return "\n".join(lines) + "\n"

@@ -31,9 +31,9 @@ def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
 class Simulation:
     """Mutable run state for one scene (model + method + excitation + time)."""
 
-    def __init__(self, scene: Scene, method=None):
+    def __init__(self, scene: Scene, method=None, reduce: bool = True):
         self.scene = scene
-        self.model = TrussCellModel(scene)
+        self.model = TrussCellModel(scene, reduce=reduce)
         self.method = get_method(method or scene["solver.method"])(self.model, scene)
         self.dt = scene.sample_interval
         self.reset()
@@ -159,9 +159,9 @@ class Simulation:
         )
 
 
-def simulate(scene: Scene, duration: float, method=None) -> Samples:
+def simulate(scene: Scene, duration: float, method=None, reduce: bool = True) -> Samples:
     """All samples of a run of ``duration`` seconds from t = 0 (t = 0 included)."""
-    return Samples.concatenate(list(Simulation(scene, method).run(duration)))
+    return Samples.concatenate(list(Simulation(scene, method, reduce=reduce).run(duration)))
 
 
 class ProgressBar:

@@ -17,16 +17,19 @@ from . import truss_cell as tc
 class TrussCellModel:
     """The reduced truss-cell equations for one scene."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, reduce: bool = True):
+        """``reduce=False`` keeps the full spatial state with rotation even where the scene needs
+        less (to check that the reduced model gives the same answer)."""
         self.scene = scene
-        nd = 2 if scene.planar else 3
-        self.layout = tc.Layout(nd=nd, rotation=scene.has_friction, dynamic=scene.dynamic_socket)
+        nd = 2 if (scene.planar and reduce) else 3
+        rotation = scene.has_friction or not reduce
+        self.layout = tc.Layout(nd=nd, rotation=rotation, dynamic=scene.dynamic_socket)
         self.cfg = np.zeros(tc.N_CFG, dtype=np.int64)
         self.cfg[tc.C_ND] = nd
         self.cfg[tc.C_ROT] = int(self.layout.rotation)
         self.cfg[tc.C_DYN] = int(self.layout.dynamic)
         self.cfg[tc.C_CONTACT] = contact.LAW_CODES[scene["model.contact_law"]]
-        self.cfg[tc.C_FRICTION] = friction.LAW_CODES[scene["model.friction"]] if scene.has_friction else friction.NONE
+        self.cfg[tc.C_FRICTION] = friction.LAW_CODES[scene["model.friction"]]
         self.p = np.zeros(tc.N_PARAMS)
         self.set_constants(scene)
         self.set_excitation_harmonic(scene)

@@ -1,0 +1,56 @@
+"""``spherical-joint-sim simulate``: CSV output, overrides and clear errors."""
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+
+from spherical_joint_sim.cli import main
+from spherical_joint_sim.samples import CSV_HEADER
+from spherical_joint_sim.scene import Scene
+from spherical_joint_sim.simulation import simulate
+
+
+def test_simulate_writes_one_row_per_sample(tmp_path, default_params_file, capsys):
+    out = tmp_path / "run.csv"
+    png = tmp_path / "pattern.png"
+    assert main(["simulate", "--params", str(default_params_file), "--duration", "0.02",
+                 "--out", str(out), "--plot", str(png)]) == 0
+    assert str(out.resolve()) in capsys.readouterr().out
+    lines = out.read_text().splitlines()
+    assert lines[0] == CSV_HEADER
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape == (21, 13)
+    assert np.allclose(data[:, 0], np.arange(21) * 1e-3)
+    ref = simulate(Scene.from_yaml(default_params_file), 0.02)
+    assert np.array_equal(data[:, 1:4], ref.ball_position)
+    assert np.array_equal(data[:, 7:10], ref.force)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_set_overrides_a_parameter(tmp_path, default_params_file):
+    out = tmp_path / "run.csv"
+    assert main(["simulate", "--params", str(default_params_file), "--duration", "0.005",
+                 "--set", "node.rate=2000", "--out", str(out)]) == 0
+    assert np.loadtxt(out, delimiter=",", skiprows=1).shape == (11, 13)
+
+
+def test_bad_parameter_is_named(tmp_path, default_params_file, capsys):
+    assert main(["simulate", "--params", str(default_params_file), "--duration", "0.01",
+                 "--set", "joint.clearance=-1", "--out", str(tmp_path / "x.csv")]) == 2
+    assert "joint.clearance = -1.0 is out of range" in capsys.readouterr().err
+    assert main(["simulate", "--params", str(tmp_path / "nope.yaml"), "--duration", "0.01",
+                 "--out", str(tmp_path / "x.csv")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["simulate", "--params", str(default_params_file), "--duration", "0.01",
+                 "--out", str(tmp_path / "x.txt")]) == 2
+    assert "unknown file type" in capsys.readouterr().err
+
+
+def test_module_entry_point(tmp_path, default_params_file, python, subprocess_env):
+    out = tmp_path / "run.csv"
+    res = subprocess.run([python, "-m", "spherical_joint_sim", "simulate", "--params", str(default_params_file),
+                          "--duration", "0.003", "--out", str(out)], env=subprocess_env,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert out.read_text().startswith(CSV_HEADER)
