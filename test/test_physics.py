@@ -290,3 +290,19 @@ def test_paper_euler_converges_with_contacts():
     e1 = np.max(np.abs(run(4e-7) - ref))
     e2 = np.max(np.abs(run(2e-7) - ref))
     assert 1.6 < e1 / e2 < 2.5
+
+
+@pytest.mark.parametrize("law", ["kelvin_voigt_clamped", "hunt_crossley"])
+@pytest.mark.parametrize("socket", ["prescribed", "dynamic"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_passive_scenes_never_gain_energy(law, socket, seed):
+    """Random initial motion, socket and base at rest, default (Coulomb) friction: E(t) never rises."""
+    rng = np.random.default_rng(seed)
+    s = scene(model__contact_law=law, socket__mode=socket, joint__hunt_crossley_damping=0.2,
+              ball__link_stiffness=2e3, ball__initial_velocity=list(rng.normal(size=3) * 0.4),
+              ball__initial_angular_velocity=list(rng.normal(size=3) * 30), solver__time_step=1e-7,
+              node__rate=5000.0)
+    r = simulate(s, 0.02)
+    assert np.sum(r.penetration >= 0) > 3
+    assert np.diff(r.energy).max() <= 1e-9 * r.energy[0]
+    assert r.energy[-1] < r.energy[0]
