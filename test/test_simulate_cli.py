@@ -54,3 +54,23 @@ def test_module_entry_point(tmp_path, default_params_file, python, subprocess_en
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert out.read_text().startswith(CSV_HEADER)
+
+
+def test_sigterm_leaves_a_complete_file(tmp_path, default_params_file, python, subprocess_env):
+    """A long run stopped by SIGTERM exits 130 and its CSV holds whole rows only."""
+    import signal
+    import time
+    out = tmp_path / "long.csv"
+    proc = subprocess.Popen([python, "-m", "spherical_joint_sim", "simulate", "--params", str(default_params_file),
+                             "--duration", "600", "--out", str(out)], env=subprocess_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and (not out.exists() or out.stat().st_size < 200_000):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted at t =" in err
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape[1] == 13 and data.shape[0] > 100
+    assert np.all(np.diff(data[:, 0]) > 0)

@@ -9,6 +9,7 @@ import numpy as np
 from ..samples import CSV_HEADER
 from ..scene import ParameterError, Scene
 from ..simulation import ProgressBar, Simulation
+from ._signals import sigterm_raises
 
 HELP = "run a scene offline and write its samples (CSV, or MCAP with the node's topics)"
 
@@ -60,6 +61,9 @@ class CsvWriter:
         if not self._file.closed:
             self._file.close()
 
+    def flush(self) -> None:
+        self._file.flush()
+
 
 def run(args) -> int:
     try:
@@ -84,11 +88,16 @@ def run(args) -> int:
     keep = [] if args.plot else None
     n = 0
     try:
-        for block in sim.run(args.duration, progress=progress):
-            writer.write(block)
-            n += len(block)
-            if keep is not None:
-                keep.append(block)
+        with sigterm_raises():
+            for block in sim.run(args.duration, progress=progress):
+                writer.write(block)
+                n += len(block)
+                if keep is not None:
+                    keep.append(block)
+    except KeyboardInterrupt:
+        writer.close()
+        print(f"interrupted at t = {sim.t:.6g} s: wrote {n} samples to {out.resolve()}", file=sys.stderr)
+        return 130
     finally:
         writer.close()
     print(f"wrote {n} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
