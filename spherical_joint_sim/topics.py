@@ -1,0 +1,189 @@
+"""The ROS interface in one place: topic names, message types, frames, QoS and message contents.
+
+No rclpy here: the node and ``replay`` turn these plain values into rclpy objects, the MCAP recorder
+writes them as rosbag2 metadata. Topic names are relative (remappable) except ``/clock`` and
+``/diagnostics``. Messages are plain nested dicts with the ROS field names; stamps are integer
+nanoseconds of simulation time, so ``t = 0.001 * k`` gives exactly ``k`` ms (no float drift).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Iterator
+
+import numpy as np
+
+from .samples import Samples
+
+# --- names -------------------------------------------------------------------------------------
+NODE_NAME = "spherical_joint_sim"
+
+WRENCH = "wrench"
+BALL_POSE = "ball_pose"
+SOCKET_POSE = "socket_pose"
+EXCITATION = "excitation"
+CLOCK = "/clock"
+DIAGNOSTICS = "/diagnostics"
+
+#: Topics a recording of a run holds, in the order they are written for each sample.
+RECORDED_TOPICS = (WRENCH, BALL_POSE, SOCKET_POSE, EXCITATION)
+
+WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+
+#: Force and torque on the ball, expressed in the socket's body axes.
+SOCKET_FRAME = "socket"
+#: Poses and the excitation displacement, in world axes.
+WORLD_FRAME = "world"
+
+
+# --- QoS as plain data -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile in rmw's own words (``rmw_qos_*_to_str`` names, durations in ns).
+
+    A duration of 0 is ``RMW_DURATION_UNSPECIFIED``: the rmw default, infinite for Fast DDS.
+    """
+
+    history: str = "keep_last"            # keep_last | keep_all | system_default
+    depth: int = 100
+    reliability: str = "reliable"         # reliable | best_effort | system_default
+    durability: str = "volatile"          # volatile | transient_local | system_default
+    deadline_ns: int = 0
+    lifespan_ns: int = 0
+    liveliness: str = "automatic"         # automatic | manual_by_topic | system_default
+    liveliness_lease_duration_ns: int = 0
+    avoid_ros_namespace_conventions: bool = False
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic of the interface."""
+
+    name: str        # as the node creates it (relative unless it starts with '/')
+    type: str        # ROS 2 type name, e.g. geometry_msgs/msg/WrenchStamped
+    frame_id: str    # header.frame_id ('' for headerless types)
+    qos: QosSpec
+    direction: str   # 'out' (published by the node) or 'in' (subscribed)
+
+
+#: Sample streams: reliable, volatile, 100 deep (0.1 s at 1 kHz) so a recorder can lag briefly.
+SAMPLE_QOS = QosSpec()
+#: rclcpp's ClockQoS: best effort, keep last 1.
+CLOCK_QOS = QosSpec(depth=1, reliability="best_effort")
+DIAGNOSTICS_QOS = QosSpec(depth=10)
+
+TOPICS: dict[str, TopicSpec] = {
+    WRENCH: TopicSpec(WRENCH, WRENCH_STAMPED, SOCKET_FRAME, SAMPLE_QOS, "out"),
+    BALL_POSE: TopicSpec(BALL_POSE, POSE_STAMPED, WORLD_FRAME, SAMPLE_QOS, "out"),
+    SOCKET_POSE: TopicSpec(SOCKET_POSE, POSE_STAMPED, WORLD_FRAME, SAMPLE_QOS, "out"),
+    EXCITATION: TopicSpec(EXCITATION, VECTOR3_STAMPED, WORLD_FRAME, SAMPLE_QOS, "in"),
+    CLOCK: TopicSpec(CLOCK, CLOCK_TYPE, "", CLOCK_QOS, "out"),
+    DIAGNOSTICS: TopicSpec(DIAGNOSTICS, DIAGNOSTIC_ARRAY, "", DIAGNOSTICS_QOS, "out"),
+}
+
+
+def basename(topic: str) -> str:
+    """Last name component: ``/spherical_joint_sim/ball_pose`` -> ``ball_pose``."""
+    return topic.rstrip("/").rsplit("/", 1)[-1]
+
+
+# --- time --------------------------------------------------------------------------------------
+def stamp_ns(t) -> np.ndarray:
+    """Simulation times [s] to integer nanoseconds (int64), rounded to the nearest ns."""
+    return np.rint(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def split_stamp(ns) -> tuple[np.ndarray, np.ndarray]:
+    """Integer ns to builtin_interfaces/Time (sec, nanosec); negative times keep nanosec >= 0."""
+    ns = np.asarray(ns, dtype=np.int64)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+# --- frames ------------------------------------------------------------------------------------
+def _rotate(v: np.ndarray, q: np.ndarray, inverse: bool) -> np.ndarray:
+    """Rotate rows of v (N,3) by unit quaternions q (N,4) (x, y, z, w), or by their inverse."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    u, w = q[..., :3], q[..., 3:]
+    if inverse:
+        u = -u
+    uv = np.cross(u, v)
+    return v + 2.0 * (w * uv + np.cross(u, uv))
+
+
+def to_socket_axes(v_world: np.ndarray, socket_orientation: np.ndarray) -> np.ndarray:
+    """World-axes vectors to the socket's body axes (rotation by the inverse orientation)."""
+    return _rotate(np.asarray(v_world, float), np.asarray(socket_orientation, float), True)
+
+
+def from_socket_axes(v_socket: np.ndarray, socket_orientation: np.ndarray) -> np.ndarray:
+    """Socket body-axes vectors back to world axes."""
+    return _rotate(np.asarray(v_socket, float), np.asarray(socket_orientation, float), False)
+
+
+# --- message contents --------------------------------------------------------------------------
+#: Float64 fields of each sample topic in message (and CDR) order, after the header.
+VALUE_FIELDS = {
+    WRENCH: ("wrench.force.x", "wrench.force.y", "wrench.force.z",
+             "wrench.torque.x", "wrench.torque.y", "wrench.torque.z"),
+    BALL_POSE: ("pose.position.x", "pose.position.y", "pose.position.z",
+                "pose.orientation.x", "pose.orientation.y", "pose.orientation.z",
+                "pose.orientation.w"),
+    SOCKET_POSE: ("pose.position.x", "pose.position.y", "pose.position.z",
+                  "pose.orientation.x", "pose.orientation.y", "pose.orientation.z",
+                  "pose.orientation.w"),
+    EXCITATION: ("vector.x", "vector.y", "vector.z"),
+}
+
+
+def message_values(samples: Samples) -> dict[str, np.ndarray]:
+    """Per sample topic, the (N, k) float64 values in ``VALUE_FIELDS`` order (vectorised)."""
+    q_socket = samples.socket_orientation
+    return {
+        WRENCH: np.hstack([to_socket_axes(samples.force, q_socket),
+                           to_socket_axes(samples.torque, q_socket)]),
+        BALL_POSE: np.hstack([samples.ball_position, samples.ball_orientation]),
+        SOCKET_POSE: np.hstack([samples.socket_position, samples.socket_orientation]),
+        EXCITATION: np.asarray(samples.excitation, dtype=np.float64),
+    }
+
+
+def nest(topic: str, stamp: int, values) -> dict:
+    """Plain-dict message of a sample topic from its stamp [ns] and ``VALUE_FIELDS`` values."""
+    spec = TOPICS[topic]
+    sec, nanosec = divmod(int(stamp), 1_000_000_000)
+    msg: dict = {"header": {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": spec.frame_id}}
+    for path, value in zip(VALUE_FIELDS[topic], values, strict=True):
+        node = msg
+        *parents, leaf = path.split(".")
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[leaf] = float(value)
+    return msg
+
+
+def iter_messages(samples: Samples) -> Iterator[dict[str, dict]]:
+    """For each sample of a block, ``{topic: message dict}`` (values computed once per block)."""
+    values = message_values(samples)
+    stamps = stamp_ns(samples.t)
+    for i, stamp in enumerate(stamps.tolist()):
+        yield {topic: nest(topic, stamp, values[topic][i]) for topic in RECORDED_TOPICS}
+
+
+def sample_messages(samples: Samples, i: int) -> dict[str, dict]:
+    """``{topic: message dict}`` for sample ``i`` of a block: wrench, ball_pose, socket_pose,
+    excitation (the latter from ``samples.excitation``)."""
+    n = len(samples)
+    if not -n <= i < n:
+        raise IndexError(f"sample index {i} out of range for a block of {n} samples")
+    i %= n
+    row = Samples(**{f.name: getattr(samples, f.name)[i:i + 1] for f in fields(Samples)})
+    return next(iter_messages(row))
+
+
+def clock_message(stamp: int) -> dict:
+    """rosgraph_msgs/Clock for a time in integer nanoseconds."""
+    sec, nanosec = divmod(int(stamp), 1_000_000_000)
+    return {"clock": {"sec": sec, "nanosec": nanosec}}
