@@ -773,21 +773,24 @@ def read_run(path) -> RecordedRun:
     by_channel: dict[int, list] = {}
     for m in scan.records():
         by_channel.setdefault(m[0], []).append(m)
-    counts = {scan.channels[c].topic: len(ms) for c, ms in by_channel.items()}
+    counts = {info.topic: len(by_channel.get(info.id, ())) for info in scan.channels.values()}
     expected = {T.WRENCH: T.WRENCH_STAMPED, T.BALL_POSE: T.POSE_STAMPED,
                 T.SOCKET_POSE: T.POSE_STAMPED, T.EXCITATION: T.VECTOR3_STAMPED}
-    found: dict[str, ChannelInfo] = {}
+    candidates: dict[str, list[ChannelInfo]] = {}
     for info in scan.channels.values():
-        base = T.basename(info.topic)
-        if base in expected and info.id in by_channel:
-            if base in found:
-                raise ValueError(f"{scan.path}: topics {found[base].topic} and {info.topic} "
-                                 f"both end in /{base}; cannot tell which one to read")
-            found[base] = info
+        if T.basename(info.topic) in expected:
+            candidates.setdefault(T.basename(info.topic), []).append(info)
+    found: dict[str, ChannelInfo] = {}
+    for base, infos in candidates.items():
+        used = [info for info in infos if info.id in by_channel]
+        if len(used) > 1:
+            raise ValueError(f"{scan.path}: topics {', '.join(i.topic for i in used)} all end "
+                             f"in /{base}; cannot tell which one to read")
+        found[base] = (used or infos)[0]
     if T.BALL_POSE not in found:
-        raise ValueError(f"{scan.path}: no messages on a */{T.BALL_POSE} topic; "
-                         f"topics: {sorted(counts) or 'none'}")
-    series = {base: _decode_topic(scan, info, by_channel[info.id], expected[base])
+        raise ValueError(f"{scan.path}: no */{T.BALL_POSE} topic; "
+                         f"topics: {sorted(i.topic for i in scan.channels.values()) or 'none'}")
+    series = {base: _decode_topic(scan, info, by_channel.get(info.id, []), expected[base])
               for base, info in found.items()}
     base_log, base_stamp, ball, _ = series[T.BALL_POSE]
     aligned = {base: _align(base_log, base_stamp, *series[base][:3])
@@ -814,7 +817,7 @@ def read_run(path) -> RecordedRun:
                          f"{exc}") from None
     excitation = aligned.get(T.EXCITATION)
     return RecordedRun(
-        t=base_log[:n] * 1e-9, ball_position=ball[:n, :3], ball_orientation=ball[:n, 3:],
+        t=base_log[:n] / 1e9, ball_position=ball[:n, :3], ball_orientation=ball[:n, 3:],
         socket_position=None if socket is None else socket[:n, :3],
         socket_orientation=None if socket is None else socket[:n, 3:],
         excitation=None if excitation is None else excitation[:n],

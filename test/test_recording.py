@@ -1,0 +1,457 @@
+"""MCAP recording: the rosbag2 Jazzy contract, read back by rosbags and mcap, crash recovery."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from recording_helpers import synthetic_samples
+from spherical_joint_sim import recording as R
+from spherical_joint_sim import topics as T
+from spherical_joint_sim.msg_definitions import DEFINITIONS, TYPE_HASHES, full_text, msg_file_in
+
+JAZZY = get_typestore(Stores.ROS2_JAZZY)
+PARAMS = {"model": {"dimension": "spatial", "contact_law": "kelvin_voigt"},
+          "joint": {"clearance": 1.0e-3, "friction_coefficient": 0.1},
+          "excitation": {"direction": [1.0, 0.0, 0.0], "frequency": 800.0}}
+NAMES = ["/wrench", "/ball_pose", "/socket_pose", "/excitation"]
+
+
+def quat_matrix(q):
+    """Rotation matrices of unit quaternions (x, y, z, w), written out independently."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A 3000-sample run written in uneven blocks, small chunks so there are several."""
+    path = tmp_path_factory.mktemp("rec") / "run.mcap"
+    samples = synthetic_samples(3000, start=5)
+    bounds = [0, 1, 700, 701, 2100, 3000]
+    with R.McapRecorder(path, PARAMS, chunk_size=64 * 1024) as rec:
+        for a, b in zip(bounds, bounds[1:]):
+            rec.write(dataclasses.replace(samples, **{
+                f.name: getattr(samples, f.name)[a:b] for f in dataclasses.fields(samples)}))
+    return path, samples
+
+
+# --- topics.py -----------------------------------------------------------------------------------
+def test_sample_messages_contents():
+    s = synthetic_samples(4, start=12345678)       # t = 12345.678 s ...
+    msgs = T.sample_messages(s, 1)
+    assert msgs[T.WRENCH]["header"] == {"stamp": {"sec": 12345, "nanosec": 679_000_000},
+                                        "frame_id": "socket"}
+    assert msgs[T.BALL_POSE]["header"]["frame_id"] == "world"
+    assert msgs[T.EXCITATION]["header"]["frame_id"] == "world"
+    expected_force = quat_matrix(s.socket_orientation[1]).T @ s.force[1]
+    f = msgs[T.WRENCH]["wrench"]["force"]
+    np.testing.assert_allclose([f["x"], f["y"], f["z"]], expected_force, rtol=1e-12, atol=1e-12)
+    p = msgs[T.SOCKET_POSE]["pose"]
+    assert [p["orientation"][c] for c in "xyzw"] == list(s.socket_orientation[1])
+    assert [msgs[T.EXCITATION]["vector"][c] for c in "xyz"] == list(s.excitation[1])
+    assert T.sample_messages(s, -1) == list(T.iter_messages(s))[-1]
+    with pytest.raises(IndexError, match="out of range"):
+        T.sample_messages(s, 4)
+
+
+def test_stamps_are_exact_integer_nanoseconds():
+    k = np.arange(0, 10**7, 9973)
+    ns = T.stamp_ns(k * 1e-3)
+    assert np.array_equal(ns, k * 1_000_000)
+    sec, nsec = T.split_stamp(np.array([-1_700_000_000, 1_700_000_000]))
+    assert sec.tolist() == [-2, 1] and nsec.tolist() == [300_000_000, 700_000_000]
+
+
+def test_socket_axes_round_trip():
+    s = synthetic_samples(50)
+    body = T.to_socket_axes(s.force, s.socket_orientation)
+    np.testing.assert_allclose(body, np.einsum("nji,nj->ni", quat_matrix(s.socket_orientation),
+                                               s.force), rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(T.from_socket_axes(body, s.socket_orientation), s.force,
+                               atol=1e-10)
+
+
+def _share_dir() -> Path | None:
+    prefixes = os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) + [sys.prefix]
+    for prefix in prefixes:
+        if prefix and (Path(prefix) / "share" / "geometry_msgs" / "msg").is_dir():
+            return Path(prefix) / "share"
+    return None
+
+
+def test_embedded_definitions_match_installed_msg_files():
+    share = _share_dir()
+    if share is None:
+        pytest.skip("no installed geometry_msgs .msg files to compare with")
+    for type_name, text in DEFINITIONS.items():
+        assert full_text(type_name, msg_file_in(share)) == text, type_name
+        description = json.loads((share / f"{type_name}.json").read_text())
+        hashes = {h["type_name"]: h["hash_string"] for h in description["type_hashes"]}
+        assert hashes[type_name] == TYPE_HASHES[type_name]
+
+
+def test_definition_layout_is_rosbag2s():
+    text = DEFINITIONS[T.WRENCH_STAMPED]
+    parts = text.split("\n" + "=" * 80 + "\n")
+    assert [p.splitlines()[0] for p in parts[1:]] == [
+        "MSG: geometry_msgs/Wrench", "MSG: geometry_msgs/Vector3", "MSG: std_msgs/Header",
+        "MSG: builtin_interfaces/Time"]
+    assert parts[0].startswith("# A wrench with reference coordinate frame and timestamp")
+
+
+def test_qos_yaml_is_rosbag2_version_9_form():
+    assert R.qos_to_yaml([T.SAMPLE_QOS]) == (
+        "- history: keep_last\n  depth: 100\n  reliability: reliable\n  durability: volatile\n"
+        "  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n    sec: 0\n    nsec: 0\n"
+        "  liveliness: automatic\n  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n"
+        "  avoid_ros_namespace_conventions: false")
+    assert R.qos_from_yaml(R.qos_to_yaml([T.SAMPLE_QOS, T.CLOCK_QOS])) == [T.SAMPLE_QOS,
+                                                                           T.CLOCK_QOS]
+    # Version-8 integers as in rosbag2's own jazzy test bags (Fast DDS discovery: history unknown).
+    old = R.qos_from_yaml(
+        "- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n  deadline:\n"
+        "    sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n"
+        "    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n"
+        "    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false")
+    assert old == [T.QosSpec(history="unknown", depth=0, reliability="reliable",
+                             durability="volatile", deadline_ns=2**63 - 1,
+                             lifespan_ns=2**63 - 1, liveliness="automatic",
+                             liveliness_lease_duration_ns=2**63 - 1)]
+
+
+# --- the file as rosbags sees it -----------------------------------------------------------------
+def test_rosbags_reads_recording(recorded):
+    path, s = recorded
+    n = len(s)
+    with AnyReader([path], default_typestore=JAZZY) as reader:
+        assert sorted(c.topic for c in reader.connections) == sorted(NAMES)
+        types = {c.topic: c.msgtype for c in reader.connections}
+        assert types == {"/wrench": T.WRENCH_STAMPED, "/ball_pose": T.POSE_STAMPED,
+                         "/socket_pose": T.POSE_STAMPED, "/excitation": T.VECTOR3_STAMPED}
+        assert reader.message_count == 4 * n
+        for c in reader.connections:
+            assert c.msgcount == n
+            assert c.msgdef.data == DEFINITIONS[c.msgtype]
+            q = c.ext.offered_qos_profiles[0]
+            assert (q.history.name, q.depth, q.reliability.name, q.durability.name) == (
+                "KEEP_LAST", 100, "RELIABLE", "VOLATILE")
+        got: dict[str, list] = {name: [] for name in NAMES}
+        times: dict[str, list] = {name: [] for name in NAMES}
+        for conn, stamp, raw in reader.messages():
+            got[conn.topic].append(reader.deserialize(raw, conn.msgtype))
+            times[conn.topic].append(stamp)
+    ns = (np.arange(5, 5 + n) * 1_000_000).tolist()
+    for name in NAMES:
+        assert times[name] == ns                       # log time = sim time, monotonic
+        assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got[name]] == ns
+    body_f = T.to_socket_axes(s.force, s.socket_orientation)
+    body_t = T.to_socket_axes(s.torque, s.socket_orientation)
+    w = got["/wrench"]
+    assert {m.header.frame_id for m in w} == {"socket"}
+    assert np.array_equal([[m.wrench.force.x, m.wrench.force.y, m.wrench.force.z] for m in w],
+                          body_f)
+    assert np.array_equal([[m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z]
+                           for m in w], body_t)
+    for name, pos, ori in (("/ball_pose", s.ball_position, s.ball_orientation),
+                           ("/socket_pose", s.socket_position, s.socket_orientation)):
+        msgs = got[name]
+        assert {m.header.frame_id for m in msgs} == {"world"}
+        assert np.array_equal([[m.pose.position.x, m.pose.position.y, m.pose.position.z]
+                               for m in msgs], pos)
+        assert np.array_equal([[m.pose.orientation.x, m.pose.orientation.y,
+                                m.pose.orientation.z, m.pose.orientation.w] for m in msgs], ori)
+    assert np.array_equal([[m.vector.x, m.vector.y, m.vector.z] for m in got["/excitation"]],
+                          s.excitation)
+
+
+# --- the file as mcap sees it --------------------------------------------------------------------
+def test_mcap_reader_sees_rosbag2_layout(recorded):
+    path, s = recorded
+    n = len(s)
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        stats = summary.statistics
+        assert stats.message_count == 4 * n
+        assert stats.channel_count == 4 and stats.schema_count == 3
+        assert stats.message_start_time == 5_000_000
+        assert stats.message_end_time == (5 + n - 1) * 1_000_000
+        assert sorted(stats.channel_message_counts.values()) == [n] * 4
+        assert stats.chunk_count == len(summary.chunk_indexes) > 3
+        assert stats.metadata_count == 3
+        for schema in summary.schemas.values():
+            assert schema.encoding == "ros2msg"
+            assert schema.data.decode() == DEFINITIONS[schema.name]
+        for channel in summary.channels.values():
+            assert channel.message_encoding == "cdr"
+            assert set(channel.metadata) == {"offered_qos_profiles", "topic_type_hash"}
+            assert channel.metadata["offered_qos_profiles"] == R.qos_to_yaml([T.SAMPLE_QOS])
+            schema_name = summary.schemas[channel.schema_id].name
+            assert channel.metadata["topic_type_hash"] == TYPE_HASHES[schema_name]
+        for chunk in summary.chunk_indexes:
+            assert chunk.compression == ""
+            assert chunk.message_end_time - chunk.message_start_time <= 0.5e9
+            assert chunk.uncompressed_size <= 64 * 1024 + 420     # bound: + one sample
+        metadata = {}
+        for m in reader.iter_metadata():
+            metadata.setdefault(m.name, []).append(m.metadata)
+        assert json.loads(metadata["spherical_joint_sim"][0]["parameters"]) == PARAMS
+        first, final = (yaml.safe_load(m["serialized_metadata"]) for m in metadata["rosbag2"])
+        assert first["message_count"] == 0 and first["version"] == 9
+        assert final["message_count"] == 4 * n and final["ros_distro"] == "jazzy"
+        assert final["storage_identifier"] == "mcap"
+        assert final["starting_time"]["nanoseconds_since_epoch"] == 5_000_000
+        assert final["duration"]["nanoseconds"] == (n - 1) * 1_000_000
+        assert {t["topic_metadata"]["name"]: t["message_count"]
+                for t in final["topics_with_message_count"]} == dict.fromkeys(NAMES, n)
+        # Decoded by mcap_ros2 as well, in log-time order.
+        last = -1
+        count = 0
+        for _, channel, message, ros_msg in reader.iter_decoded_messages(log_time_order=True):
+            assert message.log_time >= last and message.publish_time == message.log_time
+            last = message.log_time
+            if channel.topic == "/ball_pose":
+                k = message.log_time // 1_000_000 - 5
+                assert ros_msg.pose.position.x == s.ball_position[k, 0]
+            count += 1
+        assert count == 4 * n
+
+
+# --- read_run ------------------------------------------------------------------------------------
+def test_read_run_round_trip(recorded):
+    path, s = recorded
+    run = R.read_run(path)
+    assert not run.truncated and len(run) == len(s)
+    assert run.parameters == PARAMS
+    assert run.topics == dict.fromkeys(NAMES, len(s))
+    np.testing.assert_array_equal(run.t, np.arange(5, 5 + len(s)) * 1_000_000 / 1e9)
+    np.testing.assert_allclose(run.t, s.t, rtol=1e-15, atol=0)
+    np.testing.assert_array_equal(run.ball_position, s.ball_position)
+    np.testing.assert_array_equal(run.socket_position, s.socket_position)
+    np.testing.assert_array_equal(run.excitation, s.excitation)
+    assert run.force_frame == "world"
+    np.testing.assert_allclose(run.force, s.force, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run.torque, s.torque, rtol=0, atol=1e-15)
+
+
+def test_topic_input_excitation_is_held(tmp_path):
+    """The node records its excitation input as received: held onto the sample timeline."""
+    s = synthetic_samples(100)
+    path = tmp_path / "topic.mcap"
+    with R.McapRecorder(path, excitation_from_samples=False) as rec:
+        rec.write_excitation(0, [1.0, 2.0, 3.0], stamp_ns=123)
+        rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[:50]
+                                            for f in dataclasses.fields(s)}))
+        rec.write_excitation(49_500_000, [4.0, 5.0, 6.0])
+        rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[50:]
+                                            for f in dataclasses.fields(s)}))
+    run = R.read_run(path)
+    assert run.topics["/excitation"] == 2 and run.parameters is None
+    assert np.array_equal(run.excitation[:50], np.tile([1.0, 2.0, 3.0], (50, 1)))
+    assert np.array_equal(run.excitation[50:], np.tile([4.0, 5.0, 6.0], (50, 1)))
+
+
+def test_foreign_recording_namespaced_without_metadata(tmp_path):
+    """A bag written by another writer (rosbags, as `ros2 bag record` would): namespaced topics,
+    receive-time log times that differ per topic, no project metadata."""
+    s = synthetic_samples(200)
+    bag = tmp_path / "bag"
+    stamps = T.stamp_ns(s.t)
+    values = T.message_values(s)
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {base: writer.add_connection(f"/spherical_joint_sim/{base}", T.TOPICS[base].type,
+                                             typestore=JAZZY)
+                 for base in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)}
+        unrelated = writer.add_connection("/spherical_joint_sim/other", T.VECTOR3_STAMPED,
+                                          typestore=JAZZY)
+        Time = JAZZY.types["builtin_interfaces/msg/Time"]
+        Header = JAZZY.types["std_msgs/msg/Header"]
+        V3 = JAZZY.types["geometry_msgs/msg/Vector3"]
+        Pose = JAZZY.types["geometry_msgs/msg/Pose"]
+        Point = JAZZY.types["geometry_msgs/msg/Point"]
+        Quat = JAZZY.types["geometry_msgs/msg/Quaternion"]
+        for i in range(len(s)):
+            if i == 150:
+                continue                                  # one dropped socket_pose below
+            sec, nsec = divmod(int(stamps[i]), 10**9)
+            header = {"socket": Header(Time(sec, nsec), "socket"),
+                      "world": Header(Time(sec, nsec), "world")}
+            recv = 1_700_000_000_000_000_000 + int(stamps[i])
+            w = values[T.WRENCH][i]
+            msg = JAZZY.types[T.WRENCH_STAMPED](header["socket"], JAZZY.types[
+                "geometry_msgs/msg/Wrench"](V3(*w[:3]), V3(*w[3:])))
+            writer.write(conns[T.WRENCH], recv + 3000, JAZZY.serialize_cdr(msg, T.WRENCH_STAMPED))
+            for base, jitter in ((T.BALL_POSE, 1000), (T.SOCKET_POSE, 2000)):
+                if base == T.SOCKET_POSE and i == 149:
+                    continue
+                v = values[base][i]
+                pose = JAZZY.types[T.POSE_STAMPED](header["world"],
+                                                   Pose(Point(*v[:3]), Quat(*v[3:])))
+                writer.write(conns[base], recv + jitter, JAZZY.serialize_cdr(pose, T.POSE_STAMPED))
+            if i % 50 == 0:
+                other = JAZZY.types[T.VECTOR3_STAMPED](header["world"], V3(9.0, 9.0, 9.0))
+                writer.write(unrelated, recv, JAZZY.serialize_cdr(other, T.VECTOR3_STAMPED))
+    files = list(bag.glob("*.mcap"))
+    assert len(files) == 1
+    run = R.read_run(files[0])
+    assert not run.truncated and run.parameters is None and run.excitation is None
+    assert run.topics["/spherical_joint_sim/ball_pose"] == 199
+    assert run.topics["/spherical_joint_sim/socket_pose"] == 198
+    keep = np.arange(200) != 150
+    np.testing.assert_array_equal(run.ball_position, s.ball_position[keep])
+    np.testing.assert_array_equal(run.stamp, stamps[keep])
+    np.testing.assert_allclose(run.t, 1.7e9 + s.t[keep] + 1e-6, rtol=0, atol=1e-6)
+    expected_socket = s.socket_position[keep].copy()
+    expected_socket[149] = np.nan                     # sample 149 lost its socket_pose
+    np.testing.assert_array_equal(run.socket_position, expected_socket)
+    ok = ~np.isnan(run.force[:, 0])
+    np.testing.assert_allclose(run.force[ok], s.force[keep][ok], atol=1e-12)
+    assert ok.sum() == 198
+
+
+def test_ambiguous_and_missing_topics_are_errors(tmp_path):
+    path = tmp_path / "no_pose.mcap"
+    with R.McapRecorder(path, topics={"wrench": "/wrench"}) as rec:
+        rec.write(synthetic_samples(10))
+    with pytest.raises(ValueError, match=r"no_pose\.mcap: no \*/ball_pose topic"):
+        R.read_run(path)
+    with pytest.raises(ValueError, match="must be fully qualified"):
+        R.McapRecorder(tmp_path / "x.mcap", topics={"wrench": "wrench"})
+    with pytest.raises(ValueError, match="cannot record topic 'clock'"):
+        R.McapRecorder(tmp_path / "x.mcap", topics={"clock": "/clock"})
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(ValueError, match=r"junk\.mcap is not an MCAP file"):
+        R.read_run(junk)
+
+
+# --- crash safety --------------------------------------------------------------------------------
+def test_torn_tail_recovers_complete_chunks(recorded, tmp_path):
+    """Cut the file at many offsets: every complete chunk is recovered, nothing torn is read."""
+    path, s = recorded
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    ends = sorted(c.chunk_start_offset + c.chunk_length for c in chunks)
+    for cut in (ends[0] - 1, ends[0], ends[1] + 7, ends[2] + 100, len(data) - 20):
+        torn = tmp_path / f"cut_{cut}.mcap"
+        torn.write_bytes(data[:cut])
+        run = R.read_run(torn)
+        assert run.truncated
+        complete = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= cut]
+        # Every complete chunk ends on a sample boundary, so all its samples are whole.
+        last = max((c.message_end_time for c in complete), default=None)
+        expect = 0 if last is None else last // 1_000_000 - 5 + 1
+        assert len(run) == expect
+        np.testing.assert_array_equal(run.ball_position, s.ball_position[:expect])
+
+
+CHILD = r"""
+import dataclasses, sys
+from recording_helpers import synthetic_samples
+from spherical_joint_sim.recording import McapRecorder
+rec = McapRecorder(sys.argv[1], {"run": "killed"}, chunk_size=16 * 1024)
+k = 0
+while True:
+    rec.write(synthetic_samples(50, start=k, seed=7))
+    k += 50
+    print(rec.flushed_message_count, flush=True)
+"""
+
+
+def test_sigkill_mid_recording_recovers_flushed_chunks(tmp_path, subprocess_env, python):
+    path = tmp_path / "killed.mcap"
+    env = dict(subprocess_env)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parent), env["PYTHONPATH"]])
+    child = subprocess.Popen([python, "-c", CHILD, str(path)], env=env, stdout=subprocess.PIPE,
+                             text=True)
+    try:
+        flushed = 0
+        deadline = time.monotonic() + 20
+        while flushed < 20_000 and time.monotonic() < deadline:
+            line = child.stdout.readline()
+            assert line, "recording child died early"
+            flushed = int(line)
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(10)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == -signal.SIGKILL and flushed >= 20_000
+    with open(path, "rb") as f, pytest.raises(Exception):
+        make_reader(f).get_summary().statistics          # mcap itself needs the summary
+    run = R.read_run(path)
+    assert run.truncated and run.parameters == {"run": "killed"}
+    assert sum(run.topics.values()) >= flushed
+    assert len(run) >= flushed // 4
+    blocks = [synthetic_samples(50, start=k, seed=7) for k in range(0, len(run) + 50, 50)]
+    ball = np.concatenate([b.ball_position for b in blocks])[:len(run)]
+    np.testing.assert_array_equal(run.ball_position, ball)
+    np.testing.assert_array_equal(run.t, np.arange(len(run)) * 1_000_000 / 1e9)
+
+
+def test_close_is_idempotent_and_deferred_inside_write(tmp_path, monkeypatch):
+    path = tmp_path / "sig.mcap"
+    rec = R.McapRecorder(path)
+    original = R._ChunkedFile.add_records
+
+    def interrupted(self, *args):                     # a signal handler calling close() mid-write
+        original(self, *args)
+        rec.close()
+
+    monkeypatch.setattr(R._ChunkedFile, "add_records", interrupted)
+    rec.write(synthetic_samples(30))
+    assert rec.closed
+    rec.close()
+    with pytest.raises(ValueError, match=r"sig\.mcap is closed"):
+        rec.write(synthetic_samples(3))
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == 120
+    assert not R.read_run(path).truncated
+
+
+def test_memory_flat_over_long_recording(tmp_path):
+    block = synthetic_samples(2000)
+    path = tmp_path / "long.mcap"
+    tracemalloc.start()
+    try:
+        with R.McapRecorder(path) as rec:
+            for k in range(100):                        # 200 000 samples, 800 000 messages
+                rec.write(dataclasses.replace(block, t=block.t + k * 2.0))
+                if k == 10:
+                    early = tracemalloc.get_traced_memory()[0]
+            late = tracemalloc.get_traced_memory()[0]
+    finally:
+        tracemalloc.stop()
+    assert path.stat().st_size > 80e6
+    assert late - early < 1_000_000, f"memory grew by {late - early} bytes"
+
+
+def test_write_speed(tmp_path):
+    block = synthetic_samples(10_000)
+    start = time.perf_counter()
+    with R.McapRecorder(tmp_path / "fast.mcap") as rec:
+        for k in range(10):
+            rec.write(dataclasses.replace(block, t=block.t + k * 10.0))
+    elapsed = time.perf_counter() - start
+    assert elapsed < 3.0, f"1e5 samples took {elapsed:.2f} s to record"
