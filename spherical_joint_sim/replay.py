@@ -1,0 +1,189 @@
+"""``replay run.mcap``: publish a recording's messages with their recorded timing and QoS.
+
+    replay run.mcap [--rate FACTOR] [--clock] [--loop] [--topics NAME ...]
+                    [--delay S] [--wait-subscribers S]
+
+Messages are published as recorded (serialized CDR, no decoding) on their recorded topic names,
+each with the first of its recorded ``offered_qos_profiles`` (history ``unknown``, as rosbag2
+records from Fast DDS discovery, becomes keep-last with the interface's depth). ``--clock``
+publishes ``/clock`` with each new log time before the messages stamped with it. Truncated
+recordings (no summary) replay up to their last complete chunk.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import time
+
+import rclpy
+from rclpy.duration import Duration, Infinite
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+
+from . import topics as T
+from .recording import ChannelInfo, iter_messages, read_channels
+
+_INFINITE_NS = 2**63 - 1
+
+
+def _policy(enum, name: str):
+    try:
+        return enum.get_from_short_key(name)
+    except KeyError:                            # 'unknown' and names this rclpy lacks
+        return enum.SYSTEM_DEFAULT
+
+
+def _duration(ns: int) -> Duration:
+    return Infinite if ns >= _INFINITE_NS else Duration(nanoseconds=ns)
+
+
+def rclpy_qos(spec: T.QosSpec, default_depth: int = 10) -> QoSProfile:
+    """An rclpy ``QoSProfile`` from a plain ``topics.QosSpec`` (node and replay share this)."""
+    history = spec.history if spec.history in ("keep_last", "keep_all") else "keep_last"
+    depth = spec.depth if spec.depth > 0 else default_depth
+    return QoSProfile(
+        history=_policy(HistoryPolicy, history), depth=depth,
+        reliability=_policy(ReliabilityPolicy, spec.reliability),
+        durability=_policy(DurabilityPolicy, spec.durability),
+        deadline=_duration(spec.deadline_ns), lifespan=_duration(spec.lifespan_ns),
+        liveliness=_policy(LivelinessPolicy, spec.liveliness),
+        liveliness_lease_duration=_duration(spec.liveliness_lease_duration_ns),
+        avoid_ros_namespace_conventions=spec.avoid_ros_namespace_conventions)
+
+
+def message_class(type_name: str):
+    """``geometry_msgs/msg/PoseStamped`` -> the Python message class."""
+    try:
+        package, kind, name = type_name.split("/")
+        return getattr(importlib.import_module(f"{package}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError) as exc:
+        raise LookupError(f"message type {type_name!r} is not available here: {exc}") from None
+
+
+class Replay(Node):
+    """Publishers for the selected channels of one recording, and the timed playback loop."""
+
+    def __init__(self, path: str, *, rate: float = 1.0, clock: bool = False, loop: bool = False,
+                 topics: list[str] | None = None):
+        super().__init__("replay")
+        if rate <= 0:
+            raise ValueError(f"--rate must be positive, got {rate}")
+        self.path, self.rate, self.loop = path, rate, loop
+        self.topics = topics
+        wanted = None if topics is None else set(topics)
+        self.channels: dict[int, ChannelInfo] = {
+            cid: info for cid, info in read_channels(path).items()
+            if wanted is None or info.topic in wanted or T.basename(info.topic) in wanted}
+        if not self.channels:
+            raise ValueError(f"{path}: no recorded topic matches {topics}")
+        self.publishers_by_channel = {}
+        for cid, info in self.channels.items():
+            if info.message_encoding != "cdr":
+                raise ValueError(f"{path}: topic {info.topic} is {info.message_encoding!r}, "
+                                 "only cdr can be published")
+            interface = T.TOPICS.get(T.basename(info.topic))
+            default = interface.qos if interface else T.QosSpec(depth=10)
+            qos = rclpy_qos(info.qos[0] if info.qos else default, default.depth)
+            self.publishers_by_channel[cid] = self.create_publisher(
+                message_class(info.type), info.topic, qos)
+        self.clock_publisher = None
+        if clock:
+            from rosgraph_msgs.msg import Clock
+            self.clock_publisher = self.create_publisher(Clock, T.CLOCK,
+                                                         rclpy_qos(T.CLOCK_QOS))
+        self.published = 0
+
+    def wait_for_subscribers(self, timeout: float) -> bool:
+        """Wait until every publisher has a subscriber (at most ``timeout`` s)."""
+        deadline = time.monotonic() + timeout
+        pubs = list(self.publishers_by_channel.values())
+        if self.clock_publisher is not None:
+            pubs.append(self.clock_publisher)
+        while time.monotonic() < deadline and rclpy.ok(context=self.context):
+            if all(p.get_subscription_count() > 0 for p in pubs):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def _publish_clock(self, log_time: int) -> None:
+        from rosgraph_msgs.msg import Clock
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1_000_000_000)
+        self.clock_publisher.publish(msg)
+
+    def play(self) -> int:
+        """Publish the recording (repeatedly with ``loop``); returns the messages published."""
+        offset_wall = time.monotonic()
+        while rclpy.ok(context=self.context):
+            first = last = None
+            last_clock = None
+            for message in iter_messages(self.path, list(self.channels_topics())):
+                if not rclpy.ok(context=self.context):
+                    return self.published
+                if first is None:
+                    first = message.log_time
+                wait = offset_wall + (message.log_time - first) / 1e9 / self.rate - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+                if self.clock_publisher is not None and message.log_time != last_clock:
+                    self._publish_clock(message.log_time)
+                    last_clock = message.log_time
+                self.publishers_by_channel[message.channel.id].publish(message.data)
+                self.published += 1
+                last = message.log_time
+            if not self.loop or first is None:
+                break
+            offset_wall += (last - first) / 1e9 / self.rate
+        return self.published
+
+    def channels_topics(self):
+        return {info.topic for info in self.channels.values()}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
+    parser.add_argument("bag", help="an .mcap recording")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    parser.add_argument("--clock", action="store_true", help="publish /clock from log times")
+    parser.add_argument("--loop", action="store_true", help="start over at the end")
+    parser.add_argument("--topics", nargs="+", metavar="NAME",
+                        help="only these topics (recorded names or basenames)")
+    parser.add_argument("--delay", type=float, default=0.0, help="sleep S seconds before playing")
+    parser.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                        help="wait up to S seconds for a subscriber on every topic")
+    return parser.parse_args(argv)
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    options = parse_args(rclpy.utilities.remove_ros_args(args if args is not None
+                                                         else sys.argv)[1:])
+    node = None
+    status = 0
+    try:
+        node = Replay(options.bag, rate=options.rate, clock=options.clock, loop=options.loop,
+                      topics=options.topics)
+        if options.wait_subscribers > 0 and not node.wait_for_subscribers(options.wait_subscribers):
+            node.get_logger().warning("not every topic has a subscriber; playing anyway")
+        if options.delay > 0:
+            time.sleep(options.delay)
+        count = node.play()
+        node.get_logger().info(f"replayed {count} messages from {options.bag}")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, LookupError, OSError) as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if status:
+        sys.exit(status)
+
+
+if __name__ == "__main__":
+    main()

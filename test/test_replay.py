@@ -1,0 +1,138 @@
+"""``replay`` in a subprocess republishes a recording; an rclpy subscriber here receives it."""
+from __future__ import annotations
+
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from recording_helpers import synthetic_samples
+from spherical_joint_sim import topics as T
+from spherical_joint_sim.recording import McapRecorder
+from spherical_joint_sim.replay import rclpy_qos
+
+N = 400                                   # 0.4 s at 1 kHz
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp("replay") / "run.mcap"
+    samples = synthetic_samples(N, seed=3)
+    with McapRecorder(path, {"replay": True}, chunk_size=8 * 1024) as rec:
+        rec.write(samples)
+    return path, samples
+
+
+@pytest.fixture
+def ros():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("replay_listener", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def listen(node, types: dict[str, type]) -> dict[str, list]:
+    got: dict[str, list] = {name: [] for name in types}
+    for name, msg_type in types.items():
+        qos = QoSProfile(depth=10 * N, reliability=ReliabilityPolicy.BEST_EFFORT
+                         if name == T.CLOCK else ReliabilityPolicy.RELIABLE)
+        node.create_subscription(msg_type, name,
+                                 lambda m, name=name: got[name].append((time.monotonic(), m)), qos)
+    return got
+
+
+def spin_until(executor, done, child, timeout):
+    deadline = time.monotonic() + timeout
+    while not done() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+        if child.poll() not in (None, 0):
+            break
+    end = time.monotonic() + 0.3                  # stragglers
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+
+
+def stamps(msgs):
+    return [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in msgs]
+
+
+def test_replay_republishes_in_order_with_values(bag, ros, python, subprocess_env):
+    path, s = bag
+    node, executor = ros
+    got = listen(node, {"/wrench": WrenchStamped, "/ball_pose": PoseStamped,
+                        "/socket_pose": PoseStamped, "/excitation": Vector3Stamped,
+                        T.CLOCK: Clock})
+    child = subprocess.Popen([python, "-m", "spherical_joint_sim.replay", str(path), "--clock",
+                              "--wait-subscribers", "15", "--delay", "0.3"],
+                             env=subprocess_env, stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, lambda: all(len(got[k]) >= N for k in got if k != T.CLOCK),
+                   child, 30)
+        _, err = child.communicate(timeout=15)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == 0, err
+    assert f"replayed {4 * N} messages" in err
+    expected = (np.arange(N) * 1_000_000).tolist()
+    for name in ("/wrench", "/ball_pose", "/socket_pose", "/excitation"):
+        assert stamps(got[name]) == expected, name           # all, in order
+    ball = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z]
+                     for _, m in got["/ball_pose"]])
+    np.testing.assert_array_equal(ball, s.ball_position)
+    force = np.array([[m.wrench.force.x, m.wrench.force.y, m.wrench.force.z]
+                      for _, m in got["/wrench"]])
+    np.testing.assert_array_equal(force, T.to_socket_axes(s.force, s.socket_orientation))
+    assert {m.header.frame_id for _, m in got["/wrench"]} == {"socket"}
+    # /clock follows log time (best effort: most, not necessarily all, arrive).
+    clock = [m.clock.sec * 10**9 + m.clock.nanosec for _, m in got[T.CLOCK]]
+    assert len(clock) > N // 2 and clock == sorted(clock) and set(clock) <= set(expected)
+    # Original timing: 0.4 s of data takes about 0.4 s.
+    arrival = [t for t, _ in got["/ball_pose"]]
+    assert 0.3 < arrival[-1] - arrival[0] < 2.0
+
+
+def test_replay_rate_topics_loop_and_qos(bag, ros, python, subprocess_env):
+    path, _ = bag
+    node, executor = ros
+    got = listen(node, {"/ball_pose": PoseStamped, "/wrench": WrenchStamped})
+    child = subprocess.Popen([python, "-m", "spherical_joint_sim.replay", str(path), "--rate",
+                              "4", "--loop", "--topics", "ball_pose", "--wait-subscribers", "15"],
+                             env=subprocess_env, stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, lambda: len(got["/ball_pose"]) >= 2 * N + 10, child, 30)
+        publishers = node.get_publishers_info_by_topic("/ball_pose")
+    finally:
+        child.terminate()
+        child.wait(10)
+    assert len(got["/ball_pose"]) >= 2 * N + 10                # looped past the end
+    assert got["/wrench"] == []                                  # filtered out
+    first = stamps(got["/ball_pose"])
+    assert first[:N] == (np.arange(N) * 1_000_000).tolist() and first[N] == 0
+    arrival = [t for t, _ in got["/ball_pose"]][:N]
+    assert arrival[-1] - arrival[0] < 0.4                        # 0.4 s at 4x ~ 0.1 s
+    offered = [p.qos_profile for p in publishers if p.node_name == "replay"]
+    assert len(offered) == 1
+    assert offered[0].reliability == rclpy_qos(T.SAMPLE_QOS).reliability
+    assert offered[0].durability == rclpy_qos(T.SAMPLE_QOS).durability
+
+
+def test_replay_reports_bad_file(tmp_path, python, subprocess_env):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"nothing")
+    result = subprocess.run([python, "-m", "spherical_joint_sim.replay", str(bad)],
+                            env=subprocess_env, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 1 and "bad.mcap is not an MCAP file" in result.stderr
