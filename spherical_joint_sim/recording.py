@@ -15,6 +15,7 @@ topics by basename (``/ns/ball_pose`` is ``ball_pose``) and decodes CDR with ``r
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 from io import BytesIO
@@ -115,6 +116,7 @@ def _qos_metadata_list(q: T.QosSpec) -> list[dict]:
 
 
 # --- CDR of the sample messages (vectorised; checked against mcap_ros2 and rosbags in tests) ---
+@functools.lru_cache(maxsize=64)
 def _record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
     """Packed dtype of one MCAP Message record holding a CDR ``*Stamped`` message."""
     frame = frame_id.encode() + b"\0"
@@ -132,6 +134,9 @@ def _message_records(channel: int, frame_id: str, stamps: np.ndarray, log_times:
                      values: np.ndarray) -> np.ndarray:
     """(N, record size) uint8: one MCAP Message record (CDR ``*Stamped`` payload) per row."""
     dtype, frame = _record_dtype(frame_id, values.shape[1])
+    if len(stamps) == 1:                        # numpy field by field costs ~25 us for one row
+        return _message_record_row(channel, frame_id, int(stamps[0]), int(log_times[0]),
+                                   values[0].tolist())
     rec = np.zeros(len(stamps), dtype=dtype)
     rec["opcode"] = Opcode.MESSAGE
     rec["length"] = dtype.itemsize - 9
@@ -147,6 +152,29 @@ def _message_records(channel: int, frame_id: str, stamps: np.ndarray, log_times:
     rec["frame"] = frame
     rec["values"] = values
     return rec.view(np.uint8).reshape(len(stamps), dtype.itemsize)
+
+
+@functools.lru_cache(maxsize=64)
+def _record_struct(frame_id: str, n_values: int) -> struct.Struct:
+    """The layout of ``_record_dtype`` as a ``struct.Struct``."""
+    dtype, frame = _record_dtype(frame_id, n_values)
+    pad = -(12 + len(frame)) % 8
+    layout = struct.Struct(f"<BQHIQQIiII{len(frame)}s{pad}x{n_values}d")
+    assert layout.size == dtype.itemsize
+    return layout
+
+
+def _message_record_row(channel: int, frame_id: str, stamp: int, log_time: int,
+                        values: list[float]) -> np.ndarray:
+    """``_message_records`` for one message, with ``struct`` (same bytes, tested)."""
+    layout = _record_struct(frame_id, len(values))
+    sec, nanosec = divmod(stamp, 1_000_000_000)
+    if not -2**31 <= sec < 2**31:
+        raise ValueError(f"header stamp out of int32 seconds range on channel {channel}")
+    frame = frame_id.encode() + b"\0"
+    data = layout.pack(Opcode.MESSAGE, layout.size - 9, channel, 0, log_time, log_time, 0x0100,
+                       sec, nanosec, len(frame), frame, *values)
+    return np.frombuffer(data, dtype=np.uint8).reshape(1, layout.size)
 
 
 def _record(record) -> bytes:

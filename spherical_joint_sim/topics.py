@@ -7,7 +7,9 @@ nanoseconds of simulation time, so ``t = 0.001 * k`` gives exactly ``k`` ms (no 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import math
+import weakref
+from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
@@ -103,14 +105,21 @@ def split_stamp(ns) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --- frames ------------------------------------------------------------------------------------
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product (np.cross costs ~70 us per call on small blocks)."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
+
+
 def _rotate(v: np.ndarray, q: np.ndarray, inverse: bool) -> np.ndarray:
     """Rotate rows of v (N,3) by unit quaternions q (N,4) (x, y, z, w), or by their inverse."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = q / np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
     u, w = q[..., :3], q[..., 3:]
     if inverse:
         u = -u
-    uv = np.cross(u, v)
-    return v + 2.0 * (w * uv + np.cross(u, uv))
+    uv = _cross(u, v)
+    return v + 2.0 * (w * uv + _cross(u, uv))
 
 
 def to_socket_axes(v_world: np.ndarray, socket_orientation: np.ndarray) -> np.ndarray:
@@ -138,49 +147,95 @@ VALUE_FIELDS = {
 }
 
 
+def _rotate_row(v, q, inverse: bool) -> list[float]:
+    """``_rotate`` for one row in plain floats (numpy costs ~50 us per call on one row)."""
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = -1.0 if inverse else 1.0
+    ux, uy, uz, w = sign * q[0] / norm, sign * q[1] / norm, sign * q[2] / norm, q[3] / norm
+    cx, cy, cz = uy * v[2] - uz * v[1], uz * v[0] - ux * v[2], ux * v[1] - uy * v[0]
+    dx, dy, dz = uy * cz - uz * cy, uz * cx - ux * cz, ux * cy - uy * cx
+    return [v[0] + 2.0 * (w * cx + dx), v[1] + 2.0 * (w * cy + dy), v[2] + 2.0 * (w * cz + dz)]
+
+
 def message_values(samples: Samples) -> dict[str, np.ndarray]:
     """Per sample topic, the (N, k) float64 values in ``VALUE_FIELDS`` order (vectorised)."""
     q_socket = samples.socket_orientation
+    if len(samples) == 1:
+        q = q_socket[0].tolist()
+        wrench = np.array([_rotate_row(samples.force[0].tolist(), q, True)
+                           + _rotate_row(samples.torque[0].tolist(), q, True)])
+    else:
+        wrench = np.hstack([to_socket_axes(samples.force, q_socket),
+                            to_socket_axes(samples.torque, q_socket)])
     return {
-        WRENCH: np.hstack([to_socket_axes(samples.force, q_socket),
-                           to_socket_axes(samples.torque, q_socket)]),
+        WRENCH: wrench,
         BALL_POSE: np.hstack([samples.ball_position, samples.ball_orientation]),
         SOCKET_POSE: np.hstack([samples.socket_position, samples.socket_orientation]),
         EXCITATION: np.asarray(samples.excitation, dtype=np.float64),
     }
 
 
+def _xyz(v, i: int) -> dict:
+    return {"x": float(v[i]), "y": float(v[i + 1]), "z": float(v[i + 2])}
+
+
+def _pose(v) -> dict:
+    return {"position": _xyz(v, 0),
+            "orientation": {"x": float(v[3]), "y": float(v[4]), "z": float(v[5]),
+                            "w": float(v[6])}}
+
+
+_BODIES = {
+    WRENCH: lambda v: {"wrench": {"force": _xyz(v, 0), "torque": _xyz(v, 3)}},
+    BALL_POSE: lambda v: {"pose": _pose(v)},
+    SOCKET_POSE: lambda v: {"pose": _pose(v)},
+    EXCITATION: lambda v: {"vector": _xyz(v, 0)},
+}
+
+
 def nest(topic: str, stamp: int, values) -> dict:
     """Plain-dict message of a sample topic from its stamp [ns] and ``VALUE_FIELDS`` values."""
-    spec = TOPICS[topic]
+    if len(values) != len(VALUE_FIELDS[topic]):
+        raise ValueError(f"topic {topic} takes {len(VALUE_FIELDS[topic])} values, "
+                         f"got {len(values)}")
     sec, nanosec = divmod(int(stamp), 1_000_000_000)
-    msg: dict = {"header": {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": spec.frame_id}}
-    for path, value in zip(VALUE_FIELDS[topic], values, strict=True):
-        node = msg
-        *parents, leaf = path.split(".")
-        for key in parents:
-            node = node.setdefault(key, {})
-        node[leaf] = float(value)
+    msg = {"header": {"stamp": {"sec": sec, "nanosec": nanosec},
+                      "frame_id": TOPICS[topic].frame_id}}
+    msg.update(_BODIES[topic](values))
     return msg
+
+
+_block_cache: tuple | None = None     # (weakref to the last block, stamps, rows per topic)
+
+
+def _block_rows(samples: Samples) -> tuple[list[int], dict[str, list]]:
+    """Stamps and per-topic value rows of a block, computed once per block (vectorised)."""
+    global _block_cache
+    cached = _block_cache
+    if cached is not None and cached[0]() is samples:
+        return cached[1], cached[2]
+    stamps = stamp_ns(samples.t).tolist()
+    rows = {topic: values.tolist() for topic, values in message_values(samples).items()}
+    _block_cache = (weakref.ref(samples), stamps, rows)
+    return stamps, rows
 
 
 def iter_messages(samples: Samples) -> Iterator[dict[str, dict]]:
     """For each sample of a block, ``{topic: message dict}`` (values computed once per block)."""
-    values = message_values(samples)
-    stamps = stamp_ns(samples.t)
-    for i, stamp in enumerate(stamps.tolist()):
-        yield {topic: nest(topic, stamp, values[topic][i]) for topic in RECORDED_TOPICS}
+    stamps, rows = _block_rows(samples)
+    for i, stamp in enumerate(stamps):
+        yield {topic: nest(topic, stamp, rows[topic][i]) for topic in RECORDED_TOPICS}
 
 
 def sample_messages(samples: Samples, i: int) -> dict[str, dict]:
     """``{topic: message dict}`` for sample ``i`` of a block: wrench, ball_pose, socket_pose,
-    excitation (the latter from ``samples.excitation``)."""
+    excitation (the latter from ``samples.excitation``). The block's values are computed on the
+    first call and reused while the same block object is passed (blocks are not mutated)."""
     n = len(samples)
     if not -n <= i < n:
         raise IndexError(f"sample index {i} out of range for a block of {n} samples")
-    i %= n
-    row = Samples(**{f.name: getattr(samples, f.name)[i:i + 1] for f in fields(Samples)})
-    return next(iter_messages(row))
+    stamps, rows = _block_rows(samples)
+    return {topic: nest(topic, stamps[i], rows[topic][i]) for topic in RECORDED_TOPICS}
 
 
 def clock_message(stamp: int) -> dict:

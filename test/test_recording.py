@@ -81,6 +81,39 @@ def test_stamps_are_exact_integer_nanoseconds():
     assert sec.tolist() == [-2, 1] and nsec.tolist() == [300_000_000, 700_000_000]
 
 
+def test_one_sample_blocks_match_vectorised_path():
+    s = synthetic_samples(20)
+    whole = T.message_values(s)
+    for i in range(len(s)):
+        row = dataclasses.replace(s, **{f.name: getattr(s, f.name)[i:i + 1]
+                                        for f in dataclasses.fields(s)})
+        one = T.message_values(row)
+        for topic in T.RECORDED_TOPICS:
+            np.testing.assert_allclose(one[topic][0], whole[topic][i], rtol=1e-13, atol=1e-12)
+
+
+def test_one_sample_writes_give_the_same_file(tmp_path):
+    """Row (struct, plain-float rotation) and block (numpy) encoders write the same file."""
+    s = synthetic_samples(300, start=1)
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    with R.McapRecorder(tmp_path / "a" / "run.mcap", chunk_size=8 * 1024) as rec:
+        rec.write(s)
+    with R.McapRecorder(tmp_path / "b" / "run.mcap", chunk_size=8 * 1024) as rec:
+        for i in range(len(s)):
+            rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[i:i + 1]
+                                                for f in dataclasses.fields(s)}))
+    block = np.frombuffer((tmp_path / "a" / "run.mcap").read_bytes(), np.uint8)
+    rows = np.frombuffer((tmp_path / "b" / "run.mcap").read_bytes(), np.uint8)
+    assert block.shape == rows.shape
+    run_b, run_r = R.read_run(tmp_path / "a" / "run.mcap"), R.read_run(tmp_path / "b" / "run.mcap")
+    np.testing.assert_allclose(run_b.force, run_r.force, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(run_b.torque, run_r.torque, rtol=1e-13, atol=1e-15)
+    # Apart from last-bit differences of the two rotation codes (and the CRCs covering them),
+    # every byte is the same.
+    assert np.count_nonzero(block != rows) < 0.01 * block.size
+
+
 def test_socket_axes_round_trip():
     s = synthetic_samples(50)
     body = T.to_socket_axes(s.force, s.socket_orientation)
