@@ -23,7 +23,7 @@ from rosbags.typesys import Stores, get_typestore
 from recording_helpers import synthetic_samples
 from spherical_joint_sim import recording as R
 from spherical_joint_sim import topics as T
-from spherical_joint_sim.msg_definitions import DEFINITIONS, TYPE_HASHES, full_text, msg_file_in
+from spherical_joint_sim.msg_definitions import DEFINITIONS, TYPE_HASHES, full_text, msg_files_in
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
 PARAMS = {"model": {"dimension": "spatial", "contact_law": "kelvin_voigt"},
@@ -136,7 +136,7 @@ def test_embedded_definitions_match_installed_msg_files():
     if share is None:
         pytest.skip("no installed geometry_msgs .msg files to compare with")
     for type_name, text in DEFINITIONS.items():
-        assert full_text(type_name, msg_file_in(share)) == text, type_name
+        assert full_text(type_name, msg_files_in(share)) == text, type_name
         description = json.loads((share / f"{type_name}.json").read_text())
         hashes = {h["type_name"]: h["hash_string"] for h in description["type_hashes"]}
         assert hashes[type_name] == TYPE_HASHES[type_name]
