@@ -1,0 +1,374 @@
+"""The ROS 2 node in a subprocess, observed from a probe node in the test process (DDS on loopback,
+private ROS domain from conftest)."""
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from spherical_joint_sim import topics as T  # noqa: E402
+from spherical_joint_sim.node import qos_profile  # noqa: E402
+from spherical_joint_sim.scene import Scene  # noqa: E402
+from spherical_joint_sim.simulation import Simulation, simulate  # noqa: E402
+
+NODE = "/spherical_joint_sim"
+
+
+# ---- harness -------------------------------------------------------------------------------------
+class NodeProcess:
+    """``python -m spherical_joint_sim.node --ros-args --params-file F -p name:=value ...``."""
+
+    def __init__(self, env, params_file, overrides: dict, cmd=None):
+        args = ["--ros-args", "--params-file", str(params_file)]
+        for name, value in overrides.items():
+            args += ["-p", f"{name}:={value}"]
+        self.cmd = (cmd or [sys.executable, "-m", "spherical_joint_sim.node"]) + args
+        self.proc = subprocess.Popen(self.cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True)
+        self.output = ""
+
+    def stop(self, sig=signal.SIGINT, timeout=15.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            self.output, _ = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.output, _ = self.proc.communicate()
+            pytest.fail(f"node did not stop within {timeout} s of {sig!r}:\n{self.output}")
+        return self.proc.returncode
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class Probe:
+    """A test-side node: subscriptions that store (stamp_ns, values) per topic, a publisher, clients."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node("probe", context=context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.got = {T.WRENCH: [], T.BALL_POSE: [], T.SOCKET_POSE: [], "clock": [], "diag": []}
+        self.frames = set()
+        qos = {name: qos_profile(spec.qos) for name, spec in T.TOPICS.items()}
+        n = self.node
+        self.subs = [
+            n.create_subscription(WrenchStamped, T.WRENCH, self._wrench, qos[T.WRENCH]),
+            n.create_subscription(PoseStamped, T.BALL_POSE, lambda m: self._pose(T.BALL_POSE, m), qos[T.BALL_POSE]),
+            n.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: self._pose(T.SOCKET_POSE, m),
+                                  qos[T.SOCKET_POSE]),
+            n.create_subscription(Clock, T.CLOCK, lambda m: self.got["clock"].append(_ns(m.clock)), qos[T.CLOCK]),
+            n.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: self.got["diag"].append(m), 10),
+        ]
+        self.excitation = n.create_publisher(Vector3Stamped, T.EXCITATION, qos[T.EXCITATION])
+        self.params = AsyncParameterClient(n, NODE)
+        self.reset = n.create_client(Trigger, NODE + "/reset")
+
+    def _wrench(self, m):
+        f, t = m.wrench.force, m.wrench.torque
+        self.frames.add((T.WRENCH, m.header.frame_id))
+        self.got[T.WRENCH].append((_ns(m.header.stamp), (f.x, f.y, f.z, t.x, t.y, t.z)))
+
+    def _pose(self, topic, m):
+        p, q = m.pose.position, m.pose.orientation
+        self.frames.add((topic, m.header.frame_id))
+        self.got[topic].append((_ns(m.header.stamp), (p.x, p.y, p.z, q.x, q.y, q.z, q.w)))
+
+    def spin_until(self, condition, timeout: float, what: str, proc: NodeProcess | None = None):
+        end = time.monotonic() + timeout
+        while not condition():
+            if proc is not None and proc.proc.poll() is not None:
+                pytest.fail(f"node exited ({proc.proc.returncode}) while waiting for {what}:\n"
+                            + proc.proc.communicate()[0])
+            if time.monotonic() > end:
+                pytest.fail(f"timed out after {timeout} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_for(self, seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def wait(self, future, timeout=10.0, what="a service response"):
+        self.spin_until(future.done, timeout, what)
+        return future.result()
+
+    def clear(self):
+        for v in self.got.values():
+            v.clear()
+
+    def array(self, topic):
+        """(stamps_ns, values) of a topic as arrays."""
+        data = self.got[topic]
+        return np.array([s for s, _ in data], dtype=np.int64), np.array([v for _, v in data])
+
+    def last_diagnostics(self) -> dict:
+        status = self.got["diag"][-1].status[0]
+        return {"message": status.message, "level": status.level, **{kv.key: kv.value for kv in status.values}}
+
+    def destroy(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture(scope="module")
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def probe(context):
+    p = Probe(context)
+    yield p
+    p.destroy()
+
+
+@pytest.fixture
+def start_node(subprocess_env, default_params_file):
+    started = []
+
+    def start(**overrides):
+        node = NodeProcess(subprocess_env, default_params_file,
+                           {k.replace("__", "."): v for k, v in overrides.items()})
+        started.append(node)
+        return node
+
+    yield start
+    for node in started:
+        if node.proc.poll() is None:
+            node.proc.kill()
+            node.proc.communicate()
+
+
+def scene_of(default_params_file, **overrides) -> Scene:
+    return Scene.from_yaml(default_params_file).with_values(
+        {k.replace("__", "."): v for k, v in overrides.items()})
+
+
+def offline_values(samples, dt_ns: int) -> tuple[dict, np.ndarray]:
+    """Message values of an offline run per topic, and the sample index of each stamp."""
+    return T.message_values(samples), T.stamp_ns(samples.t) // dt_ns
+
+
+def assert_matches_offline(probe, samples, dt_ns, topics=(T.WRENCH, T.BALL_POSE, T.SOCKET_POSE), since=0):
+    expected, _ = offline_values(samples, dt_ns)
+    for topic in topics:
+        stamps, values = probe.array(topic)
+        stamps, values = stamps[since:], values[since:]
+        assert len(stamps) > 0, f"no {topic} messages"
+        k = stamps // dt_ns
+        assert np.all(stamps == k * dt_ns), f"{topic}: stamps are not multiples of the period"
+        keep = k < len(samples)
+        assert keep.sum() > 0
+        np.testing.assert_allclose(values[keep], expected[topic][k[keep]], rtol=1e-12, atol=1e-15,
+                                   err_msg=f"{topic} differs from the offline simulation")
+
+
+# ---- tests ---------------------------------------------------------------------------------------
+def test_free_run_publishes_the_offline_simulation(start_node, probe, default_params_file):
+    """realtime false: wrench/poses/clock at increasing sim-time stamps, finite, equal to simulate()."""
+    node = start_node(node__realtime="false")
+    probe.spin_until(lambda: len(probe.got[T.WRENCH]) > 500 and len(probe.got[T.SOCKET_POSE]) > 500
+                     and probe.got["clock"], 30, "500 samples from the node", node)
+    assert node.stop(signal.SIGINT) == 0, node.output
+    scene = scene_of(default_params_file, node__realtime=False)
+    dt_ns = int(T.stamp_ns(scene.sample_interval))
+    for topic in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE):
+        stamps, values = probe.array(topic)
+        assert np.all(np.diff(stamps) > 0), f"{topic}: stamps not increasing"
+        assert np.all(np.isfinite(values))
+        # consecutive received messages are one period apart (most of them: none dropped in between)
+        assert np.median(np.diff(stamps)) == dt_ns
+    assert probe.frames == {(T.WRENCH, "socket"), (T.BALL_POSE, "world"), (T.SOCKET_POSE, "world")}
+    clock = np.array(probe.got["clock"])
+    assert np.all(np.diff(clock) > 0) and clock[-1] % dt_ns == 0
+    last = max(probe.array(T.WRENCH)[0][-1], probe.array(T.SOCKET_POSE)[0][-1])
+    samples = simulate(scene, last * 1e-9)
+    assert_matches_offline(probe, samples, dt_ns)
+    # the contact is exercised (the comparison is not between zeros)
+    assert np.abs(probe.array(T.WRENCH)[1]).max() > 1.0
+
+
+def test_realtime_rate_and_stale_input_fallback(start_node, probe):
+    """realtime true at 200 Hz, topic input: messages at the configured rate; a held input decays to
+    zero after node.input_timeout without messages."""
+    node = start_node(node__realtime="true", node__rate=200.0, excitation__source="topic",
+                      node__input_timeout=0.3)
+    probe.spin_until(lambda: probe.excitation.get_subscription_count() > 0
+                     and len(probe.got[T.SOCKET_POSE]) > 5, 30, "the node", node)
+    probe.clear()
+    t0 = time.monotonic()
+    probe.spin_for(1.0)
+    wall = time.monotonic() - t0
+    stamps, _ = probe.array(T.WRENCH)
+    assert 0.7 * 200 * wall < len(stamps) < 1.1 * 200 * wall + 5, f"{len(stamps)} messages in {wall:.2f} s"
+    assert np.all(np.diff(stamps) == 5_000_000), "stamps are not one period (5 ms) apart"
+
+    u = (4e-4, -2e-4, 1e-4)
+    probe.excitation.publish(_vector(*u))
+    probe.clear()
+    probe.spin_for(0.2)                                       # inside the timeout: held
+    held = probe.array(T.SOCKET_POSE)[1][-1, :3]
+    np.testing.assert_allclose(held, u, rtol=1e-12)
+    probe.spin_for(0.3 + 5 * 0.3)                             # timeout + 5 time constants
+    _, poses = probe.array(T.SOCKET_POSE)
+    r = np.linalg.norm(poses[:, :3], axis=1)
+    assert r[-1] < 0.02 * np.linalg.norm(u), "the stale input did not decay to zero"
+    assert np.all(np.diff(r[np.argmax(r):]) <= 0), "the decay is not monotonic"
+    probe.spin_until(lambda: probe.got["diag"] and "stale" in probe.last_diagnostics()["message"], 3,
+                     "a diagnostics warning about the stale input", node)
+    assert node.stop(signal.SIGTERM) == 0, node.output
+    assert "input decays to zero" in node.output
+
+
+def _vector(x, y, z, frame="world"):
+    msg = Vector3Stamped()
+    msg.header.frame_id = frame
+    msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
+    return msg
+
+
+def test_lockstep_topic_excitation_matches_offline_and_drops_bad_input(start_node, probe, default_params_file):
+    """realtime false + excitation topic: each accepted message advances one period (handshake);
+    the response equals an offline Simulation fed the same inputs; bad messages change nothing."""
+    node = start_node(node__realtime="false", excitation__source="topic")
+    probe.spin_until(lambda: probe.excitation.get_subscription_count() > 0
+                     and probe.subs[0].get_publisher_count() > 0, 30, "discovery", node)
+    probe.spin_for(0.3)
+    scene = scene_of(default_params_file, node__realtime=False, excitation__source="topic")
+    dt_ns = int(T.stamp_ns(scene.sample_interval))
+    sim = Simulation(scene)
+    blocks = [sim.current_sample()]
+    rng = np.random.default_rng(7)
+    direction = np.array([0.8, 0.0, 0.6])
+    bad = {20: (math.nan, 0, 0, "world"), 40: (0, 0, 2.0, ""), 60: (1e-4, 0, 0, "map"),
+           61: (0, math.inf, 0, "base")}
+    n = 80
+    for k in range(n):
+        if k in bad:
+            probe.excitation.publish(_vector(*bad[k]))
+        u = 1.5e-3 * math.sin(0.8 * k) * direction + 1e-4 * rng.standard_normal(3)
+        probe.excitation.publish(_vector(*u, frame=("", "world", "base")[k % 3]))
+        sim.set_input(u)
+        blocks.append(sim.step(1))
+        probe.spin_until(lambda: probe.got[T.WRENCH] and probe.got[T.WRENCH][-1][0] >= (k + 1) * dt_ns,
+                         10, f"the response to input {k}", node)
+    probe.spin_for(0.2)
+    from spherical_joint_sim.samples import Samples
+    samples = Samples.concatenate(blocks)
+    stamps = probe.array(T.WRENCH)[0]
+    assert stamps[-1] == n * dt_ns, "bad messages advanced the simulation"
+    assert set((stamps // dt_ns).tolist()) >= set(range(1, n + 1))
+    assert_matches_offline(probe, samples, dt_ns)
+    probe.spin_until(lambda: probe.got["diag"] and probe.last_diagnostics()["inputs_received"] == str(n), 3,
+                     "diagnostics after the last input", node)
+    diag = probe.last_diagnostics()
+    assert diag["mode"] == "lockstep" and diag["dropped_inputs"] == "4", diag
+    assert node.stop(signal.SIGINT) == 0
+    assert "excitation message dropped" in node.output
+
+
+@pytest.mark.parametrize("override, name", [
+    ({"joint.clearance": "-1e-3"}, "joint.clearance"),
+    ({"model.friction": "sticky"}, "model.friction"),
+    ({"joint.clearence": "1e-3"}, "joint.clearence"),
+    ({"excitation.direction": "[1.0, 1.0, 0.0]"}, "excitation.direction"),
+    ({"socket.angular_velocity": "[0.0, 0.0]"}, "socket.angular_velocity"),
+])
+def test_invalid_parameters_refused_at_startup(subprocess_env, default_params_file, override, name):
+    node = NodeProcess(subprocess_env, default_params_file, override)
+    try:
+        out, _ = node.proc.communicate(timeout=60)
+    finally:
+        if node.proc.poll() is None:
+            node.proc.kill()
+    assert node.proc.returncode == 2, out
+    assert "invalid parameters" in out and name in out, out
+
+
+def test_parameters_declared_and_changed_at_run_time(start_node, probe):
+    """Descriptors; int given for a float; refused changes keep the node running; accepted ones act."""
+    node = start_node(node__realtime="false", joint__clearance=1, node__input_timeout=2)
+    probe.spin_until(lambda: probe.params.services_are_ready() and len(probe.got[T.SOCKET_POSE]) > 10, 30,
+                     "the node's parameter services", node)
+    got = probe.wait(probe.params.get_parameters(["joint.clearance", "node.input_timeout"])).values
+    assert [(v.type, v.double_value) for v in got] == [(Parameter.Type.DOUBLE.value, 1.0),
+                                                       (Parameter.Type.DOUBLE.value, 2.0)]
+    d = {x.name: x for x in probe.wait(probe.params.describe_parameters(
+        ["joint.clearance", "solver.method", "model.contact_law", "excitation.seed"])).descriptors}
+    r = d["joint.clearance"].floating_point_range[0]
+    assert (r.from_value, r.to_value) == (0.0, 1.0) and "[m]" in d["joint.clearance"].description
+    assert not d["joint.clearance"].read_only and d["solver.method"].read_only
+    assert "hunt_crossley" in d["model.contact_law"].additional_constraints
+    assert d["excitation.seed"].integer_range[0].from_value == 0
+
+    def set_one(name, value):
+        return probe.wait(probe.params.set_parameters([Parameter(name, value=value)])).results[0]
+
+    refused = {"joint.clearance": 2.0, "solver.method": "rk4", "model.contact_law": "elastic",
+               "joint.contact_damping": "high", "ball.link_stiffness": -5.0}
+    for name, value in refused.items():
+        result = set_one(name, value)
+        assert not result.successful, name
+        assert name in result.reason or "Wrong parameter type" in result.reason, result.reason
+    assert set_one("node.input_timeout", 1).successful                    # int for a float
+    assert probe.wait(probe.params.get_parameters(["node.input_timeout"])).values[0].double_value == 1.0
+    before = probe.got[T.SOCKET_POSE][-1][0]
+    assert set_one("excitation.amplitude", 0.0).successful                # takes effect at the next step
+    probe.clear()
+    probe.spin_until(lambda: len(probe.got[T.SOCKET_POSE]) > 400, 10, "poses after the change", node)
+    stamps, poses = probe.array(T.SOCKET_POSE)
+    assert stamps[0] > before, "the node stopped or restarted"
+    assert np.any(poses[:, :3] != 0.0), "the socket never moved"          # queued from before
+    np.testing.assert_array_equal(poses[-100:, :3], 0.0)
+    assert node.stop(signal.SIGINT) == 0
+    assert "parameter change refused: model.contact_law" in node.output
+
+
+def test_reset_sigterm_and_recording(start_node, probe, default_params_file, tmp_path):
+    """reset restarts at t = 0 (same numbers as a fresh run) into a new MCAP file; SIGTERM exits 0 and
+    leaves both recordings readable."""
+    from mcap.reader import make_reader
+    path = tmp_path / "run.mcap"
+    node = start_node(node__realtime="false", node__record=str(path))
+    probe.spin_until(lambda: probe.reset.service_is_ready() and len(probe.got[T.BALL_POSE]) > 200, 30,
+                     "the node", node)
+    result = probe.wait(probe.reset.call_async(Trigger.Request()))
+    assert result.success and "run-1.mcap" in result.message
+    mark = len(probe.got[T.BALL_POSE])
+    probe.spin_until(lambda: len(probe.got[T.BALL_POSE]) > mark + 200, 20, "samples after the reset", node)
+    stamps = probe.array(T.BALL_POSE)[0][mark:]
+    restart = int(np.argmax(np.diff(stamps) < 0)) + 1 if np.any(np.diff(stamps) < 0) else 0
+    assert stamps[restart] < 50_000_000, "no restart from t = 0 after the reset"
+    scene = scene_of(default_params_file, node__realtime=False)
+    dt_ns = int(T.stamp_ns(scene.sample_interval))
+    samples = simulate(scene, stamps.max() * 1e-9)
+    assert_matches_offline(probe, samples, dt_ns, topics=(T.BALL_POSE,), since=mark + restart)
+    assert node.stop(signal.SIGTERM) == 0, node.output
+    for f in (path, tmp_path / "run-1.mcap"):
+        with open(f, "rb") as stream:
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            assert summary is not None and summary.statistics.message_count > 0, f
+            topics = {c.topic for c in summary.channels.values()}
+            assert {"/wrench", "/ball_pose", "/socket_pose"} <= topics
+            first = next(reader.iter_messages(topics=["/ball_pose"]))[2]
+            assert first.log_time == 0, f"{f} does not start at t = 0"
