@@ -1,0 +1,128 @@
+"""The ament_python package: ``colcon build`` in a temporary workspace, then the contract
+``ros2 run spherical_joint_sim node`` relies on (ament index -> prefix -> lib/<pkg>/node)."""
+from __future__ import annotations
+
+import ast
+import importlib.util
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+PACKAGE = "spherical_joint_sim"
+IGNORE = shutil.ignore_patterns(".git", ".venv", "__pycache__", "*.pyc", ".pytest_cache", "build", "install",
+                                "log", "*.mcap", "*.egg-info")
+
+
+@pytest.fixture(scope="module")
+def workspace(repo_root, tmp_path_factory) -> Path:
+    """A colcon workspace with a copy of this checkout in src/, built offline."""
+    ws = tmp_path_factory.mktemp("ws")
+    shutil.copytree(repo_root, ws / "src" / PACKAGE, ignore=IGNORE)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "COLCON_"))}
+    env["COLCON_HOME"] = str(ws / ".colcon")             # no user defaults/mixins
+    cmd = [sys.executable, "-m", "colcon", "--log-base", str(ws / "log"), "build",
+           "--base-paths", str(ws / "src"), "--build-base", str(ws / "build"),
+           "--install-base", str(ws / "install")]
+    result = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, f"colcon build failed:\n{result.stdout}\n{result.stderr}"
+    return ws
+
+
+def _prefix(workspace: Path, monkeypatch) -> Path:
+    """What ``ros2 run`` does first: the package prefix from the ament index on AMENT_PREFIX_PATH."""
+    from ament_index_python.packages import get_package_prefix
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(workspace / "install" / PACKAGE))
+    return Path(get_package_prefix(PACKAGE))
+
+
+def test_colcon_build_installs_marker_share_and_executable(workspace, monkeypatch):
+    install = workspace / "install" / PACKAGE
+    assert (install / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
+    assert (install / "share" / PACKAGE / "package.xml").is_file()
+    assert (install / "share" / PACKAGE / "config" / "truss_cell.yaml").is_file()
+    assert _prefix(workspace, monkeypatch) == install
+    for name in ("node", "replay", "spherical-joint-sim"):
+        exe = install / "lib" / PACKAGE / name
+        assert exe.is_file() and os.access(exe, os.X_OK), f"lib/{PACKAGE}/{name} is not an executable file"
+
+
+def test_ros2_run_contract_publishes_and_stops_on_sigint(workspace, monkeypatch, subprocess_env):
+    """Start lib/<pkg>/node from the index prefix with the installed params file (the installed
+    package only: the checkout is not on PYTHONPATH), see it publish, SIGINT, exit 0."""
+    rclpy = pytest.importorskip("rclpy")
+    from geometry_msgs.msg import WrenchStamped
+
+    from spherical_joint_sim import topics as T
+    from spherical_joint_sim.node import qos_profile
+
+    prefix = _prefix(workspace, monkeypatch)
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    env = dict(subprocess_env, AMENT_PREFIX_PATH=str(prefix), PYTHONPATH=str(site))
+    params = prefix / "share" / PACKAGE / "config" / "truss_cell.yaml"
+    proc = subprocess.Popen([str(prefix / "lib" / PACKAGE / "node"), "--ros-args", "--params-file", str(params),
+                             "-p", "node.realtime:=false"], env=env, cwd=workspace,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("package_probe", context=ctx)
+    got = []
+    node.create_subscription(WrenchStamped, T.WRENCH, got.append, qos_profile(T.TOPICS[T.WRENCH].qos))
+    executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        end = time.monotonic() + 30
+        while len(got) < 20 and time.monotonic() < end and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+        running = proc.poll() is None
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert running, f"the node exited early:\n{out}"
+    assert len(got) >= 20, f"received {len(got)} wrench messages:\n{out}"
+    assert all(m.header.frame_id == "socket" for m in got)
+    assert proc.returncode == 0, out
+
+
+def _ros_imports(package_dir: Path) -> set[str]:
+    """Top-level modules imported by the package that are ROS packages (rclpy or with msg/srv)."""
+    names = set()
+    for path in package_dir.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+
+    def is_ros(name):
+        if name == "rclpy":
+            return True
+        try:
+            return any(importlib.util.find_spec(f"{name}.{sub}") for sub in ("msg", "srv"))
+        except (ImportError, ValueError):
+            return False
+    return {n for n in names if is_ros(n)}
+
+
+def test_package_xml_format3_ament_python_and_exec_depends(repo_root):
+    from catkin_pkg.package import parse_package
+    pkg = parse_package(str(repo_root / "package.xml"))
+    assert pkg.package_format == 3 and pkg.name == PACKAGE
+    assert pkg.get_build_type() == "ament_python"
+    exec_depends = {d.name for d in pkg.exec_depends}
+    needed = _ros_imports(repo_root / PACKAGE)
+    assert {"rclpy", "geometry_msgs", "diagnostic_msgs", "rosgraph_msgs", "std_srvs"} <= needed
+    assert needed <= exec_depends, f"imported but not exec_depend: {sorted(needed - exec_depends)}"
+    assert (repo_root / "resource" / PACKAGE).is_file()
+    cfg = (repo_root / "setup.cfg").read_text()
+    assert f"install_scripts=$base/lib/{PACKAGE}" in cfg and f"script_dir=$base/lib/{PACKAGE}" in cfg
