@@ -6,8 +6,9 @@ messages (``topics``), so its numbers are those of ``spherical-joint-sim simulat
 
 Stepping modes (see docs/node.md):
 
-* ``node.realtime: true``: a steady-clock timer at ``node.rate``; one period per tick, overruns
-  (missed ticks) counted; simulated time then falls behind the wall clock (real-time factor < 1).
+* ``node.realtime: true``: a steady-clock timer at ``node.rate`` (absolute schedule); one period per
+  tick, missed deadlines caught up and counted as overruns (beyond 50 ms dropped: simulated time
+  then falls behind the wall clock, real-time factor < 1).
 * ``node.realtime: false``: free run, as fast as possible, ``/clock`` published; with
   ``excitation.source: topic`` it runs in *lockstep* instead: every accepted ``excitation``
   message advances exactly one period with that input (a deterministic handshake).
@@ -48,6 +49,8 @@ MAX_INPUT = 1.0
 MAX_INPUT_CLEARANCES = 100.0
 #: Free run: periods advanced per timer callback (a batch; each period is still one step).
 FREE_RUN_BATCH_SECONDS = 0.02
+#: Real time: missed deadlines are caught up (several periods in one tick) up to this much [s].
+MAX_CATCH_UP = 0.05
 #: Parameters rclpy itself may receive; not scene parameters.
 _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
@@ -160,11 +163,13 @@ class SphericalJointSimNode(Node):
         period = self.sim.dt
         if self.realtime:
             self.step_timer = self.create_timer(period, self.on_tick, clock=self.steady)
-        elif not self.lockstep:
-            self.batch = max(1, int(round(FREE_RUN_BATCH_SECONDS / period)))
-            self.step_timer = self.create_timer(0.0, self.on_free_run, clock=self.steady)
         else:
             self.step_timer = None
+        self.free_run = None
+        if not self.realtime and not self.lockstep:
+            self.batch = max(1, int(round(FREE_RUN_BATCH_SECONDS / period)))
+            self.free_run = self.create_guard_condition(self.on_free_run)
+            self.free_run.trigger()
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics, clock=self.steady)
         self.add_pre_set_parameters_callback(self.on_pre_set_parameters)
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -226,22 +231,35 @@ class SphericalJointSimNode(Node):
 
     # -- stepping --
     def on_tick(self) -> None:
-        """Real time: one period per tick of the steady-clock timer."""
-        now = time.perf_counter_ns()
+        """Real time: the periods due by the timer's absolute schedule (one when on time); missed
+        deadlines are caught up (counted as overruns) up to MAX_CATCH_UP s, beyond that dropped
+        (simulated time then falls behind the wall clock)."""
+        now = self.steady.now().nanoseconds
+        next_call = now + self.step_timer.time_until_next_call()
         if self._last_tick is not None:
-            interval = now - self._last_tick
-            self.intervals.append(interval)
-            missed = int(round(interval / self._period_ns)) - 1
-            if missed > 0:
-                self.overruns += missed
+            self.intervals.append(now - self._last_tick)
         self._last_tick = now
+        if self._first_call is None:
+            self._first_call = next_call
+        due = round((next_call - self._first_call) / self._period_ns) + 1 - self._ticks
+        self.lateness.append(now - (next_call - self._period_ns))
+        if due > 1:
+            self.overruns += due - 1
+        if due > self._max_catch_up:
+            self.lost_periods += due - self._max_catch_up
+            self._ticks += due - self._max_catch_up
+            due = self._max_catch_up
+        self._ticks += max(due, 1)
         if self.topic_input:
             self._check_input_age()
-        self._advance(1)
+        self._advance(max(due, 1))
 
     def on_free_run(self) -> None:
-        """Free run: a batch of periods per callback, then /clock."""
+        """Free run: a batch of periods, then re-trigger (queued behind waiting callbacks, so
+        services, parameters and diagnostics are served between batches)."""
         self._advance(self.batch)
+        if not self.stop_requested:
+            self.free_run.trigger()
 
     def on_excitation(self, msg: Vector3Stamped) -> None:
         """Excitation input: checked, recorded, held; in lockstep it advances one period."""
@@ -356,9 +374,13 @@ class SphericalJointSimNode(Node):
 
     def _reset_statistics(self) -> None:
         self._period_ns = int(round(self.sim.dt * 1e9))
-        self._last_tick = None
+        self._last_tick = self._first_call = None
+        self._ticks = 0
+        self._max_catch_up = max(1, int(round(MAX_CATCH_UP / self.sim.dt)))
         self.intervals = deque(maxlen=max(2, int(10.0 / self.sim.dt)))
+        self.lateness = deque(maxlen=max(2, int(10.0 / self.sim.dt)))
         self.overruns = 0
+        self.lost_periods = 0
         self.contact_count = 0
         self._in_contact = False
         self.inputs = 0
@@ -391,7 +413,10 @@ class SphericalJointSimNode(Node):
             "real_time_factor": f"{rtf:.4g}",
             "rate_hz": f"{1.0 / self.sim.dt:g}",
             "overruns": str(self.overruns),
+            "lost_periods": str(self.lost_periods),
             "period_jitter_p99_ms": f"{self.jitter_p99() * 1e3:.4g}" if self.realtime else "n/a",
+            "tick_latency_p99_ms": (f"{np.percentile(self.lateness, 99) * 1e-6:.4g}"
+                                    if self.realtime and self.lateness else "n/a"),
             "contact": str(bool(last.penetration[-1] >= 0.0)).lower(),
             "contact_count": str(self.contact_count),
             "penetration_m": f"{last.penetration[-1]:.6g}",
@@ -428,14 +453,18 @@ class SphericalJointSimNode(Node):
                 timer.cancel()
 
 
-def make_executor():
-    """rclpy's EventsExecutor (C++, a fraction of the per-callback cost and jitter of the default
-    executor at 1 kHz) where this rclpy has it, else the SingleThreadedExecutor."""
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
-        return SingleThreadedExecutor()
-    return EventsExecutor()
+def make_executor(node: SphericalJointSimNode):
+    """Real time and lockstep: rclpy's EventsExecutor (C++; at 1 kHz a fraction of the default
+    executor's per-callback cost and tick jitter) where this rclpy has it. Free run: the
+    SingleThreadedExecutor, which serves the re-triggered guard condition fairly (the
+    EventsExecutor has no guard conditions and starves timers behind an always-ready one)."""
+    if node.free_run is None:
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
 
 
 def main(args=None) -> int:
@@ -446,7 +475,7 @@ def main(args=None) -> int:
         node = SphericalJointSimNode()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, node.request_stop)
-        executor = make_executor()
+        executor = make_executor(node)
         executor.add_node(node)
         while not node.stop_requested and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
