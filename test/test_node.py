@@ -306,12 +306,17 @@ def test_invalid_parameters_refused_at_startup(subprocess_env, default_params_fi
 
 def test_parameters_declared_and_changed_at_run_time(start_node, probe):
     """Descriptors; int given for a float; refused changes keep the node running; accepted ones act."""
-    node = start_node(node__realtime="false", joint__clearance=1, node__input_timeout=2)
+    node = start_node(node__realtime="false", joint__clearance=1, node__input_timeout=2,
+                      excitation__arma_ma="[]")
     probe.spin_until(lambda: probe.params.services_are_ready() and len(probe.got[T.SOCKET_POSE]) > 10, 30,
                      "the node's parameter services", node)
     got = probe.wait(probe.params.get_parameters(["joint.clearance", "node.input_timeout"])).values
     assert [(v.type, v.double_value) for v in got] == [(Parameter.Type.DOUBLE.value, 1.0),
                                                        (Parameter.Type.DOUBLE.value, 2.0)]
+    # `-p excitation.arma_ma:=[]`: ROS cannot type an empty list; declared as a double array, not set
+    empty = probe.wait(probe.params.describe_parameters(["excitation.arma_ma"])).descriptors[0]
+    assert empty.type == Parameter.Type.DOUBLE_ARRAY.value
+    assert probe.wait(probe.params.get_parameters(["excitation.arma_ma"])).values == []
     d = {x.name: x for x in probe.wait(probe.params.describe_parameters(
         ["joint.clearance", "solver.method", "model.contact_law", "excitation.seed"])).descriptors}
     r = d["joint.clearance"].floating_point_range[0]
@@ -372,3 +377,42 @@ def test_reset_sigterm_and_recording(start_node, probe, default_params_file, tmp
             assert {"/wrench", "/ball_pose", "/socket_pose"} <= topics
             first = next(reader.iter_messages(topics=["/ball_pose"]))[2]
             assert first.log_time == 0, f"{f} does not start at t = 0"
+
+
+def test_realtime_overruns_are_counted_and_reported(start_node, probe):
+    """A period that costs more than the period (10000 Euler steps per 1 ms): overruns and a
+    real-time factor below 1 in /diagnostics (WARN), stamps still one period apart."""
+    node = start_node(node__realtime="true", solver__time_step=1e-7)
+    probe.spin_until(lambda: len(probe.got["diag"]) >= 3, 30, "three diagnostics messages", node)
+    diag = probe.last_diagnostics()
+    assert int(diag["overruns"]) > 0 and float(diag["real_time_factor"]) < 0.9, diag
+    assert diag["level"] == b"\x01" and "overruns" in diag["message"]
+    stamps = probe.array(T.WRENCH)[0]
+    assert len(stamps) > 10 and np.all(np.diff(stamps) == 1_000_000)
+    assert node.stop(signal.SIGINT) == 0
+
+
+def test_exception_in_a_step_leaves_a_readable_recording(tmp_path, default_params_file, monkeypatch):
+    """main() in this process; the 5th step raises: the error propagates, the MCAP is complete."""
+    from mcap.reader import make_reader
+
+    from spherical_joint_sim import node as node_module
+    calls = []
+    advance = node_module.SphericalJointSimNode._advance
+
+    def failing(self, n):
+        calls.append(n)
+        if len(calls) == 5:
+            raise RuntimeError("injected failure")
+        advance(self, n)
+
+    monkeypatch.setattr(node_module.SphericalJointSimNode, "_advance", failing)
+    path = tmp_path / "crash.mcap"
+    with pytest.raises(RuntimeError, match="injected failure"):
+        node_module.main(["node", "--ros-args", "--params-file", str(default_params_file),
+                          "-p", "node.realtime:=false", "-p", f"node.record:={path}"])
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    batch = round(node_module.FREE_RUN_BATCH_SECONDS * scene_of(default_params_file)["node.rate"])
+    samples = 1 + 4 * batch                   # t = 0, then four batches before the failure
+    assert summary.statistics.message_count == len(T.RECORDED_TOPICS) * samples
