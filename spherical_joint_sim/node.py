@@ -28,17 +28,16 @@ from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from . import topics as T
+from .recording import _message_records
+from .replay import rclpy_qos
 from .scene import NODE_NAME, PARAMETERS, ParameterError, ParamSpec, Scene
 from .simulation import Simulation
 
@@ -51,6 +50,11 @@ MAX_INPUT_CLEARANCES = 100.0
 FREE_RUN_BATCH_SECONDS = 0.02
 #: Real time: missed deadlines are caught up (several periods in one tick) up to this much [s].
 MAX_CATCH_UP = 0.05
+#: Sample topics published every period.
+SAMPLE_TOPICS = (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)
+#: Bytes before the CDR payload in an MCAP Message record: opcode, length, channel, sequence,
+#: log time, publish time.
+_RECORD_HEADER = 1 + 8 + 2 + 4 + 8 + 8
 #: Parameters rclpy itself may receive; not scene parameters.
 _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
@@ -101,16 +105,14 @@ def as_ros_type(spec: ParamSpec, param: Parameter) -> Parameter:
     return param
 
 
-def qos_profile(spec: T.QosSpec) -> QoSProfile:
-    """rclpy QoS from the plain-data profile in ``topics`` (0 ns = unspecified)."""
-    return QoSProfile(
-        history=HistoryPolicy.get_from_short_key(spec.history), depth=spec.depth,
-        reliability=ReliabilityPolicy.get_from_short_key(spec.reliability),
-        durability=DurabilityPolicy.get_from_short_key(spec.durability),
-        deadline=Duration(nanoseconds=spec.deadline_ns), lifespan=Duration(nanoseconds=spec.lifespan_ns),
-        liveliness=LivelinessPolicy.get_from_short_key(spec.liveliness),
-        liveliness_lease_duration=Duration(nanoseconds=spec.liveliness_lease_duration_ns),
-        avoid_ros_namespace_conventions=spec.avoid_ros_namespace_conventions)
+def cdr_payloads(samples) -> dict[str, np.ndarray]:
+    """Per sample topic, (N, size) uint8 CDR messages of a block: the payloads of the recorder's
+    MCAP Message records (one serialization for the wire and the file; publishing bytes skips
+    rclpy's per-message conversion, ~1.5 us instead of ~14 us a message)."""
+    stamps = T.stamp_ns(samples.t)
+    values = T.message_values(samples)
+    return {topic: _message_records(0, T.TOPICS[topic].frame_id, stamps, stamps, values[topic])[:, _RECORD_HEADER:]
+            for topic in SAMPLE_TOPICS}
 
 
 def _set_stamp(header, ns: int) -> None:
@@ -138,7 +140,7 @@ class SphericalJointSimNode(Node):
         self.stop_requested = False
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
 
-        qos = {name: qos_profile(spec.qos) for name, spec in T.TOPICS.items()}
+        qos = {name: rclpy_qos(spec.qos) for name, spec in T.TOPICS.items()}
         self.wrench_pub = self.create_publisher(WrenchStamped, T.WRENCH, qos[T.WRENCH])
         self.ball_pub = self.create_publisher(PoseStamped, T.BALL_POSE, qos[T.BALL_POSE])
         self.socket_pub = self.create_publisher(PoseStamped, T.SOCKET_POSE, qos[T.SOCKET_POSE])
@@ -149,10 +151,8 @@ class SphericalJointSimNode(Node):
             self.input_sub = self.create_subscription(Vector3Stamped, T.EXCITATION, self.on_excitation,
                                                       qos[T.EXCITATION])
         self.reset_srv = self.create_service(Trigger, "~/reset", self.on_reset)
-        self.wrench_msg, self.ball_msg, self.socket_msg = WrenchStamped(), PoseStamped(), PoseStamped()
-        self.wrench_msg.header.frame_id = T.TOPICS[T.WRENCH].frame_id
-        self.ball_msg.header.frame_id = T.TOPICS[T.BALL_POSE].frame_id
-        self.socket_msg.header.frame_id = T.TOPICS[T.SOCKET_POSE].frame_id
+        self.sample_pubs = ((T.WRENCH, self.wrench_pub), (T.BALL_POSE, self.ball_pub),
+                            (T.SOCKET_POSE, self.socket_pub))
 
         self.recorder = None
         self.run_index = 0
@@ -314,21 +314,11 @@ class SphericalJointSimNode(Node):
         self.busy_ns += time.perf_counter_ns() - start
 
     def _publish(self, samples) -> None:
-        values = T.message_values(samples)
-        stamps = T.stamp_ns(samples.t).tolist()
-        w, b, s = self.wrench_msg, self.ball_msg, self.socket_msg
-        for i, ns in enumerate(stamps):
-            fx, fy, fz, tx, ty, tz = values[T.WRENCH][i].tolist()
-            _set_stamp(w.header, ns)
-            f, tq = w.wrench.force, w.wrench.torque
-            f.x, f.y, f.z, tq.x, tq.y, tq.z = fx, fy, fz, tx, ty, tz
-            self.wrench_pub.publish(w)
-            for msg, pub, topic in ((b, self.ball_pub, T.BALL_POSE), (s, self.socket_pub, T.SOCKET_POSE)):
-                px, py, pz, qx, qy, qz, qw = values[topic][i].tolist()
-                _set_stamp(msg.header, ns)
-                p, q = msg.pose.position, msg.pose.orientation
-                p.x, p.y, p.z, q.x, q.y, q.z, q.w = px, py, pz, qx, qy, qz, qw
-                pub.publish(msg)
+        payloads = cdr_payloads(samples)
+        for i in range(len(samples)):
+            for topic, pub in self.sample_pubs:
+                pub.publish(payloads[topic][i].tobytes())
+        stamps = T.stamp_ns(samples.t[-1:]).tolist()
         if self.clock_pub is not None:
             clock = ClockMsg()
             clock.clock.sec, clock.clock.nanosec = divmod(stamps[-1], 1_000_000_000)

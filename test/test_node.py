@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from spherical_joint_sim import topics as T  # noqa: E402
-from spherical_joint_sim.node import qos_profile  # noqa: E402
+from spherical_joint_sim.replay import rclpy_qos as qos_profile  # noqa: E402
 from spherical_joint_sim.scene import Scene  # noqa: E402
 from spherical_joint_sim.simulation import Simulation, simulate  # noqa: E402
 

@@ -59,7 +59,7 @@ def test_ros2_run_contract_publishes_and_stops_on_sigint(workspace, monkeypatch,
     from geometry_msgs.msg import WrenchStamped
 
     from spherical_joint_sim import topics as T
-    from spherical_joint_sim.node import qos_profile
+    from spherical_joint_sim.replay import rclpy_qos as qos_profile
 
     prefix = _prefix(workspace, monkeypatch)
     site = next((prefix / "lib").glob("python3*/site-packages"))

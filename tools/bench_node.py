@@ -29,6 +29,8 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="measured wall time")
     parser.add_argument("--warmup", type=float, default=2.0, help="wall time skipped after the first sample")
     parser.add_argument("--no-subscriber", action="store_true", help="do not subscribe to the sample topics")
+    parser.add_argument("--fifo", type=int, metavar="PRIO",
+                        help="run the node under SCHED_FIFO at this priority (chrt -f PRIO; needs the right)")
     parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="extra parameter")
     args = parser.parse_args()
 
@@ -40,10 +42,10 @@ def main() -> int:
     from geometry_msgs.msg import PoseStamped, WrenchStamped
 
     from spherical_joint_sim import topics as T
-    from spherical_joint_sim.node import qos_profile
+    from spherical_joint_sim.replay import rclpy_qos as qos_profile
 
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "spherical_joint_sim.node", "--ros-args", "--params-file",
+    cmd = (["chrt", "-f", str(args.fifo)] if args.fifo else []) + [sys.executable, "-m", "spherical_joint_sim.node", "--ros-args", "--params-file",
            str(ROOT / "config" / "truss_cell.yaml"), "-p", f"node.realtime:={args.realtime}"]
     for extra in args.p:
         cmd += ["-p", extra]
