@@ -23,6 +23,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (all its threads) from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--realtime", choices=("true", "false"), required=True)
@@ -58,8 +64,8 @@ def main() -> int:
         probe.create_subscription(WrenchStamped, T.WRENCH, lambda m: arrivals.append(time.perf_counter()), qos)
         probe.create_subscription(PoseStamped, T.BALL_POSE, lambda m: None, qos)
         probe.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: None, qos)
-    probe.create_subscription(DiagnosticArray, T.DIAGNOSTICS,
-                              lambda m: diags.append({kv.key: kv.value for kv in m.status[0].values}), 10)
+    probe.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: diags.append(
+        {"cpu": cpu_seconds(node.pid), **{kv.key: kv.value for kv in m.status[0].values}}), 10)
     try:
         while not diags and node.poll() is None:
             rclpy.spin_once(probe, timeout_sec=0.05)
@@ -79,6 +85,10 @@ def main() -> int:
     rtf = [float(d["real_time_factor"]) for d in diags]
     print(f"node: realtime={args.realtime}, {len(diags)} diagnostics windows")
     print(f"  real-time factor per ~1 s window: median {np.median(rtf):.3g}, min {min(rtf):.3g}, max {max(rtf):.3g}")
+    sim = float(diags[-1]["sim_time_s"]) - float(diags[0]["sim_time_s"])
+    cpu = diags[-1]["cpu"] - diags[0]["cpu"]
+    print(f"  node process CPU: {sim / cpu:.3g} s simulated per CPU second (all threads; the real-time "
+          "factor an idle core would give)")
     print(f"  overruns during the measurement: {int(diags[-1]['overruns']) - int(diags[0]['overruns'])}")
     if args.realtime == "true":
         print(f"  tick-interval jitter p99 (node, last 10 s): {diags[-1]['period_jitter_p99_ms']} ms")
