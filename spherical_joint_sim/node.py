@@ -358,9 +358,12 @@ class SphericalJointSimNode(Node):
         else:
             names[T.EXCITATION] = self.resolve_topic_name(T.EXCITATION)
         path = _recording_path(Path(path), self.run_index)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.recorder = McapRecorder(path, self.sim.scene.to_parameters(), topics=names,
-                                     excitation_from_samples=not self.topic_input)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.recorder = McapRecorder(path, self.sim.scene.to_parameters(), topics=names,
+                                         excitation_from_samples=not self.topic_input)
+        except OSError as exc:
+            raise ParameterError(f"node.record = {str(path)!r}: cannot write the recording: {exc}") from None
 
     def _reset_statistics(self) -> None:
         self._period_ns = int(round(self.sim.dt * 1e9))

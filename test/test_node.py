@@ -292,6 +292,7 @@ def test_lockstep_topic_excitation_matches_offline_and_drops_bad_input(start_nod
     ({"joint.clearence": "1e-3"}, "joint.clearence"),
     ({"excitation.direction": "[1.0, 1.0, 0.0]"}, "excitation.direction"),
     ({"socket.angular_velocity": "[0.0, 0.0]"}, "socket.angular_velocity"),
+    ({"node.record": "/proc/no/such/dir/run.mcap"}, "node.record"),
 ])
 def test_invalid_parameters_refused_at_startup(subprocess_env, default_params_file, override, name):
     node = NodeProcess(subprocess_env, default_params_file, override)
