@@ -47,7 +47,7 @@ INPUT_FRAMES = ("", T.WORLD_FRAME, "base")
 MAX_INPUT = 1.0
 MAX_INPUT_CLEARANCES = 100.0
 #: Free run: periods advanced per timer callback (a batch; each period is still one step).
-FREE_RUN_BATCH_SECONDS = 0.02
+FREE_RUN_BATCH_SECONDS = 0.05
 #: Real time: missed deadlines are caught up (several periods in one tick) up to this much [s].
 MAX_CATCH_UP = 0.05
 #: Sample topics published every period.

@@ -65,7 +65,7 @@ def main() -> int:
         probe.create_subscription(PoseStamped, T.BALL_POSE, lambda m: None, qos)
         probe.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: None, qos)
     probe.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: diags.append(
-        {"cpu": cpu_seconds(node.pid), **{kv.key: kv.value for kv in m.status[0].values}}), 10)
+        {"cpu": cpu_seconds(node.pid), "t": time.perf_counter(), **{kv.key: kv.value for kv in m.status[0].values}}), 10)
     try:
         while not diags and node.poll() is None:
             rclpy.spin_once(probe, timeout_sec=0.05)
@@ -87,8 +87,10 @@ def main() -> int:
     print(f"  real-time factor per ~1 s window: median {np.median(rtf):.3g}, min {min(rtf):.3g}, max {max(rtf):.3g}")
     sim = float(diags[-1]["sim_time_s"]) - float(diags[0]["sim_time_s"])
     cpu = diags[-1]["cpu"] - diags[0]["cpu"]
-    print(f"  node process CPU: {sim / cpu:.3g} s simulated per CPU second (all threads; the real-time "
-          "factor an idle core would give)")
+    if args.realtime == "true":
+        print(f"  node process CPU: {100 * cpu / (diags[-1]['t'] - diags[0]['t']):.0f} % of one core")
+    else:
+        print(f"  node process CPU: {sim / cpu:.3g} s simulated per CPU second (all threads)")
     print(f"  overruns during the measurement: {int(diags[-1]['overruns']) - int(diags[0]['overruns'])}")
     if args.realtime == "true":
         print(f"  tick-interval jitter p99 (node, last 10 s): {diags[-1]['period_jitter_p99_ms']} ms")
