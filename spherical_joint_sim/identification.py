@@ -1,0 +1,546 @@
+"""Modal identification from time series with ARX / ARMAX / ARMA models (paper eq. 27-29).
+
+Model (eq. 27a, with the input F_t and the output X_t of the paper)::
+
+    X_t = sum_i a_i X_{t-i} + sum_j b_j F_{t-j} + A_t + sum_k c_k A_{t-k}
+
+``arx`` drops the c_k, ``arma`` (output only, no input series) drops the b_j, ``ar`` drops both.
+The transfer function is H(B) = phi12(B)/phi11(B) (eq. 28); the characteristic roots lambda_k of
+phi11 (the inverses of statsmodels' lag-polynomial roots) give the natural frequencies and damping
+ratios with the impulse invariance relation (eq. 29)::
+
+    omega_k = sqrt(ln(l) ln(conj l)) / dt,   zeta_k = -ln(l conj l) / (2 sqrt(ln(l) ln(conj l)))
+
+Estimation is by linear least squares (ARX, as statsmodels' ``ARDL``); the MA part is estimated by the
+two-stage Hannan-Rissanen method (a long ARX/AR gives innovation estimates that enter as regressors),
+so a scan over 20 orders on 1e5 samples takes well under a second. statsmodels' ARIMA/SARIMAX ``exog``
+is regression with ARMA errors, not a transfer function, so it is not used here.
+
+Why not a low-order pure AR: a displacement sampled under white forcing is ARMA(2n, 2n-1), and an
+AR(2n) fitted to it biases the damping by tens of percent. We therefore fit ARMA/ARMAX models, scan
+the order, choose it by an information criterion, and keep only poles that *stabilise* across
+neighbouring orders (same frequency within ``freq_tol`` and damping within ``damping_tol`` at
+``min_stable`` consecutive orders); spurious poles of noise and of the low-pass filter move with the
+order and are dropped.
+
+Preprocessing (reported in ``Results.preprocessing``):
+
+* 3-D series are projected onto the principal direction of the output motion (first right singular
+  vector of the centred output; the input is projected onto the same direction), or one axis is
+  taken (``axis='x'|'y'|'z'``), or every moving axis is fitted and the modes merged (``axis='all'``:
+  modes within ``freq_tol`` are averaged, the count of axes that found them is kept).
+* the mean is removed;
+* oversampled data are low-pass filtered (zero-phase Chebyshev I, order 8, the input and the output
+  with the same filter) and decimated so that the band holding the motion (output power within
+  ``band_db`` of its peak, or ``max_frequency``) ends at half the new Nyquist frequency. Poles far
+  above that band are reported as out of band, not as modes.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Sequence
+
+import numpy as np
+from scipy import signal
+
+__all__ = ["Mode", "ModalModel", "ModalResults", "poles_to_modes", "eq29"]
+
+AXES = {"x": 0, "y": 1, "z": 2}
+MODELS = ("auto", "arx", "armax", "ar", "arma")
+CRITERIA = ("bic", "aic", "hqic")
+
+
+def eq29(lam: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Natural frequency [rad/s] and damping ratio of discrete poles lambda (eq. 29a, 29b)."""
+    lam = np.asarray(lam, dtype=complex)
+    prod = np.real(np.log(lam) * np.log(np.conj(lam)))
+    root = np.sqrt(prod)
+    omega = root / dt
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zeta = -np.log(np.real(lam * np.conj(lam))) / (2.0 * root)
+    return omega, zeta
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One identified mode: natural frequency [rad/s], damping ratio, discrete pole, evidence."""
+
+    frequency: float                 # omega_n [rad/s] (eq. 29a)
+    damping_ratio: float             # zeta (eq. 29b)
+    pole: complex = 0j               # lambda_k at the fitted sample interval
+    stable_orders: int = 1           # consecutive model orders that found it
+    axes: tuple[str, ...] = ()       # which axes / projections found it
+
+    @property
+    def frequency_hz(self) -> float:
+        return self.frequency / (2.0 * np.pi)
+
+    def to_dict(self) -> dict:
+        return {"frequency": float(self.frequency), "frequency_hz": float(self.frequency_hz),
+                "damping_ratio": float(self.damping_ratio), "stable_orders": int(self.stable_orders),
+                "axes": list(self.axes)}
+
+
+def poles_to_modes(poles: np.ndarray, dt: float, max_damping: float = 0.5,
+                   max_frequency: float = np.inf) -> list[tuple[float, float, complex]]:
+    """Underdamped (complex, upper half-plane) poles as (omega, zeta, lambda), sorted by omega."""
+    poles = np.asarray(poles, dtype=complex)
+    out = []
+    for lam in poles:
+        if lam.imag <= 1e-10 * max(1.0, abs(lam)) or abs(lam) >= 1.0 or abs(lam) == 0.0:
+            continue
+        omega, zeta = eq29(np.array([lam]), dt)
+        omega, zeta = float(omega[0]), float(zeta[0])
+        if 0.0 < zeta < max_damping and omega <= max_frequency:
+            out.append((omega, zeta, complex(lam)))
+    return sorted(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# preprocessing
+# ---------------------------------------------------------------------------------------------
+def _as_2d(name: str, x) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[1] not in (1, 2, 3):
+        raise ValueError(f"{name} must have shape (N,) or (N, 1..3), got {np.shape(x)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} has non-finite samples")
+    return arr
+
+
+def principal_direction(x: np.ndarray) -> np.ndarray:
+    """Unit vector of the largest motion of the centred series x (N, d); sign: largest entry > 0."""
+    xc = x - x.mean(axis=0)
+    _, _, vt = np.linalg.svd(xc, full_matrices=False)
+    v = vt[0]
+    return v if v[np.argmax(np.abs(v))] >= 0 else -v
+
+
+def motion_band(y: np.ndarray, dt: float, band_db: float) -> float:
+    """Highest frequency [Hz] at which the Welch PSD of y stands out.
+
+    Standing out: within ``band_db`` of the peak and more than 10 dB above the noise floor (the
+    median PSD of the upper half of the frequency range).
+    """
+    nper = int(min(y.size, 4096))
+    f, p = signal.welch(y, fs=1.0 / dt, nperseg=nper)
+    if not np.any(p > 0):
+        return 0.0
+    floor = float(np.median(p[p.size // 2:]))
+    above = np.nonzero(p >= max(p.max() * 10.0 ** (-band_db / 10.0), 10.0 * floor))[0]
+    return float(f[above[-1]]) if above.size else float(f[-1])   # flat spectrum: the whole band
+
+
+def smooth_factor(q: int) -> int:
+    """Largest integer <= q whose prime factors are all <= 7 (decimated in stages of <= 10)."""
+    q = max(int(q), 1)
+    while True:
+        rest = q
+        for p in (2, 3, 5, 7):
+            while rest % p == 0:
+                rest //= p
+        if rest == 1:
+            return q
+        q -= 1
+
+
+def _stages(q: int) -> list[int]:
+    stages, rest = [], smooth_factor(q)
+    while rest > 1:
+        s = next(s for s in range(min(rest, 10), 1, -1) if rest % s == 0)
+        stages.append(s)
+        rest //= s
+    return stages
+
+
+def decimate_pair(y: np.ndarray, u: np.ndarray | None, q: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Zero-phase low-pass + keep every q-th sample, in stages of at most 10 (same filter on both)."""
+    for s in _stages(q):
+        y = signal.decimate(y, s, ftype="iir", zero_phase=True)
+        if u is not None:
+            u = signal.decimate(u, s, ftype="iir", zero_phase=True)
+    return y, u
+
+
+# ---------------------------------------------------------------------------------------------
+# least-squares fits
+# ---------------------------------------------------------------------------------------------
+def _lagged(x: np.ndarray, lags: Sequence[int], start: int) -> np.ndarray:
+    n = x.size
+    return np.column_stack([x[start - k: n - k] for k in lags]) if len(lags) else np.zeros((n - start, 0))
+
+
+@dataclass
+class _Fit:
+    na: int
+    nb: int
+    nc: int
+    ar: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    sigma2: float
+    nobs: int
+
+    @property
+    def k(self) -> int:
+        return self.na + self.nb + self.nc
+
+
+def _ls_fit(y, u, e, na, nb, nc, start) -> _Fit:
+    cols = [_lagged(y, range(1, na + 1), start)]
+    if u is not None and nb:
+        cols.append(_lagged(u, range(0, nb), start))
+    if e is not None and nc:
+        cols.append(_lagged(e, range(1, nc + 1), start))
+    X = np.hstack(cols)
+    target = y[start:]
+    theta, *_ = np.linalg.lstsq(X, target, rcond=None)
+    resid = target - X @ theta
+    ar = theta[:na]
+    b = theta[na: na + (nb if u is not None else 0)]
+    c = theta[na + b.size:]
+    return _Fit(na, b.size, c.size, ar, b, c, float(resid @ resid / resid.size), resid.size)
+
+
+def _innovations(y, u, order) -> np.ndarray:
+    """Residuals of a long ARX/AR (Hannan-Rissanen stage 1), zero for the first ``order`` samples."""
+    fit = _ls_fit(y, u, None, order, order + 1 if u is not None else 0, 0, order)
+    X = [_lagged(y, range(1, order + 1), order)]
+    if u is not None:
+        X.append(_lagged(u, range(0, order + 1), order))
+    pred = np.hstack(X) @ np.r_[fit.ar, fit.b]
+    e = np.zeros_like(y)
+    e[order:] = y[order:] - pred
+    return e
+
+
+# ---------------------------------------------------------------------------------------------
+# model and results
+# ---------------------------------------------------------------------------------------------
+class ModalModel:
+    """Specification of a modal identification (statsmodels style: all options here, ``fit()`` runs).
+
+    Parameters
+    ----------
+    output : (N,) or (N, 3) ball displacement X_t [m].
+    input : same length, socket (prescribed) or base (dynamic) displacement F_t [m], or None for
+        output-only identification (pure ARMA on the output).
+    dt : sample interval [s] of the series.
+    model : ``auto`` (``armax`` with an input, ``arma`` without), ``arx``, ``armax``, ``ar``, ``arma``.
+    axis : ``principal`` (default), ``x``, ``y``, ``z`` or ``all`` (per axis, modes merged).
+    max_order : largest AR order 2n scanned (the smallest is 2).
+    criterion : ``bic`` (default), ``aic`` or ``hqic`` for the order choice.
+    decimate : ``auto`` (from the motion band), 1 (off) or an integer factor.
+    max_frequency : [Hz] upper end of the band of interest (sets the decimation); default from data.
+    band_db : in ``auto``, the motion band is where the output PSD is within this many dB of its peak.
+    min_stable, freq_tol, damping_tol : stabilisation check across consecutive orders.
+    max_damping : poles with a larger damping ratio are not reported as modes.
+    """
+
+    def __init__(self, output, input=None, dt: float = 1.0, *, model: str = "auto",
+                 axis: str = "principal", max_order: int = 16, criterion: str = "bic",
+                 decimate: str | int = "auto", max_frequency: float | None = None,
+                 band_db: float = 40.0, min_stable: int = 3, freq_tol: float = 0.01,
+                 damping_tol: float = 0.2, max_damping: float = 0.5):
+        self.output = _as_2d("output", output)
+        self.input = None if input is None else _as_2d("input", input)
+        if self.input is not None and self.input.shape[0] != self.output.shape[0]:
+            raise ValueError(f"input has {self.input.shape[0]} samples but output has {self.output.shape[0]}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive sample interval [s], got {dt}")
+        self.dt = float(dt)
+        if model not in MODELS:
+            raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+        if model == "auto":
+            model = "armax" if self.input is not None else "arma"
+        if model in ("arx", "armax") and self.input is None:
+            raise ValueError(f"model {model!r} needs an input series; use 'arma' or 'ar' for output-only data")
+        self.model = model
+        if axis not in ("principal", "all", *AXES):
+            raise ValueError(f"axis must be 'principal', 'all', 'x', 'y' or 'z', got {axis!r}")
+        if axis in AXES and AXES[axis] >= self.output.shape[1]:
+            raise ValueError(f"axis {axis!r} not in an output with {self.output.shape[1]} component(s)")
+        self.axis = axis
+        if int(max_order) < 2:
+            raise ValueError(f"max_order must be >= 2, got {max_order}")
+        self.max_order = int(max_order)
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+        self.criterion = criterion
+        if decimate != "auto" and (isinstance(decimate, bool) or int(decimate) < 1):
+            raise ValueError(f"decimate must be 'auto' or an integer >= 1, got {decimate!r}")
+        self.decimate = decimate if decimate == "auto" else int(decimate)
+        self.max_frequency = None if max_frequency is None else float(max_frequency)
+        self.band_db = float(band_db)
+        self.min_stable = int(min_stable)
+        self.freq_tol = float(freq_tol)
+        self.damping_tol = float(damping_tol)
+        self.max_damping = float(max_damping)
+
+    # ---------------------------------------------------------------------------------------
+    def _channels(self) -> list[tuple[str, np.ndarray, np.ndarray | None, list[str]]]:
+        """(label, output series, input series, notes) for each fitted projection."""
+        y3, u3 = self.output, self.input
+        notes: list[str] = []
+        if y3.shape[1] == 1:
+            return [("x", y3[:, 0], None if u3 is None else u3[:, 0], notes)]
+        if self.axis in AXES:
+            i = AXES[self.axis]
+            return [(self.axis, y3[:, i], None if u3 is None else u3[:, i], [f"axis {self.axis} taken"])]
+        if self.axis == "principal":
+            v = principal_direction(y3)
+            notes.append("projected onto the principal direction of the output motion "
+                         f"({', '.join(f'{c:+.3f}' for c in v)})")
+            return [("principal", y3 @ v, None if u3 is None else u3 @ v, notes)]
+        std = y3.std(axis=0)
+        ustd = None if u3 is None else u3.std(axis=0)
+        out = []
+        for name, i in AXES.items():
+            if i >= y3.shape[1]:
+                continue
+            if std[i] < 0.05 * std.max() or (ustd is not None and ustd[i] == 0.0):
+                notes.append(f"axis {name} skipped (output below 5 % of the largest axis or no input)")
+                continue
+            out.append((name, y3[:, i], None if u3 is None else u3[:, i], [f"axis {name} fitted"]))
+        return [(name, y, u, notes + own) for name, y, u, own in out]
+
+    def _decimation(self, y: np.ndarray) -> tuple[int, float, str]:
+        fs = 1.0 / self.dt
+        if self.decimate != "auto":
+            q = smooth_factor(self.decimate)
+            return q, (fs / q) / 4.0, f"decimation factor {q} requested"
+        if self.max_frequency is not None:
+            band, why = self.max_frequency, f"band of interest up to {self.max_frequency:.4g} Hz requested"
+        else:
+            band = motion_band(y, self.dt, self.band_db)
+            why = (f"output PSD above {band:.4g} Hz is more than {self.band_db:g} dB below its peak "
+                   "or less than 10 dB above the noise floor")
+        q = smooth_factor(int(np.floor(fs / (4.0 * band)))) if band > 0 else 1
+        return q, band, why
+
+    def fit(self) -> "ModalResults":
+        """Scan orders 2..max_order, choose by the criterion, keep modes stable across orders."""
+        per_channel = []
+        channels = self._channels()
+        if not channels:
+            raise ValueError("no axis to fit: every output axis is still or has no input")
+        for label, y, u, notes in channels:
+            per_channel.append(self._fit_channel(label, y, u, list(notes)))
+        return ModalResults(self, per_channel)
+
+    def _fit_channel(self, label, y, u, notes) -> "ChannelFit":
+        n_raw = y.size
+        y = y - y.mean()
+        if u is not None:
+            u = u - u.mean()
+            if not np.any(u):
+                raise ValueError("input series is constant: nothing to identify a transfer function "
+                                 "from (use output-only identification)")
+        if not np.any(y):
+            raise ValueError(f"output ({label}) has no motion: every sample is equal")
+        notes.append("mean removed")
+        q, band, why = self._decimation(y)
+        if q > 1:
+            if n_raw // q < 64:
+                raise ValueError(f"too few samples: {n_raw} samples decimated by {q} leave {n_raw // q}")
+            y, u = decimate_pair(y, u, q)
+            notes.append(f"low-pass (zero-phase Chebyshev I order 8 at {0.4 / (q * self.dt):.4g} Hz) and "
+                         f"decimated by {q}: {why}")
+        else:
+            notes.append(f"not decimated ({why})" if self.decimate == "auto" else "not decimated")
+        dt = self.dt * q
+        band_edge = min(0.8 * 0.5 / dt, 1.6 * band if self.decimate == "auto" else np.inf)
+        n = y.size
+        uses_u = self.model in ("arx", "armax")
+        uses_c = self.model in ("armax", "arma")
+        long_order = max(2 * self.max_order, 20)
+        per_order_params = (2 if uses_u else 1) + (1 if uses_c else 0)
+        max_order = min(self.max_order, (n // 10 - long_order) // max(per_order_params, 1) if uses_c
+                        else n // (10 * per_order_params))
+        if max_order < 2:
+            raise ValueError(f"too few samples: {n} samples (after decimation by {q}) cannot support "
+                             f"even order 2 of a {self.model} model (need about {10 * (3 + long_order)})")
+        if max_order < self.max_order:
+            notes.append(f"max_order lowered to {max_order} for {n} samples")
+        uu = u if uses_u else None
+        e = _innovations(y, uu, long_order) if uses_c else None
+        start = (long_order if uses_c else 0) + max_order   # same samples for every order (fair IC)
+        fits = {na: _ls_fit(y, uu, e, na, na if uses_u else 0, (na - 1) if uses_c else 0, start)
+                for na in range(2, max_order + 1)}
+        return ChannelFit(label, notes, q, dt, n_raw, n, band_edge, fits, self)
+
+
+@dataclass
+class ChannelFit:
+    """Order scan on one projection/axis."""
+
+    label: str
+    preprocessing: list[str]
+    decimation: int
+    dt: float
+    n_samples_raw: int
+    n_samples: int
+    band_edge: float                  # [Hz] modes above are out of band
+    fits: dict                        # order -> _Fit
+    model: ModalModel
+
+    def criterion(self, fit: _Fit) -> float:
+        n = fit.nobs
+        pen = {"aic": 2.0, "bic": np.log(n), "hqic": 2.0 * np.log(np.log(n))}[self.model.criterion]
+        return n * np.log(fit.sigma2) + pen * fit.k
+
+    @cached_property
+    def criteria(self) -> dict:
+        return {na: self.criterion(f) for na, f in self.fits.items()}
+
+    @cached_property
+    def order(self) -> int:
+        return min(self.criteria, key=self.criteria.get)
+
+    def poles(self, na: int) -> np.ndarray:
+        return np.roots(np.r_[1.0, -self.fits[na].ar]).astype(complex)
+
+    def candidates(self, na: int) -> list[tuple[float, float, complex]]:
+        return poles_to_modes(self.poles(na), self.dt, self.model.max_damping,
+                              2 * np.pi * self.band_edge)
+
+    @cached_property
+    def stabilisation(self) -> dict:
+        """order -> list of (omega, zeta) of all underdamped in-band poles (the stabilisation diagram)."""
+        return {na: [(w, z) for w, z, _ in self.candidates(na)] for na in self.fits}
+
+    def _matches(self, w, z, na) -> bool:
+        m = self.model
+        return any(abs(w2 - w) <= m.freq_tol * w and abs(z2 - z) <= m.damping_tol * z
+                   for w2, z2 in self.stabilisation.get(na, []))
+
+    def run_length(self, w, z, na) -> int:
+        """Consecutive orders around na (inclusive) that have a matching pole."""
+        count = 1
+        k = na - 1
+        while k in self.fits and self._matches(w, z, k):
+            count, k = count + 1, k - 1
+        k = na + 1
+        while k in self.fits and self._matches(w, z, k):
+            count, k = count + 1, k + 1
+        return count
+
+    @cached_property
+    def modes(self) -> list[Mode]:
+        out = []
+        for w, z, lam in self.candidates(self.order):
+            run = self.run_length(w, z, self.order)
+            if run >= self.model.min_stable:
+                out.append(Mode(w, z, lam, run, (self.label,)))
+        return out
+
+    @cached_property
+    def rejected(self) -> list[Mode]:
+        """Underdamped poles at the chosen order that failed the stabilisation check."""
+        kept = {m.pole for m in self.modes}
+        return [Mode(w, z, lam, self.run_length(w, z, self.order), (self.label,))
+                for w, z, lam in self.candidates(self.order) if lam not in kept]
+
+
+class ModalResults:
+    """Result of :meth:`ModalModel.fit`: modes, chosen order, preprocessing, per-order statistics."""
+
+    def __init__(self, model: ModalModel, channels: list[ChannelFit]):
+        self.model = model
+        self.channels = channels
+
+    @property
+    def order(self) -> int:
+        return self.channels[0].order if len(self.channels) == 1 else max(c.order for c in self.channels)
+
+    @property
+    def dt(self) -> float:
+        return self.channels[0].dt
+
+    @property
+    def decimation(self) -> int:
+        return self.channels[0].decimation
+
+    @property
+    def n_samples(self) -> int:
+        return self.channels[0].n_samples
+
+    @property
+    def n_samples_raw(self) -> int:
+        return self.channels[0].n_samples_raw
+
+    @property
+    def preprocessing(self) -> list[str]:
+        notes = []
+        for c in self.channels:
+            notes.extend(n for n in c.preprocessing if n not in notes)
+        return notes
+
+    @property
+    def fit_(self) -> _Fit:
+        """Least-squares fit at the chosen order of the first channel."""
+        c = self.channels[0]
+        return c.fits[c.order]
+
+    @property
+    def ar(self) -> np.ndarray:
+        return self.fit_.ar
+
+    @property
+    def sigma2(self) -> float:
+        return self.fit_.sigma2
+
+    @cached_property
+    def poles(self) -> np.ndarray:
+        c = self.channels[0]
+        return c.poles(c.order)
+
+    @cached_property
+    def modes(self) -> list[Mode]:
+        """Stable modes sorted by frequency; with several axes, modes within freq_tol are merged."""
+        if len(self.channels) == 1:
+            return list(self.channels[0].modes)
+        pool = sorted((m for c in self.channels for m in c.modes), key=lambda m: m.frequency)
+        groups: list[list[Mode]] = []
+        for m in pool:
+            if groups and abs(m.frequency - groups[-1][0].frequency) <= 2 * self.model.freq_tol * m.frequency:
+                groups[-1].append(m)
+            else:
+                groups.append([m])
+        return [Mode(float(np.mean([m.frequency for m in g])), float(np.mean([m.damping_ratio for m in g])),
+                     g[0].pole, min(m.stable_orders for m in g), tuple(a for m in g for a in m.axes))
+                for g in groups]
+
+    def to_dict(self) -> dict:
+        return {"modes": [{"frequency": m.frequency, "damping_ratio": m.damping_ratio,
+                           "frequency_hz": m.frequency_hz, "stable_orders": m.stable_orders}
+                          for m in self.modes],
+                "model": self.model.model, "order": int(self.order), "criterion": self.model.criterion,
+                "dt": self.dt, "decimation": int(self.decimation), "n_samples": int(self.n_samples),
+                "n_samples_raw": int(self.n_samples_raw), "preprocessing": self.preprocessing,
+                "rejected": [{"frequency": m.frequency, "damping_ratio": m.damping_ratio,
+                              "stable_orders": m.stable_orders} for c in self.channels for m in c.rejected]}
+
+    def summary(self) -> str:
+        """Table of modes and the preprocessing, as a string."""
+        m = self.model
+        lines = [f"Modal identification: {m.model.upper()} model, order {self.order} by {m.criterion.upper()}"
+                 f" (scanned 2..{max(max(c.fits) for c in self.channels)})",
+                 f"samples: {self.n_samples_raw} -> {self.n_samples} (decimation {self.decimation}), "
+                 f"dt = {self.dt:.6g} s",
+                 "preprocessing:"]
+        lines += [f"  - {n}" for n in self.preprocessing]
+        lines.append(f"{'mode':>4} {'omega [rad/s]':>14} {'f [Hz]':>10} {'zeta':>9} {'stable':>7}")
+        for i, mode in enumerate(self.modes, 1):
+            lines.append(f"{i:>4} {mode.frequency:14.5g} {mode.frequency_hz:10.5g} "
+                         f"{mode.damping_ratio:9.4f} {mode.stable_orders:>7d}")
+        if not self.modes:
+            lines.append("  (no mode stable across orders)")
+        rej = [r for c in self.channels for r in c.rejected]
+        if rej:
+            lines.append(f"rejected (not stable over {m.min_stable} orders): " +
+                         ", ".join(f"{r.frequency:.4g} rad/s zeta {r.damping_ratio:.3f}" for r in rej))
+        return "\n".join(lines)

@@ -1,0 +1,166 @@
+"""Modal identification (eq. 27-29) on an exactly discretised linear 2-DOF spring-mass-damper."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from spherical_joint_sim.identification import ModalModel, eq29, poles_to_modes
+
+DT = 1.0 / 2000.0
+
+
+def two_dof():
+    """ground -Ks- ball m -Kc- socket m1 -K1- base; inputs: base displacement, force on m, force on m1."""
+    m, m1, ks, k1, kc, cs, c1, cc = 1.0, 2.0, 1.0e4, 2.0e4, 3.0e4, 10.0, 20.0, 10.0
+    M = np.diag([m, m1])
+    K = np.array([[ks + kc, -kc], [-kc, kc + k1]])
+    C = np.array([[cs + cc, -cc], [-cc, cc + c1]])
+    Mi = np.linalg.inv(M)
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Mi @ K, -Mi @ C]])
+    B = np.zeros((4, 3))
+    B[3, 0], B[2, 1], B[3, 2] = k1 / m1, 1.0 / m, 1.0 / m1
+    s = np.linalg.eigvals(A)
+    s = s[s.imag > 0]
+    s = s[np.argsort(np.abs(s))]
+    return A, B, np.abs(s), -s.real / np.abs(s)
+
+
+A, B, OMEGA, ZETA = two_dof()
+
+
+def simulate(u: np.ndarray) -> np.ndarray:
+    """Exact zero-order-hold response of the ball displacement to held inputs u (N, 3)."""
+    ad, bd, *_ = signal.cont2discrete((A, B, np.eye(4), np.zeros((4, 3))), DT, method="zoh")
+    y = np.zeros(u.shape[0])
+    for j in range(3):
+        num, den = signal.ss2tf(ad, bd[:, j:j + 1], np.array([[1.0, 0, 0, 0]]), np.zeros((1, 1)))
+        y += signal.lfilter(num[0], den, u[:, j])
+    return y
+
+
+def assert_modes(modes, freq_rel=0.01, damp_rel=0.15):
+    assert len(modes) == 2, [(m.frequency, m.damping_ratio) for m in modes]   # no spurious mode
+    for mode, w, z in zip(modes, OMEGA, ZETA):
+        assert mode.frequency == pytest.approx(w, rel=freq_rel)
+        assert mode.damping_ratio == pytest.approx(z, rel=damp_rel)
+
+
+@pytest.fixture(scope="module")
+def base_driven():
+    rng = np.random.default_rng(2024)
+    n = 60_000
+    u = np.zeros((n, 3))
+    u[:, 0] = 1e-4 * rng.standard_normal(n)
+    y = simulate(u)
+    return u[:, 0], y, rng
+
+
+@pytest.fixture(scope="module")
+def force_driven():
+    rng = np.random.default_rng(7)
+    n = 200_000
+    u = np.zeros((n, 3))
+    u[:, 1:] = rng.standard_normal((n, 2))
+    return simulate(u), rng
+
+
+def test_eq29_on_known_pole():
+    s = -0.05 * 100 + 1j * 100 * np.sqrt(1 - 0.05 ** 2)
+    omega, zeta = eq29(np.exp(np.array([s]) * DT), DT)
+    assert omega[0] == pytest.approx(100.0, rel=1e-12)
+    assert zeta[0] == pytest.approx(0.05, rel=1e-10)
+
+
+def test_poles_to_modes_drops_real_and_unstable_poles():
+    lam = np.exp((-5 + 100j) * DT)
+    poles = np.array([lam, np.conj(lam), 0.9, -0.5, 1.01 * np.exp(0.3j)])
+    modes = poles_to_modes(poles, DT)
+    assert len(modes) == 1 and modes[0][0] == pytest.approx(abs(-5 + 100j))
+
+
+def test_input_output_armax(base_driven):
+    u, y, _ = base_driven
+    res = ModalModel(y, u, DT).fit()
+    assert res.model.model == "armax"
+    assert_modes(res.modes, damp_rel=0.02)
+    assert res.decimation > 1 and any("decimated" in p for p in res.preprocessing)
+    assert res.dt == pytest.approx(DT * res.decimation)
+
+
+def test_input_output_with_measurement_noise(base_driven):
+    u, y, rng = base_driven
+    noisy = y + 0.05 * y.std() * rng.standard_normal(y.size)
+    for model in ("armax", "arx"):
+        res = ModalModel(noisy, u, DT, model=model, max_order=20).fit()
+        assert_modes(res.modes)
+
+
+def test_output_only_arma(force_driven):
+    y, rng = force_driven
+    res = ModalModel(y + 0.02 * y.std() * rng.standard_normal(y.size), None, DT).fit()
+    assert res.model.model == "arma"
+    assert_modes(res.modes)
+    d = res.to_dict()
+    assert [m["frequency"] for m in d["modes"]] == sorted(m["frequency"] for m in d["modes"])
+    assert d["decimation"] == res.decimation and d["n_samples"] == res.n_samples
+
+
+def test_low_order_pure_ar_is_biased(force_driven):
+    """The known pitfall that motivates the ARMA/ARMAX fit: AR(4) on ARMA(4,3) data."""
+    y, _ = force_driven
+    res = ModalModel(y, None, DT, model="ar", max_order=4, min_stable=1, decimate=4).fit()
+    c = res.channels[0]
+    modes = c.candidates(4)
+    errors = [min(abs(z / ZETA[i] - 1) for w, z, _ in modes if abs(w / OMEGA[i] - 1) < 0.1)
+              if any(abs(w / OMEGA[i] - 1) < 0.1 for w, _, _ in modes) else np.inf for i in range(2)]
+    assert max(errors) > 0.15
+
+
+def test_spurious_poles_rejected_by_stabilisation(base_driven):
+    u, y, rng = base_driven
+    noisy = y + 0.2 * y.std() * rng.standard_normal(y.size)
+    res = ModalModel(noisy, u, DT, model="arx", max_order=20).fit()
+    assert_modes(res.modes)
+    # the stabilisation diagram holds more underdamped poles than the modes kept
+    c = res.channels[0]
+    assert max(len(v) for v in c.stabilisation.values()) > 2
+
+
+def test_three_d_principal_direction_and_per_axis(base_driven):
+    u, y, rng = base_driven
+    direction = np.array([0.6, 0.8, 0.0])
+    y3 = np.outer(y, direction) + 1e-3 * y.std() * rng.standard_normal((y.size, 3))
+    u3 = np.outer(u, direction)
+    res = ModalModel(y3, u3, DT).fit()
+    assert any("principal direction" in p and "+0.600" in p and "+0.800" in p for p in res.preprocessing)
+    assert_modes(res.modes, damp_rel=0.05)
+    res_all = ModalModel(y3, u3, DT, axis="all").fit()
+    assert [c.label for c in res_all.channels] == ["x", "y"]
+    assert any("axis z skipped" in p for p in res_all.preprocessing)
+    assert_modes(res_all.modes)
+
+
+def test_summary_is_a_table(base_driven):
+    u, y, _ = base_driven
+    text = ModalModel(y, u, DT).fit().summary()
+    assert "omega [rad/s]" in text and "zeta" in text and "decimat" in text
+    assert f"{OMEGA[0]:.5g}" in text
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"output": np.zeros(1000)}, "no motion"),
+    ({"output": np.random.default_rng(0).standard_normal(40)}, "too few samples"),
+    ({"output": np.ones((10, 4))}, "shape"),
+    ({"output": np.r_[np.nan, np.ones(10)]}, "non-finite"),
+    ({"output": np.ones(10), "input": np.ones(9)}, "9 samples"),
+    ({"output": np.ones(10), "model": "arx"}, "needs an input"),
+    ({"output": np.ones(10), "axis": "w"}, "axis"),
+    ({"output": np.ones(10), "criterion": "x"}, "criterion"),
+    ({"output": np.ones(10), "decimate": 0}, "decimate"),
+    ({"output": np.ones(10), "dt": -1.0}, "dt"),
+])
+def test_bad_input_refused(kwargs, match):
+    kwargs.setdefault("dt", DT)
+    with pytest.raises(ValueError, match=match):
+        ModalModel(**kwargs).fit()
