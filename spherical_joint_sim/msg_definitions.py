@@ -2,10 +2,10 @@
 
 rosbag2 (``LocalMessageDefinitionSource::get_full_text``) concatenates the type's ``.msg`` file and,
 depth first in sorted order, each dependency once, introduced by a line of 80 ``=`` and
-``MSG: pkg/Name``. The ``.msg`` texts below are copies of the Jazzy files (geometry_msgs 5.3.6), embedded so that
-recording needs no ROS share directory; ``test/test_recording.py`` compares the full texts with
-those built from the installed files. The hashes are the
-``RIHS01_`` type description hashes rosbag2 stores as ``topic_type_hash``.
+``MSG: pkg/Name``. The ``.msg`` texts below are copies of the Jazzy files (geometry_msgs 5.3.6),
+embedded so that recording needs no ROS share directory; ``test/test_recording.py`` compares the
+full texts with those built from the installed files. The hashes are the ``RIHS01_`` type
+description hashes rosbag2 stores as ``topic_type_hash``.
 """
 from __future__ import annotations
 

@@ -20,6 +20,7 @@ import json
 import os
 from io import BytesIO
 import struct
+import threading
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -360,7 +361,7 @@ class McapRecorder:
     A chunk is written when it reaches ``chunk_size`` bytes (it may exceed that by less than one
     sample) or spans ``chunk_duration`` seconds of log time, at sample boundaries. ``close()`` is
     idempotent; called from a signal handler during ``write`` it takes effect when ``write``
-    returns.
+    returns. Calls from several threads are serialised by a lock.
     """
 
     def __init__(self, path, parameters: dict | None = None, *,
@@ -383,6 +384,7 @@ class McapRecorder:
         self._chunk_ns = int(round(chunk_duration * 1e9))
         self._excitation_from_samples = excitation_from_samples
         self._closed = False
+        self._lock = threading.RLock()
         self._busy = False
         self._close_pending = False
         self._flushed = 0
@@ -433,9 +435,9 @@ class McapRecorder:
         if n == 0:
             return
         log_times = T.stamp_ns(samples.t)
-        if log_times[0] < 0:
-            raise ValueError(f"{self.path}: negative simulation time {samples.t[0]} cannot be a "
-                             "log time")
+        if log_times[0] < 0 or (n > 1 and np.any(np.diff(log_times) < 0)):
+            raise ValueError(f"{self.path}: sample times must be >= 0 and non-decreasing "
+                             f"(block from t = {samples.t[0]} s)")
         values = T.message_values(samples)
         parts, layout, offset = [], [], 0
         for base in T.RECORDED_TOPICS:
@@ -466,50 +468,64 @@ class McapRecorder:
         self._append(block, log, [(self._channels[T.EXCITATION], 0)])
 
     def _append(self, block: np.ndarray, log_times: np.ndarray, layout) -> None:
-        self._busy = True
-        try:
-            f, n, i = self._file, len(block), 0
-            row = block.shape[1]
-            while i < n:
-                if not f.chunk_bytes:
-                    f.chunk_start_time = int(log_times[i])
-                room = max(1, -(-(f.chunk_size - f.chunk_bytes) // row))
-                until = int(np.searchsorted(log_times, f.chunk_start_time + self._chunk_ns,
-                                            side="right"))
-                j = min(n, i + room, max(until, i + 1))
-                f.add_records(block[i:j], log_times[i:j], layout)
-                i = j
-                if (i < n or f.chunk_bytes >= f.chunk_size
-                        or int(log_times[i - 1]) - f.chunk_start_time >= self._chunk_ns):
-                    f.finish_chunk()
-                    self._flushed = f.message_count
-        finally:
-            self._busy = False
-        if self._close_pending:
-            self.close()
+        with self._lock:
+            self._check_open()
+            self._busy = True
+            try:
+                self._append_chunked(block, log_times, layout)
+            finally:
+                self._busy = False
+            if self._close_pending:
+                self.close()
+
+    def _append_chunked(self, block: np.ndarray, log_times: np.ndarray, layout) -> None:
+        """Add rows to chunks, finishing each at the size or time bound (at row boundaries)."""
+        f, n, i = self._file, len(block), 0
+        row = block.shape[1]
+        while i < n:
+            if not f.chunk_bytes:
+                f.chunk_start_time = int(log_times[i])
+            room = max(1, -(-(f.chunk_size - f.chunk_bytes) // row))
+            until = int(np.searchsorted(log_times, f.chunk_start_time + self._chunk_ns,
+                                        side="right"))
+            j = min(n, i + room, max(until, i + 1))
+            f.add_records(block[i:j], log_times[i:j], layout)
+            i = j
+            if (i < n or f.chunk_bytes >= f.chunk_size
+                    or int(log_times[i - 1]) - f.chunk_start_time >= self._chunk_ns):
+                f.finish_chunk()
+                self._flushed = f.message_count
 
     def flush(self) -> None:
         """Write the open chunk now (smaller chunks; use for a pause in the data)."""
-        self._check_open()
-        self._file.finish_chunk()
-        self._flushed = self._file.message_count
+        with self._lock:
+            self._check_open()
+            self._busy = True
+            try:
+                self._file.finish_chunk()
+                self._flushed = self._file.message_count
+            finally:
+                self._busy = False
+            if self._close_pending:
+                self.close()
 
     def close(self) -> None:
         """Finish the file: last chunk, final rosbag2 metadata, summary and footer. Idempotent."""
-        if self._closed:
-            return
-        if self._busy:                          # called from a signal handler inside write()
-            self._close_pending = True
-            return
-        self._closed = True
-        f = self._file
-        try:
-            f.finish_chunk()
-            self._flushed = f.message_count
-            f.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
-            f.close()
-        finally:
-            f.abandon()
+        with self._lock:                        # re-entrant: a signal handler in write() gets it
+            if self._closed:
+                return
+            if self._busy:                      # called from a signal handler inside write()
+                self._close_pending = True
+                return
+            self._closed = True
+            f = self._file
+            try:
+                f.finish_chunk()
+                self._flushed = f.message_count
+                f.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
+                f.close()
+            finally:
+                f.abandon()
 
     def _check_open(self) -> None:
         if self._closed or self._close_pending:

@@ -378,6 +378,29 @@ def test_ambiguous_and_missing_topics_are_errors(tmp_path):
         R.read_run(junk)
 
 
+def test_chunk_time_bound_at_low_rate(tmp_path):
+    """10 Hz, one sample per write (a paced node): a chunk is on disk once it spans 1 s."""
+    path = tmp_path / "slow.mcap"
+    with R.McapRecorder(path, chunk_duration=1.0) as rec:
+        for k in range(35):
+            rec.write(synthetic_samples(1, start=k, dt=0.1))
+            assert rec.flushed_message_count == 4 * 11 * ((k + 1) // 11), k
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert [(c.message_start_time, c.message_end_time) for c in chunks] == [
+        (int(a * 1e8), int(b * 1e8)) for a, b in ((0, 10), (11, 21), (22, 32), (33, 34))]
+    with pytest.raises(ValueError, match=r"slow\.mcap is closed"):
+        rec.flush()
+
+
+def test_decreasing_times_are_rejected(tmp_path):
+    s = synthetic_samples(5)
+    with R.McapRecorder(tmp_path / "back.mcap") as rec:
+        with pytest.raises(ValueError, match=r"back\.mcap: sample times must be >= 0 and "
+                                             r"non-decreasing"):
+            rec.write(dataclasses.replace(s, t=s.t[::-1].copy()))
+
+
 # --- crash safety --------------------------------------------------------------------------------
 def test_torn_tail_recovers_complete_chunks(recorded, tmp_path):
     """Cut the file at many offsets: every complete chunk is recovered, nothing torn is read."""
