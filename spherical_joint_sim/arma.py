@@ -16,7 +16,7 @@ from typing import Sequence
 import numpy as np
 from scipy import linalg, signal
 
-__all__ = ["ArmaProcess", "rng_streams", "characteristic_roots"]
+__all__ = ["ArmaProcess", "rng_streams", "characteristic_roots", "check_arma_coefficients"]
 
 
 def rng_streams(seed: int | None) -> tuple[np.random.Generator, np.random.Generator]:
@@ -39,17 +39,38 @@ def characteristic_roots(ar: Sequence[float]) -> np.ndarray:
     return np.roots(np.r_[1.0, -ar]).astype(complex)
 
 
+def _error(message: str) -> Exception:
+    """The scene's ParameterError (a ValueError), so CLI and node report it like any parameter."""
+    from .scene import ParameterError
+    return ParameterError(message)
+
+
 def _coefficients(name: str, values) -> np.ndarray:
     arr = np.atleast_1d(np.asarray(values if values is not None else [], dtype=object))
     if arr.ndim != 1:
-        raise ValueError(f"{name} must be a flat list of numbers, got shape {arr.shape}")
+        raise _error(f"{name} must be a flat list of numbers, got shape {arr.shape}")
     try:
         out = arr.astype(float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a list of numbers, got {list(arr)!r}") from None
+        raise _error(f"{name} must be a list of numbers, got {list(arr)!r}") from None
     if not np.all(np.isfinite(out)):
-        raise ValueError(f"{name} has a non-finite coefficient: {out.tolist()}")
+        raise _error(f"{name} has a non-finite coefficient: {out.tolist()}")
     return out
+
+
+def check_arma_coefficients(ar, ma) -> tuple[np.ndarray, np.ndarray]:
+    """Validated ``(ar, ma)`` arrays; a non-stationary AR part is refused with its offending root."""
+    ar = _coefficients("excitation.arma_ar", ar)
+    ma = _coefficients("excitation.arma_ma", ma)
+    roots = characteristic_roots(ar)
+    bad = roots[np.abs(roots) >= 1.0 - 1e-12]
+    if bad.size:
+        worst = bad[np.argmax(np.abs(bad))]
+        raise _error(
+            f"excitation.arma_ar={ar.tolist()} is not stationary: characteristic root "
+            f"{worst:.6g} has |root| = {abs(worst):.6g} >= 1 (all roots of "
+            f"z^p - ar[0] z^(p-1) - ... must lie strictly inside the unit circle)")
+    return ar, ma
 
 
 class ArmaProcess:
@@ -65,27 +86,18 @@ class ArmaProcess:
 
     def __init__(self, ar: Sequence[float], ma: Sequence[float], sigma: float,
                  rng: np.random.Generator):
-        self.ar = _coefficients("excitation.arma_ar", ar)
-        self.ma = _coefficients("excitation.arma_ma", ma)
+        self.ar, self.ma = check_arma_coefficients(ar, ma)
         try:
             sigma = float(sigma)
         except (TypeError, ValueError):
-            raise ValueError(f"excitation.arma_sigma must be a number [m], got {sigma!r}") from None
+            raise _error(f"excitation.arma_sigma must be a number [m], got {sigma!r}") from None
         if not np.isfinite(sigma) or sigma < 0:
-            raise ValueError(f"excitation.arma_sigma must be finite and >= 0 [m], got {sigma}")
+            raise _error(f"excitation.arma_sigma must be finite and >= 0 [m], got {sigma}")
         self.sigma = sigma
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         self._rng = rng
-        roots = characteristic_roots(self.ar)
-        bad = roots[np.abs(roots) >= 1.0 - 1e-12]
-        if bad.size:
-            worst = bad[np.argmax(np.abs(bad))]
-            raise ValueError(
-                f"excitation.arma_ar={self.ar.tolist()} is not stationary: characteristic root "
-                f"{worst:.6g} has |root| = {abs(worst):.6g} >= 1 (all roots of "
-                f"z^p - ar[0] z^(p-1) - ... must lie strictly inside the unit circle)")
-        self.roots = roots
+        self.roots = characteristic_roots(self.ar)
         # scipy.signal.lfilter form: a = [1, -ar...], b = [1, ma...]; state of transposed form II.
         self._b = np.r_[1.0, self.ma]
         self._a = np.r_[1.0, -self.ar]

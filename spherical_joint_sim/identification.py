@@ -318,8 +318,12 @@ class ModalModel:
             band = motion_band(y, self.dt, self.band_db)
             why = (f"output PSD above {band:.4g} Hz is more than {self.band_db:g} dB below its peak "
                    "or less than 10 dB above the noise floor")
-        q = smooth_factor(int(np.floor(fs / (4.0 * band)))) if band > 0 else 1
-        return q, band, why
+        q = int(np.floor(fs / (4.0 * band))) if band > 0 else 1
+        keep = 40 * self.max_order          # short records: keep enough samples for the order scan
+        if q > 1 and y.size // q < keep:
+            q = max(1, y.size // keep)
+            why += f"; limited to keep at least {keep} samples"
+        return smooth_factor(q), band, why
 
     def fit(self) -> "ModalResults":
         """Scan orders 2..max_order, choose by the criterion, keep modes stable across orders."""
@@ -356,10 +360,11 @@ class ModalModel:
         n = y.size
         uses_u = self.model in ("arx", "armax")
         uses_c = self.model in ("armax", "arma")
-        long_order = max(2 * self.max_order, 20)
+        long_order = min(max(2 * self.max_order, 20), max(n // 15, 4))   # Hannan-Rissanen stage 1
         per_order_params = (2 if uses_u else 1) + (1 if uses_c else 0)
-        max_order = min(self.max_order, (n // 10 - long_order) // max(per_order_params, 1) if uses_c
-                        else n // (10 * per_order_params))
+        # at least ~8 samples per estimated parameter at the largest order
+        max_order = min(self.max_order, (n // 8 - long_order) // per_order_params if uses_c
+                        else n // (8 * per_order_params))
         if max_order < 2:
             raise ValueError(f"too few samples: {n} samples (after decimation by {q}) cannot support "
                              f"even order 2 of a {self.model} model (need about {10 * (3 + long_order)})")
@@ -544,3 +549,73 @@ class ModalResults:
             lines.append(f"rejected (not stable over {m.min_stable} orders): " +
                          ", ".join(f"{r.frequency:.4g} rad/s zeta {r.damping_ratio:.3f}" for r in rej))
         return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# records (Samples blocks, recordings)
+# ---------------------------------------------------------------------------------------------
+def uniform_series(t, *series, rtol: float = 0.01):
+    """Sample interval of t and the series on a uniform grid (linear resampling if t jitters).
+
+    Returns ``(dt, [series...], note)``; note is None when t was already uniform within rtol.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size < 3:
+        raise ValueError(f"too few samples: {t.size} time stamps")
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        raise ValueError("time stamps are not strictly increasing")
+    dt = float(np.median(steps))
+    if np.max(np.abs(steps - dt)) <= rtol * dt:
+        return dt, [None if s is None else np.asarray(s, dtype=float) for s in series], None
+    grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt)) + 1)
+    out = []
+    for s in series:
+        if s is None:
+            out.append(None)
+            continue
+        s = np.asarray(s, dtype=float).reshape(t.size, -1)
+        out.append(np.column_stack([np.interp(grid, t, s[:, k]) for k in range(s.shape[1])]))
+    return dt, out, f"resampled linearly to a uniform {dt:.6g} s grid (time stamps jitter by " \
+                    f"up to {np.max(np.abs(steps - dt)) / dt:.1%})"
+
+
+def identify_record(record, *, use_input: bool | None = None, **options) -> ModalResults:
+    """Modal identification of anything with ``t``, ``ball_position`` and ``excitation`` fields.
+
+    ``record`` is a :class:`~spherical_joint_sim.samples.Samples` block or a recording's
+    ``RecordedRun``. The input is the excitation (socket or base displacement) when it moves and
+    ``use_input`` is not False; otherwise the fit is output-only. ``options`` go to :class:`ModalModel`.
+    """
+    t = np.asarray(record.t, dtype=float)
+    y = np.asarray(record.ball_position, dtype=float)
+    exc = getattr(record, "excitation", None)
+    notes = []
+    if exc is not None:
+        exc = np.asarray(exc, dtype=float)
+        finite = np.all(np.isfinite(exc), axis=1)
+        if finite.any() and not finite.all():
+            first, last = np.nonzero(finite)[0][[0, -1]]
+            if finite[first:last + 1].all():     # missing only at the ends: trim to the input
+                t, y, exc = t[first:last + 1], y[first:last + 1], exc[first:last + 1]
+                notes.append(f"trimmed to the {last + 1 - first} samples that have an excitation value")
+            else:
+                exc = None
+                notes.append("excitation series has gaps: not used as input")
+        elif not finite.any():
+            exc = None
+    moving = exc is not None and exc.size and np.ptp(exc, axis=0).max() > 0
+    if use_input and not moving:
+        raise ValueError("the record has no moving excitation series to use as input")
+    take_input = bool(moving) if use_input is None else bool(use_input)
+    dt, (y, u), note = uniform_series(t, y, exc if take_input else None)
+    model = ModalModel(y, u, dt, **options)
+    results = model.fit()
+    if note:
+        for c in results.channels:
+            c.preprocessing.insert(0, note)
+    if not take_input:
+        notes.append("output only (no moving excitation series used as input)")
+    for c in results.channels:
+        c.preprocessing[:0] = notes
+    return results

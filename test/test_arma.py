@@ -113,3 +113,9 @@ def test_bad_rng_and_n():
         ArmaProcess([0.5], [], 1.0, 3)
     with pytest.raises(ValueError, match="draw"):
         ArmaProcess([0.5], [], 1.0, np.random.default_rng(0)).draw(-1)
+
+
+def test_scene_refuses_non_stationary_arma_by_name():
+    from spherical_joint_sim.scene import ParameterError, Scene
+    with pytest.raises(ParameterError, match=r"excitation.arma_ar.*not stationary"):
+        Scene.from_parameters({"excitation": {"source": "arma", "arma_ar": [0.5, 0.6]}})
