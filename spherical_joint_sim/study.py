@@ -1,0 +1,436 @@
+"""Stochastic parametric study: Monte Carlo runs per grid point (the paper's Figs. 6-8 method).
+
+Each grid point (a set of dotted-name values, DESIGN.md) is run ``runs`` times, every run with its own
+seed ``derive_seed(base_seed, point, run)``; a seed drives both the ARMA excitation and the random
+friction mu = mu_c + D R(u) (eq. 26) through :func:`spherical_joint_sim.arma.rng_streams`. Per run we
+keep the peak and RMS contact force |F| (contact + friction on the ball, over all output samples),
+the number of contacts (onsets: penetration crossing to >= 0), the contact fraction, and the first
+identified mode (eq. 27-29). Per point: mean, standard deviation and the 95 % confidence interval of
+the mean (Student t) over the runs.
+
+Runs are independent tasks ``(parameters, seed, duration)`` executed by local worker processes
+(``ProcessPoolExecutor``, spawn) or on a Dask distributed cluster; a run's result depends only on its
+task, so every executor gives the same numbers bit for bit.
+"""
+from __future__ import annotations
+
+import importlib
+import itertools
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["Axis", "parse_vary", "derive_seed", "Task", "make_tasks", "run_metrics", "run_task",
+           "Sweep", "SweepResult", "METRICS"]
+
+METRICS = ("peak_force", "rms_force", "contacts", "contact_fraction", "frequency_1", "damping_1")
+
+
+# ---------------------------------------------------------------------------------------------
+# grid
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Axis:
+    """One varied parameter and its values."""
+
+    name: str
+    values: tuple[float, ...]
+    log: bool = False
+
+
+def parse_vary(text: str, log: bool = False) -> Axis:
+    """``NAME=a:b:n`` (n values from a to b, geometric with ``log``) or ``NAME=v1,v2,...``."""
+    name, sep, spec = text.partition("=")
+    name = name.strip()
+    if not sep or not name or not spec:
+        raise ValueError(f"--vary {text!r}: expected NAME=a:b:n or NAME=v1,v2,...")
+    try:
+        if ":" in spec:
+            parts = spec.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
+            if n < 1:
+                raise ValueError
+            if log:
+                if a <= 0 or b <= 0:
+                    raise ValueError(f"--vary {text!r}: --log needs positive bounds")
+                values = np.geomspace(a, b, n)
+            else:
+                values = np.linspace(a, b, n)
+        else:
+            values = np.array([float(v) for v in spec.split(",")])
+    except ValueError as exc:
+        if str(exc).startswith("--vary"):
+            raise
+        raise ValueError(f"--vary {text!r}: expected NAME=a:b:n (n an integer >= 1) or NAME=v1,v2,...") from None
+    return Axis(name, tuple(float(v) for v in values), log)
+
+
+def derive_seed(base_seed: int, point: int, run: int) -> int:
+    """Seed of run ``run`` at grid point ``point``: SeedSequence(base_seed, spawn_key=(point, run)).
+
+    Deterministic, distinct for distinct (point, run), independent of the executor and of the
+    grid's other points. A 63-bit integer, so it fits ``excitation.seed``.
+    """
+    for label, v in (("seed", base_seed), ("point", point), ("run", run)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"derive_seed: {label} must be a non-negative integer, got {v!r}")
+    ss = np.random.SeedSequence(int(base_seed), spawn_key=(int(point), int(run)))
+    return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run: flat dotted-name parameter values (grid values and seed applied) and a duration."""
+
+    point: int
+    run: int
+    seed: int
+    values: Mapping[str, Any]
+    parameters: Mapping[str, Any]
+    duration: float
+
+
+def make_tasks(parameters: Mapping[str, Any], axes: Sequence[Axis], runs: int, duration: float,
+               base_seed: int, fixed: Mapping[str, Any] | None = None) -> list[Task]:
+    """Grid points (cartesian product, last axis fastest) x runs, each with its derived seed."""
+    if runs < 1:
+        raise ValueError(f"--runs must be >= 1, got {runs}")
+    if not duration > 0:
+        raise ValueError(f"--duration must be > 0 [s], got {duration}")
+    tasks = []
+    grid = list(itertools.product(*[a.values for a in axes])) if axes else [()]
+    for p, combo in enumerate(grid):
+        values = {a.name: v for a, v in zip(axes, combo)}
+        for r in range(runs):
+            seed = derive_seed(base_seed, p, r)
+            params = {**parameters, **(fixed or {}), **values, "excitation.seed": seed}
+            tasks.append(Task(p, r, seed, values, params, float(duration)))
+    return tasks
+
+
+# ---------------------------------------------------------------------------------------------
+# one run
+# ---------------------------------------------------------------------------------------------
+def simulate_parameters(parameters: Mapping[str, Any], duration: float):
+    """The default run function: ``simulation.simulate(Scene.from_parameters(parameters), duration)``."""
+    from .scene import Scene
+    from .simulation import simulate
+    return simulate(Scene.from_parameters(dict(parameters)), duration)
+
+
+def contact_count(penetration: np.ndarray) -> int:
+    """Contact onsets: samples where penetration becomes >= 0 (a run starting in contact counts one)."""
+    inside = np.asarray(penetration) >= 0.0
+    if inside.size == 0:
+        return 0
+    return int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
+
+
+def run_metrics(samples, identify: Mapping[str, Any] | None = None) -> dict[str, float]:
+    """Per-run numbers of a Samples record (NaN where a mode was not identified)."""
+    f = np.linalg.norm(np.asarray(samples.force), axis=1)
+    out = {"peak_force": float(f.max()) if f.size else math.nan,
+           "rms_force": float(np.sqrt(np.mean(f ** 2))) if f.size else math.nan,
+           "contacts": float(contact_count(samples.penetration)),
+           "contact_fraction": float(np.mean(np.asarray(samples.penetration) >= 0.0)),
+           "frequency_1": math.nan, "damping_1": math.nan}
+    if identify is not None:
+        from .identification import identify_record
+        try:
+            modes = identify_record(samples, **dict(identify)).modes
+        except ValueError:
+            modes = []
+        if modes:
+            out["frequency_1"], out["damping_1"] = modes[0].frequency, modes[0].damping_ratio
+    return out
+
+
+def resolve(function: Callable | str | None) -> Callable:
+    """A run function from a callable or ``'module:attribute'`` (importable in every worker)."""
+    if function is None:
+        return simulate_parameters
+    if callable(function):
+        return function
+    module, _, attr = str(function).partition(":")
+    if not attr:
+        raise ValueError(f"run function {function!r}: expected 'module:attribute'")
+    return getattr(importlib.import_module(module), attr)
+
+
+def run_task(task: Task, function: Callable | str | None = None,
+             identify: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Execute one task (top-level and picklable: the unit of work of every executor)."""
+    t0 = time.perf_counter()
+    samples = resolve(function)(task.parameters, task.duration)
+    metrics = run_metrics(samples, identify)
+    return {"point": task.point, "run": task.run, "seed": task.seed, **task.values, **metrics,
+            "wall_time": time.perf_counter() - t0}
+
+
+def _run_chunk(tasks: list[Task], function, identify) -> list[dict[str, Any]]:
+    return [run_task(t, function, identify) for t in tasks]
+
+
+# ---------------------------------------------------------------------------------------------
+# executors
+# ---------------------------------------------------------------------------------------------
+class Progress:
+    """Progress on stderr: tqdm when installed, else a plain line updated at most twice a second."""
+
+    def __init__(self, total: int, enabled: bool, label: str = "sweep"):
+        self.total, self.enabled, self.label = total, enabled, label
+        self.done = 0
+        self._start = self._last = time.perf_counter()
+        self._bar = None
+        if enabled:
+            try:
+                from tqdm import tqdm
+                self._bar = tqdm(total=total, desc=label, unit="run", file=sys.stderr)
+            except ImportError:
+                self._bar = None
+
+    def update(self, n: int = 1) -> None:
+        self.done += n
+        if not self.enabled:
+            return
+        if self._bar is not None:
+            self._bar.update(n)
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.5 and self.done < self.total:
+            return
+        self._last = now
+        frac = self.done / self.total if self.total else 1.0
+        elapsed = now - self._start
+        eta = elapsed * (1 - frac) / frac if frac else float("nan")
+        sys.stderr.write(f"\r{self.label} [{'#' * int(30 * frac):<30}] {self.done}/{self.total} runs "
+                         f"{elapsed:.1f} s elapsed, ~{eta:.1f} s left")
+        if self.done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _chunks(tasks: list[Task], size: int) -> list[list[Task]]:
+    return [tasks[i:i + size] for i in range(0, len(tasks), size)]
+
+
+def execute(tasks: list[Task], function=None, identify=None, *, workers: int | None = None,
+            scheduler: str | None = None, progress: bool = False, chunk: int = 1) -> list[dict]:
+    """Run every task; results in task order whatever the executor.
+
+    ``scheduler``: address of a Dask distributed scheduler (``distributed.Client(address)``);
+    otherwise ``workers`` local processes (spawned; 1 = in this process).
+    """
+    bar = Progress(len(tasks), progress)
+    chunks = _chunks(tasks, max(1, int(chunk)))
+    results: list[list[dict] | None] = [None] * len(chunks)
+    try:
+        if scheduler:
+            from distributed import Client, as_completed
+            with Client(scheduler) as client:
+                futures = [client.submit(_run_chunk, c, function, identify, pure=False) for c in chunks]
+                index = {f.key: i for i, f in enumerate(futures)}
+                for fut in as_completed(futures):
+                    results[index[fut.key]] = fut.result()
+                    bar.update(len(chunks[index[fut.key]]))
+        elif (workers or os.cpu_count() or 1) <= 1:
+            for i, c in enumerate(chunks):
+                results[i] = _run_chunk(c, function, identify)
+                bar.update(len(c))
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=ctx) as pool:
+                futures = {pool.submit(_run_chunk, c, function, identify): i for i, c in enumerate(chunks)}
+                for fut in cf_completed(futures):
+                    i = futures[fut]
+                    results[i] = fut.result()
+                    bar.update(len(chunks[i]))
+    finally:
+        bar.close()
+    return [r for part in results for r in part]
+
+
+# ---------------------------------------------------------------------------------------------
+# aggregation
+# ---------------------------------------------------------------------------------------------
+def summarize(values: Iterable[float]) -> dict[str, float]:
+    """mean, std (ddof 1), 95 % t-interval of the mean, count of finite values."""
+    from scipy import stats
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    n = v.size
+    if n == 0:
+        return {"mean": math.nan, "std": math.nan, "ci_low": math.nan, "ci_high": math.nan, "n": 0}
+    mean = float(v.mean())
+    std = float(v.std(ddof=1)) if n > 1 else math.nan
+    half = float(stats.t.ppf(0.975, n - 1) * std / math.sqrt(n)) if n > 1 else math.nan
+    return {"mean": mean, "std": std, "ci_low": mean - half, "ci_high": mean + half, "n": n}
+
+
+@dataclass
+class SweepResult:
+    """Per-run rows and per-point statistics of a sweep."""
+
+    axes: list[Axis]
+    runs: list[dict[str, Any]]
+    points: list[dict[str, Any]]
+    elapsed: float
+    config: dict = field(default_factory=dict)
+
+    def point_columns(self) -> list[str]:
+        cols = ["point"] + [a.name for a in self.axes] + ["runs"]
+        for m in METRICS:
+            cols += [f"{m}_{s}" for s in ("mean", "std", "ci_low", "ci_high")]
+            if m in ("frequency_1", "damping_1"):
+                cols.append(f"{m}_n")
+        return cols
+
+    def run_columns(self) -> list[str]:
+        return ["point", "run", "seed"] + [a.name for a in self.axes] + list(METRICS) + ["wall_time"]
+
+
+def aggregate(axes: list[Axis], rows: list[dict]) -> list[dict]:
+    points = []
+    for p in sorted({r["point"] for r in rows}):
+        mine = [r for r in rows if r["point"] == p]
+        point = {"point": p, **{a.name: mine[0][a.name] for a in axes}, "runs": len(mine)}
+        for m in METRICS:
+            s = summarize(r[m] for r in mine)
+            point.update({f"{m}_{k}": s[k] for k in ("mean", "std", "ci_low", "ci_high")})
+            if m in ("frequency_1", "damping_1"):
+                point[f"{m}_n"] = s["n"]
+        points.append(point)
+    return points
+
+
+class Sweep:
+    """A sweep specification (statsmodels style: everything in the constructor, ``run()`` executes).
+
+    parameters : flat dotted-name (or nested) base parameters, e.g. ``Scene.from_yaml(f).to_parameters()``.
+    axes : varied parameters; runs : Monte Carlo runs per point; duration : simulated time per run [s].
+    fixed : values set on every run (default ``{'excitation.source': 'arma'}``).
+    identify : options for :func:`identification.identify_record` per run, or None to skip modes.
+    function : run function ``f(parameters, duration) -> Samples`` (default: the simulation).
+    """
+
+    def __init__(self, parameters: Mapping[str, Any], axes: Sequence[Axis], runs: int = 10,
+                 duration: float = 0.5, base_seed: int | None = None,
+                 fixed: Mapping[str, Any] | None = None, identify: Mapping[str, Any] | None = None,
+                 function: Callable | str | None = None):
+        from .scene import flatten
+        self.parameters = flatten(dict(parameters))
+        self.axes = list(axes)
+        names = [a.name for a in self.axes]
+        if len(set(names)) != len(names):
+            raise ValueError(f"--vary names repeat: {names}")
+        self.fixed = {"excitation.source": "arma"} if fixed is None else dict(fixed)
+        self.base_seed = int(self.parameters.get("excitation.seed", 1) if base_seed is None else base_seed)
+        self.tasks = make_tasks(self.parameters, self.axes, runs, duration, self.base_seed, self.fixed)
+        self.runs, self.duration = int(runs), float(duration)
+        self.identify = None if identify is None else dict(identify)
+        self.function = function
+
+    def validate(self) -> None:
+        """Build the scene of every grid point once (parameter errors before any worker starts)."""
+        from .scene import Scene
+        seen = set()
+        for t in self.tasks:
+            if t.point not in seen:
+                seen.add(t.point)
+                Scene.from_parameters(dict(t.parameters))
+
+    def run(self, *, workers: int | None = None, scheduler: str | None = None,
+            progress: bool = False, chunk: int = 1) -> SweepResult:
+        t0 = time.perf_counter()
+        rows = execute(self.tasks, self.function, self.identify, workers=workers, scheduler=scheduler,
+                       progress=progress, chunk=chunk)
+        config = {"axes": [{"name": a.name, "values": list(a.values), "log": a.log} for a in self.axes],
+                  "runs": self.runs, "duration": self.duration, "base_seed": self.base_seed,
+                  "fixed": self.fixed, "identify": self.identify,
+                  "executor": f"dask {scheduler}" if scheduler else f"local processes ({workers or os.cpu_count()})"}
+        return SweepResult(self.axes, rows, aggregate(self.axes, rows), time.perf_counter() - t0, config)
+
+
+# ---------------------------------------------------------------------------------------------
+# output files
+# ---------------------------------------------------------------------------------------------
+def _write_csv(path, columns: list[str], rows: list[dict]) -> None:
+    import csv
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(columns)
+        for r in rows:
+            w.writerow([repr(float(r[c])) if isinstance(r[c], (float, np.floating)) else r[c]
+                        for c in columns])
+
+
+PLOTTED = (("peak_force", "peak contact force [N]"), ("rms_force", "RMS contact force [N]"),
+           ("contacts", "contacts per run"), ("frequency_1", "first identified mode [rad/s]"))
+
+
+def plot_sweep(result: SweepResult, path) -> None:
+    """Mean and 95 % interval of each metric against the first varied parameter (a line per
+    combination of the others)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    if not result.axes:
+        return
+    x_axis, others = result.axes[0], result.axes[1:]
+    fig, axs = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    groups: dict[tuple, list[dict]] = {}
+    for p in result.points:
+        groups.setdefault(tuple(p[a.name] for a in others), []).append(p)
+    for ax, (metric, label) in zip(axs.flat, PLOTTED):
+        for key, pts in groups.items():
+            x = np.array([p[x_axis.name] for p in pts])
+            m = np.array([p[f"{metric}_mean"] for p in pts])
+            lo = np.array([p[f"{metric}_ci_low"] for p in pts])
+            hi = np.array([p[f"{metric}_ci_high"] for p in pts])
+            name = ", ".join(f"{a.name}={v:.3g}" for a, v in zip(others, key)) or "mean"
+            line, = ax.plot(x, m, "o-", ms=3, label=name)
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        ax.set_ylabel(label)
+        if x_axis.log:
+            ax.set_xscale("log")
+        ax.grid(True, alpha=0.3)
+    for ax in axs[1]:
+        ax.set_xlabel(x_axis.name)
+    axs[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{result.config.get('runs')} runs x {result.config.get('duration')} s per point "
+                 f"(mean, 95 % interval of the mean)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_outputs(result: SweepResult, out_dir) -> dict[str, str]:
+    """``points.csv``, ``runs.csv``, ``sweep.json`` and ``sweep.png`` in out_dir; returns the paths."""
+    import json
+    from pathlib import Path
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"points": out / "points.csv", "runs": out / "runs.csv", "json": out / "sweep.json",
+             "plot": out / "sweep.png"}
+    _write_csv(paths["points"], result.point_columns(), result.points)
+    _write_csv(paths["runs"], result.run_columns(), result.runs)
+
+    def clean(v):
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+    doc = {"config": result.config, "elapsed_s": result.elapsed,
+           "points": [{k: clean(v) for k, v in p.items()} for p in result.points]}
+    paths["json"].write_text(json.dumps(doc, indent=1, default=float))
+    plot_sweep(result, paths["plot"])
+    return {k: str(v) for k, v in paths.items()}

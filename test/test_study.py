@@ -1,0 +1,182 @@
+"""Sweeps: seed derivation, grid, statistics, local processes vs a Dask LocalCluster, CSV columns."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from spherical_joint_sim.arma import ArmaProcess, rng_streams
+from spherical_joint_sim.samples import Samples
+from spherical_joint_sim.study import (Axis, Sweep, contact_count, derive_seed, make_tasks, parse_vary,
+                                       run_metrics, summarize, write_outputs)
+
+
+def oscillator_run(parameters, duration):
+    """Cheap injected run function: a ball on a spring pushed by the ARMA socket motion through a
+    one-sided contact, with a random contact stiffness factor from the friction stream (eq. 26 style)."""
+    ex_rng, fr_rng = rng_streams(parameters["excitation.seed"])
+    n = int(round(duration * 1000)) + 1
+    socket = ArmaProcess([1.5, -0.9], [0.3], 1e-4, ex_rng).draw(n)
+    mu = 1.0 + 0.1 * fr_rng.standard_normal(n)
+    delta, k = parameters["joint.clearance"], 1e5
+    x = v = 0.0
+    xs, fs, pen = np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(n):
+        lam = abs(x - socket[i]) - delta
+        f = -k * mu[i] * lam * np.sign(x - socket[i]) if lam >= 0 else 0.0
+        v += 1e-3 * (f - 1e3 * x - 0.5 * v) / 0.05
+        x += 1e-3 * v
+        xs[i], fs[i], pen[i] = x, f, lam
+    z = np.zeros((n, 3))
+    vec = lambda a: np.column_stack([a, np.zeros(n), np.zeros(n)])
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    return Samples(t=np.arange(n) * 1e-3, ball_position=vec(xs), ball_orientation=quat, ball_velocity=z,
+                   ball_angular_velocity=z, socket_position=vec(socket), socket_orientation=quat,
+                   force=vec(fs), torque=z, excitation=vec(socket), penetration=pen, energy=np.zeros(n))
+
+
+BASE = {"joint.clearance": 1e-4, "excitation.seed": 5}
+
+
+def test_derive_seed_deterministic_distinct():
+    seeds = {derive_seed(5, p, r) for p in range(20) for r in range(10)}
+    assert len(seeds) == 200
+    assert derive_seed(5, 3, 7) == derive_seed(5, 3, 7)
+    assert derive_seed(5, 3, 7) != derive_seed(6, 3, 7)
+    assert 0 <= derive_seed(0, 0, 0) < 2 ** 63
+    expected = np.random.SeedSequence(5, spawn_key=(3, 7)).generate_state(1, np.uint64)[0] >> np.uint64(1)
+    assert derive_seed(5, 3, 7) == int(expected)
+    with pytest.raises(ValueError, match="point"):
+        derive_seed(1, -1, 0)
+
+
+def test_parse_vary():
+    a = parse_vary("joint.clearance=1e-5:2e-3:20")
+    assert a.name == "joint.clearance" and len(a.values) == 20
+    assert a.values[0] == 1e-5 and a.values[-1] == pytest.approx(2e-3)
+    g = parse_vary("joint.clearance=1e-5:1e-3:3", log=True)
+    assert g.values == pytest.approx((1e-5, 1e-4, 1e-3))
+    assert parse_vary("ball.mass=0.1,0.2").values == (0.1, 0.2)
+    for bad in ("joint.clearance", "x=1:2", "x=1:2:0", "x=a,b", "x=-1:1:3"):
+        with pytest.raises(ValueError, match="--vary"):
+            parse_vary(bad, log=bad.startswith("x=-1"))
+
+
+def test_tasks_grid_order_and_seeds():
+    axes = [Axis("joint.clearance", (1e-4, 2e-4)), Axis("joint.friction_coefficient", (0.06, 0.1, 0.2))]
+    tasks = make_tasks(BASE, axes, runs=2, duration=0.1, base_seed=9)
+    assert len(tasks) == 12
+    assert [t.point for t in tasks[:6]] == [0, 0, 1, 1, 2, 2]
+    assert tasks[2].values == {"joint.clearance": 1e-4, "joint.friction_coefficient": 0.1}
+    assert tasks[5].parameters["excitation.seed"] == derive_seed(9, 2, 1)
+    # a point's seeds do not depend on the rest of the grid
+    other = make_tasks(BASE, axes[:1], runs=2, duration=0.1, base_seed=9)
+    assert other[1].seed == tasks[1].seed
+
+
+def test_metrics_contact_count_and_summary():
+    assert contact_count(np.array([-1, 0, 1, -1, -1, 2, -1])) == 2
+    assert contact_count(np.array([0.0, -1, 1])) == 2
+    s = summarize([1.0, 2.0, 3.0, np.nan])
+    assert s["mean"] == 2.0 and s["std"] == 1.0 and s["n"] == 3
+    assert s["ci_high"] - 2.0 == pytest.approx(4.302652729911275 / np.sqrt(3))
+    samples = oscillator_run({**BASE, "excitation.seed": 1}, 0.2)
+    m = run_metrics(samples)
+    assert m["peak_force"] == pytest.approx(np.abs(samples.force[:, 0]).max())
+    assert m["contacts"] == contact_count(samples.penetration) > 0
+
+
+def _sweep(runs=3):
+    return Sweep(BASE, [Axis("joint.clearance", (5e-5, 1e-4, 2e-4))], runs=runs, duration=0.2,
+                 fixed={}, identify={"max_order": 8}, function=oscillator_run)
+
+
+@pytest.fixture(scope="module")
+def in_process():
+    return _sweep().run(workers=1)
+
+
+def test_local_processes_equal_in_process(in_process):
+    pooled = _sweep().run(workers=2, chunk=2)
+    assert _numbers(pooled.runs) == _numbers(in_process.runs)
+    assert _numbers(pooled.points) == _numbers(in_process.points)
+
+
+def test_dask_local_cluster_equals_local_bit_for_bit(in_process):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(host="127.0.0.1", n_workers=2, threads_per_worker=1,
+                                  dashboard_address=None, processes=True) as cluster:
+        on_dask = _sweep().run(scheduler=cluster.scheduler_address)
+    assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+    assert _numbers(on_dask.runs) == _numbers(in_process.runs)
+    assert _numbers(on_dask.points) == _numbers(in_process.points)
+
+
+def _numbers(rows):
+    """Every value but the wall time, as exact reprs (bit-for-bit comparison, NaN equal to NaN)."""
+    return [{k: repr(v) for k, v in r.items() if k != "wall_time"} for r in rows]
+
+
+def test_statistics_follow_runs(in_process):
+    res = in_process
+    assert len(res.points) == 3 and all(p["runs"] == 3 for p in res.points)
+    for p in res.points:
+        peaks = [r["peak_force"] for r in res.runs if r["point"] == p["point"]]
+        assert p["peak_force_mean"] == pytest.approx(np.mean(peaks))
+        assert p["peak_force_ci_low"] <= p["peak_force_mean"] <= p["peak_force_ci_high"]
+    assert len({r["seed"] for r in res.runs}) == 9
+    # runs differ (random excitation and friction), identification found the link mode somewhere
+    assert len({r["peak_force"] for r in res.runs}) == 9
+    assert any(np.isfinite(r["frequency_1"]) for r in res.runs)
+
+
+def test_outputs_csv_columns_json_png(in_process, tmp_path):
+    paths = write_outputs(in_process, tmp_path / "out")
+    with open(paths["points"]) as f:
+        rows = list(csv.DictReader(f))
+    cols = list(rows[0])
+    assert cols[:3] == ["point", "joint.clearance", "runs"]
+    for m in ("peak_force", "rms_force", "contacts", "contact_fraction", "frequency_1", "damping_1"):
+        for s in ("mean", "std", "ci_low", "ci_high"):
+            assert f"{m}_{s}" in cols
+    assert float(rows[1]["peak_force_mean"]) == in_process.points[1]["peak_force_mean"]
+    with open(paths["runs"]) as f:
+        runs = list(csv.DictReader(f))
+    assert len(runs) == 9 and list(runs[0])[:4] == ["point", "run", "seed", "joint.clearance"]
+    doc = json.loads(open(paths["json"]).read())
+    assert doc["config"]["runs"] == 3 and len(doc["points"]) == 3
+    assert open(paths["plot"], "rb").read(4) == b"\x89PNG"
+
+
+def test_sweep_cli_real_simulation(tmp_path, default_params_file, subprocess_env):
+    """The command on the real simulation: tiny grid, table on stdout, files in DIR."""
+    out = tmp_path / "sweep"
+    proc = subprocess.run(
+        [sys.executable, "-m", "spherical_joint_sim", "sweep", "--params", str(default_params_file),
+         "--vary", "joint.clearance=1e-4:1e-3:2", "--runs", "2", "--duration", "0.05",
+         "--out", str(out), "--workers", "1", "--progress", "on"],
+        capture_output=True, text=True, env=subprocess_env, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    assert "joint.clearance" in proc.stdout and "peak F [N]" in proc.stdout
+    assert "4/4 runs" in proc.stderr
+    with open(out / "points.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["joint.clearance"]) for r in rows] == [1e-4, 1e-3]
+    assert all(float(r["peak_force_mean"]) >= 0 for r in rows)
+
+
+def test_sweep_cli_errors(tmp_path, default_params_file, subprocess_env):
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "spherical_joint_sim", "sweep", "--params",
+                               str(default_params_file), "--out", str(tmp_path), *args],
+                              capture_output=True, text=True, env=subprocess_env, timeout=60)
+    p = run("--vary", "joint.clearnce=1e-4:1e-3:2")
+    assert p.returncode == 2 and "joint.clearnce" in p.stderr
+    p = run("--vary", "joint.clearance=-1:1e-3:2")
+    assert p.returncode == 2 and "joint.clearance" in p.stderr
+    p = run("--vary", "joint.clearance=1e-4", "--runs", "0")
+    assert p.returncode == 2 and "--runs must be >= 1" in p.stderr
