@@ -221,6 +221,27 @@ class Progress:
             self._bar.close()
 
 
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+class _single_threaded_children:
+    """One BLAS/OpenMP thread in spawned workers (N processes on N cores must not oversubscribe)."""
+
+    def __enter__(self):
+        self._saved = {k: os.environ.get(k) for k in THREAD_VARIABLES}
+        for k in THREAD_VARIABLES:
+            os.environ.setdefault(k, "1")
+        return self
+
+    def __exit__(self, *exc):
+        for k, v in self._saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        return False
+
+
 def _chunks(tasks: list[Task], size: int) -> list[list[Task]]:
     return [tasks[i:i + size] for i in range(0, len(tasks), size)]
 
@@ -252,7 +273,8 @@ def execute(tasks: list[Task], function=None, identify=None, *, workers: int | N
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=ctx) as pool:
+            with _single_threaded_children(), \
+                    ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=ctx) as pool:
                 futures = {pool.submit(_run_chunk, c, function, identify): i for i, c in enumerate(chunks)}
                 for fut in cf_completed(futures):
                     i = futures[fut]

@@ -106,14 +106,27 @@ def test_local_processes_equal_in_process(in_process):
     assert _numbers(pooled.points) == _numbers(in_process.points)
 
 
-def test_dask_local_cluster_equals_local_bit_for_bit(in_process):
+def _real_sweep(default_params_file):
+    """The real simulation (random ARMA excitation and random friction D > 0), tiny grid."""
+    from spherical_joint_sim.scene import Scene
+    scene = Scene.from_yaml(default_params_file).with_values({"joint.friction_variation": 0.02})
+    return Sweep(scene.to_parameters(), [Axis("joint.clearance", (2e-4, 1e-3))], runs=2, duration=0.05,
+                 identify={"max_order": 8})
+
+
+def test_dask_local_cluster_equals_local_bit_for_bit(in_process, default_params_file):
     distributed = pytest.importorskip("distributed")
+    local_fake = _sweep().run(workers=2)
+    local_real = _real_sweep(default_params_file).run(workers=2)
     with distributed.LocalCluster(host="127.0.0.1", n_workers=2, threads_per_worker=1,
                                   dashboard_address=None, processes=True) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         on_dask = _sweep().run(scheduler=cluster.scheduler_address)
-    assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-    assert _numbers(on_dask.runs) == _numbers(in_process.runs)
+        real_on_dask = _real_sweep(default_params_file).run(scheduler=cluster.scheduler_address)
+    assert _numbers(on_dask.runs) == _numbers(local_fake.runs) == _numbers(in_process.runs)
     assert _numbers(on_dask.points) == _numbers(in_process.points)
+    assert _numbers(real_on_dask.runs) == _numbers(local_real.runs)
+    assert len({r["peak_force"] for r in local_real.runs if r["point"] == 0}) == 2   # seeds differ
 
 
 def _numbers(rows):
