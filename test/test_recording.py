@@ -511,3 +511,23 @@ def test_write_speed(tmp_path):
             rec.write(dataclasses.replace(block, t=block.t + k * 10.0))
     elapsed = time.perf_counter() - start
     assert elapsed < 3.0, f"1e5 samples took {elapsed:.2f} s to record"
+
+
+def test_records_a_simulated_run(tmp_path, default_params_file):
+    """The lead's simulation blocks record and read back (world-axes force, parameters)."""
+    from spherical_joint_sim.samples import Samples
+    from spherical_joint_sim.scene import Scene
+    from spherical_joint_sim.simulation import Simulation
+    scene = Scene.from_yaml(default_params_file)
+    path = tmp_path / "sim.mcap"
+    blocks = []
+    with R.McapRecorder(path, scene.to_parameters()) as rec:
+        for block in Simulation(scene).run(0.3, chunk=64):
+            rec.write(block)
+            blocks.append(block)
+    s = Samples.concatenate(blocks)
+    run = R.read_run(path)
+    assert len(run) == len(s) and run.parameters == json.loads(json.dumps(scene.to_parameters()))
+    np.testing.assert_array_equal(run.ball_position, s.ball_position)
+    np.testing.assert_array_equal(run.excitation, s.excitation)
+    np.testing.assert_allclose(run.force, s.force, rtol=1e-12, atol=1e-9)
