@@ -364,6 +364,22 @@ class Sweep:
         self.identify = None if identify is None else dict(identify)
         self.function = function
 
+    def references(self) -> dict[str, float]:
+        """Linear reference frequencies [rad/s] of the cell (Fig. 8) for parameters not varied."""
+        p = {**self.parameters, **self.fixed}
+        varied = {a.name for a in self.axes}
+        need = {"ball.link_stiffness", "ball.mass"}
+        if need & varied or not need <= set(p):
+            return {}
+        ks, m = float(p["ball.link_stiffness"]), float(p["ball.mass"])
+        out = {"sqrt(Ks/m)": math.sqrt(ks / m)}
+        dyn = {"socket.mass", "socket.link_stiffness"}
+        if p.get("socket.mode") == "dynamic" and dyn <= set(p) and not dyn & varied:
+            m1, k1 = float(p["socket.mass"]), float(p["socket.link_stiffness"])
+            out["sqrt(Ks/(m+m1))"] = math.sqrt(ks / (m + m1))
+            out["sqrt((Ks+K1)/(m+m1))"] = math.sqrt((ks + k1) / (m + m1))
+        return out
+
     def validate(self) -> None:
         """Build the scene of every grid point once (parameter errors before any worker starts)."""
         from .scene import Scene
@@ -379,6 +395,7 @@ class Sweep:
         rows = execute(self.tasks, self.function, self.identify, workers=workers, scheduler=scheduler,
                        progress=progress, chunk=chunk)
         config = {"axes": [{"name": a.name, "values": list(a.values), "log": a.log} for a in self.axes],
+                  "references": self.references(),
                   "runs": self.runs, "duration": self.duration, "base_seed": self.base_seed,
                   "fixed": self.fixed, "identify": self.identify,
                   "executor": f"dask {scheduler}" if scheduler else f"local processes ({workers or os.cpu_count()})"}
@@ -424,6 +441,11 @@ def plot_sweep(result: SweepResult, path) -> None:
             name = ", ".join(f"{a.name}={v:.3g}" for a, v in zip(others, key)) or "mean"
             line, = ax.plot(x, m, "o-", ms=3, label=name)
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        if metric == "frequency_1":
+            for i, (name, value) in enumerate(result.config.get("references", {}).items()):
+                ax.axhline(value, color="k", ls=(0, (2, 2 + i)), lw=0.8)
+                ax.annotate(f"{name} = {value:.0f}", (0.01, value), xycoords=("axes fraction", "data"),
+                            fontsize=7, va="bottom")
         ax.set_ylabel(label)
         if x_axis.log:
             ax.set_xscale("log")

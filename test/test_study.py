@@ -193,3 +193,13 @@ def test_sweep_cli_errors(tmp_path, default_params_file, subprocess_env):
     assert p.returncode == 2 and "joint.clearance" in p.stderr
     p = run("--vary", "joint.clearance=1e-4", "--runs", "0")
     assert p.returncode == 2 and "--runs must be >= 1" in p.stderr
+
+
+def test_reference_frequencies_for_fig8():
+    params = {"ball.link_stiffness": 1e4, "ball.mass": 0.05, "socket.mass": 0.1,
+              "socket.link_stiffness": 1e4, "socket.mode": "dynamic", "excitation.seed": 1}
+    refs = Sweep(params, [Axis("joint.clearance", (1e-4,))], runs=1, duration=0.1).references()
+    assert refs["sqrt(Ks/m)"] == pytest.approx(np.sqrt(1e4 / 0.05))
+    assert refs["sqrt(Ks/(m+m1))"] == pytest.approx(np.sqrt(1e4 / 0.15))
+    assert refs["sqrt((Ks+K1)/(m+m1))"] == pytest.approx(np.sqrt(2e4 / 0.15))
+    assert Sweep(params, [Axis("ball.mass", (0.1,))], runs=1, duration=0.1).references() == {}
