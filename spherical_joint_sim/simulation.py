@@ -14,18 +14,13 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from .arma import rng_streams
 from .excitation import HeldInput, make_source
 from .integrators import get_method
 from .physics import TrussCellModel
 from .physics import truss_cell as tc
 from .samples import Samples
 from .scene import PARAMETERS, ParameterError, Scene
-
-
-def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
-    """(excitation, friction) generators from one seed: the one way a seed is split."""
-    a, b = np.random.SeedSequence(seed).spawn(2)
-    return np.random.default_rng(a), np.random.default_rng(b)
 
 
 class Simulation:
@@ -41,7 +36,7 @@ class Simulation:
     # ---- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
         """Back to t = 0 and the initial state, with the same random streams."""
-        ex_rng, self._friction_rng = seed_streams(self.scene["excitation.seed"])
+        ex_rng, self._friction_rng = rng_streams(self.scene["excitation.seed"])
         self.source = make_source(self.scene, ex_rng)
         self.model.set_excitation_harmonic(self.scene)
         self.model.set_friction_coefficient(self.scene["joint.friction_coefficient"])
