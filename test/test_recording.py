@@ -378,6 +378,29 @@ def test_ambiguous_and_missing_topics_are_errors(tmp_path):
         R.read_run(junk)
 
 
+def test_chunk_time_bound_at_low_rate(tmp_path):
+    """10 Hz, one sample per write (a paced node): a chunk is on disk once it spans 1 s."""
+    path = tmp_path / "slow.mcap"
+    with R.McapRecorder(path, chunk_duration=1.0) as rec:
+        for k in range(35):
+            rec.write(synthetic_samples(1, start=k, dt=0.1))
+            assert rec.flushed_message_count == 4 * 11 * ((k + 1) // 11), k
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert [(c.message_start_time, c.message_end_time) for c in chunks] == [
+        (int(a * 1e8), int(b * 1e8)) for a, b in ((0, 10), (11, 21), (22, 32), (33, 34))]
+    with pytest.raises(ValueError, match=r"slow\.mcap is closed"):
+        rec.flush()
+
+
+def test_decreasing_times_are_rejected(tmp_path):
+    s = synthetic_samples(5)
+    with R.McapRecorder(tmp_path / "back.mcap") as rec:
+        with pytest.raises(ValueError, match=r"back\.mcap: sample times must be >= 0 and "
+                                             r"non-decreasing"):
+            rec.write(dataclasses.replace(s, t=s.t[::-1].copy()))
+
+
 # --- crash safety --------------------------------------------------------------------------------
 def test_torn_tail_recovers_complete_chunks(recorded, tmp_path):
     """Cut the file at many offsets: every complete chunk is recovered, nothing torn is read."""
@@ -488,3 +511,23 @@ def test_write_speed(tmp_path):
             rec.write(dataclasses.replace(block, t=block.t + k * 10.0))
     elapsed = time.perf_counter() - start
     assert elapsed < 3.0, f"1e5 samples took {elapsed:.2f} s to record"
+
+
+def test_records_a_simulated_run(tmp_path, default_params_file):
+    """The lead's simulation blocks record and read back (world-axes force, parameters)."""
+    from spherical_joint_sim.samples import Samples
+    from spherical_joint_sim.scene import Scene
+    from spherical_joint_sim.simulation import Simulation
+    scene = Scene.from_yaml(default_params_file)
+    path = tmp_path / "sim.mcap"
+    blocks = []
+    with R.McapRecorder(path, scene.to_parameters()) as rec:
+        for block in Simulation(scene).run(0.3, chunk=64):
+            rec.write(block)
+            blocks.append(block)
+    s = Samples.concatenate(blocks)
+    run = R.read_run(path)
+    assert len(run) == len(s) and run.parameters == json.loads(json.dumps(scene.to_parameters()))
+    np.testing.assert_array_equal(run.ball_position, s.ball_position)
+    np.testing.assert_array_equal(run.excitation, s.excitation)
+    np.testing.assert_allclose(run.force, s.force, rtol=1e-12, atol=1e-9)
