@@ -131,9 +131,8 @@ class SphericalJointSimNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.scene = self._declare_scene()
+        Simulation(self.scene).step(1)   # warm-up on a throwaway run: kernels compiled before the clock starts
         self.sim = Simulation(self.scene)
-        self.sim.step(1)   # warm-up: compile the kernels before the clock starts
-        self.sim.reset()
         self.realtime = self.scene["node.realtime"]
         self.topic_input = self.scene["excitation.source"] == "topic"
         self.lockstep = self.topic_input and not self.realtime
@@ -189,7 +188,7 @@ class SphericalJointSimNode(Node):
                          and not n.startswith("qos_overrides."))
         if unknown:
             raise ParameterError("unknown parameter(s): " + ", ".join(unknown)
-                                 + " (the scene parameters are listed in docs/node.md)")
+                                 + " (the scene parameters are listed in docs/parameters.md)")
         given = {name: python_value(PARAMETERS[name], as_ros_type(PARAMETERS[name], p))
                  for name, p in overrides.items() if name in PARAMETERS}
         scene = Scene.from_parameters(given)
