@@ -332,8 +332,9 @@ class SphericalJointSimNode(Node):
 
     # -- reset, recording, diagnostics --
     def on_reset(self, request, response):
-        """Restart from the initial state at t = 0 (same random streams); a new recording file."""
-        self.sim.reset()
+        """Restart from the initial state at t = 0 with the current parameters: a fresh Simulation
+        (same random streams, no integrator state carried over); a new recording file."""
+        self.sim = Simulation(self.sim.scene)
         self._reset_statistics()
         if self.recorder is not None:
             self.recorder.close()
