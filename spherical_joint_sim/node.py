@@ -36,7 +36,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from . import topics as T
-from .recording import _message_records
+from .recording import cdr_payloads
 from .replay import rclpy_qos
 from .scene import NODE_NAME, PARAMETERS, ParameterError, ParamSpec, Scene
 from .simulation import Simulation
@@ -51,10 +51,9 @@ FREE_RUN_BATCH_SECONDS = 0.05
 #: Real time: missed deadlines are caught up (several periods in one tick) up to this much [s].
 MAX_CATCH_UP = 0.05
 #: Sample topics published every period.
-SAMPLE_TOPICS = (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)
+SAMPLE_TOPICS = T.SAMPLE_TOPICS
 #: Bytes before the CDR payload in an MCAP Message record: opcode, length, channel, sequence,
 #: log time, publish time.
-_RECORD_HEADER = 1 + 8 + 2 + 4 + 8 + 8
 #: Parameters rclpy itself may receive; not scene parameters.
 _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
@@ -103,16 +102,6 @@ def as_ros_type(spec: ParamSpec, param: Parameter) -> Parameter:
         if isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
             return Parameter(param.name, want, [float(v) for v in value])
     return param
-
-
-def cdr_payloads(samples) -> dict[str, np.ndarray]:
-    """Per sample topic, (N, size) uint8 CDR messages of a block: the payloads of the recorder's
-    MCAP Message records (one serialization for the wire and the file; publishing bytes skips
-    rclpy's per-message conversion, ~1.5 us instead of ~14 us a message)."""
-    stamps = T.stamp_ns(samples.t)
-    values = T.message_values(samples)
-    return {topic: _message_records(0, T.TOPICS[topic].frame_id, stamps, stamps, values[topic])[:, _RECORD_HEADER:]
-            for topic in SAMPLE_TOPICS}
 
 
 def _set_stamp(header, ns: int) -> None:

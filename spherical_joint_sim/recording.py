@@ -165,6 +165,19 @@ def _record_struct(frame_id: str, n_values: int) -> struct.Struct:
     return layout
 
 
+_RECORD_HEADER = 1 + 8 + 2 + 4 + 8 + 8    # opcode, length, channel, sequence, log time, publish time
+
+
+def cdr_payloads(samples) -> dict[str, np.ndarray]:
+    """Per sample topic, (N, size) uint8 CDR messages of a block: the payloads of the recorder's
+    MCAP Message records (one serialization for the wire and the file; publishing bytes skips
+    rclpy's per-message conversion, ~1.5 us instead of ~14 us a message)."""
+    stamps = T.stamp_ns(samples.t)
+    values = T.message_values(samples)
+    return {topic: _message_records(0, T.TOPICS[topic].frame_id, stamps, stamps, values[topic])[:, _RECORD_HEADER:]
+            for topic in T.SAMPLE_TOPICS}
+
+
 def _message_record_row(channel: int, frame_id: str, stamp: int, log_time: int,
                         values: list[float]) -> np.ndarray:
     """``_message_records`` for one message, with ``struct`` (same bytes, tested)."""

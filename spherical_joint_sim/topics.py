@@ -27,7 +27,8 @@ CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
 
 #: Topics a recording of a run holds, in the order they are written for each sample.
-RECORDED_TOPICS = (WRENCH, BALL_POSE, SOCKET_POSE, EXCITATION)
+SAMPLE_TOPICS = (WRENCH, BALL_POSE, SOCKET_POSE)          # published for every output sample
+RECORDED_TOPICS = SAMPLE_TOPICS + (EXCITATION,)
 
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
