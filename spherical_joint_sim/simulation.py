@@ -14,6 +14,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from .arma import rng_streams
 from .excitation import HeldInput, make_source
 from .integrators import get_method
 from .physics import TrussCellModel
@@ -22,18 +23,12 @@ from .samples import Samples
 from .scene import PARAMETERS, ParameterError, Scene
 
 
-def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
-    """(excitation, friction) generators from one seed: the one way a seed is split."""
-    a, b = np.random.SeedSequence(seed).spawn(2)
-    return np.random.default_rng(a), np.random.default_rng(b)
-
-
 class Simulation:
     """Mutable run state for one scene (model + method + excitation + time)."""
 
-    def __init__(self, scene: Scene, method=None):
+    def __init__(self, scene: Scene, method=None, reduce: bool = True):
         self.scene = scene
-        self.model = TrussCellModel(scene)
+        self.model = TrussCellModel(scene, reduce=reduce)
         self.method = get_method(method or scene["solver.method"])(self.model, scene)
         self.dt = scene.sample_interval
         self.reset()
@@ -41,7 +36,7 @@ class Simulation:
     # ---- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
         """Back to t = 0 and the initial state, with the same random streams."""
-        ex_rng, self._friction_rng = seed_streams(self.scene["excitation.seed"])
+        ex_rng, self._friction_rng = rng_streams(self.scene["excitation.seed"])
         self.source = make_source(self.scene, ex_rng)
         self.model.set_excitation_harmonic(self.scene)
         self.model.set_friction_coefficient(self.scene["joint.friction_coefficient"])
@@ -161,9 +156,9 @@ class Simulation:
         )
 
 
-def simulate(scene: Scene, duration: float, method=None) -> Samples:
+def simulate(scene: Scene, duration: float, method=None, reduce: bool = True) -> Samples:
     """All samples of a run of ``duration`` seconds from t = 0 (t = 0 included)."""
-    return Samples.concatenate(list(Simulation(scene, method).run(duration)))
+    return Samples.concatenate(list(Simulation(scene, method, reduce=reduce).run(duration)))
 
 
 class ProgressBar:
