@@ -211,15 +211,16 @@ def test_accuracy_follows_tolerance(base, method):
 
 
 def test_fast_path_matches_interval_loop(base):
-    scene = base.with_values({"solver.method": "dop853", "solver.rtol": 1e-10, "solver.atol": 1e-13})
-    a = Simulation(scene)
-    fast = a.step(30).ball_position                    # advance_many (dense output at the samples)
-    b = Simulation(scene)
-    slow = []
-    for k in range(30):
-        b.method.advance(k * b.dt, b.y, (k + 1) * b.dt)
-        slow.append(b.y[:3].copy())
-    assert np.max(np.abs(fast - np.array(slow))) / base["joint.clearance"] < 1e-7
+    """Blocks (advance_many, what simulate uses) and one interval at a time (the node) agree bit for bit."""
+    scene = base.with_values({"solver.method": "dop853"})
+    block = Simulation(scene).step(40)
+    one = Simulation(scene)
+    single = np.array([one.step(1).ball_position[0] for _ in range(40)])
+    np.testing.assert_array_equal(block.ball_position, single)
+    loop = Simulation(scene)
+    for k in range(40):
+        loop.method.advance(k * loop.dt, loop.y, (k + 1) * loop.dt)
+    np.testing.assert_array_equal(loop.y[:3], block.ball_position[-1])
 
 
 @pytest.mark.parametrize("method", ADAPTIVE)

@@ -56,13 +56,14 @@ def _step(scheme, t, y, f0, h, p, cfg, sl, sp, rtol, atol, W, piv, cnt):
     ytmp, ynew, fnew, ft = W[17], W[18], W[19], W[22]
     if scheme == DOP853:
         cnt[C_EVALS] += 12
-        return dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, W[23, 0:1])
-    if scheme == DOPRI5:
+        err = dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, W[23, 0:1])
+    elif scheme == DOPRI5:
         cnt[C_EVALS] += 6
-        return dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, W[23, 0:1])
-    jac_ok = cnt[C_JAC:C_JAC + 1]
-    return rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew,
-                       W[32:32 + n], W[32 + n:32 + 2 * n], piv, ft, jac_ok, cnt)
+        err = dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, W[23, 0:1])
+    else:                             # RODAS4
+        err = rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew,
+                          W[32:32 + n], W[32 + n:32 + 2 * n], piv, ft, cnt[C_JAC:C_JAC + 1], cnt)
+    return err
 
 
 @njit
@@ -124,38 +125,8 @@ def _newton_event(scheme, t, y, f0, he, hs, p, cfg, sl, sp, rtol, atol, W, piv, 
 
 
 @njit
-def _emit(kind, scheme, t, hs, t_new, y, f0, ynew, fnew, p, cfg, sl, sp, W, Y, i_next, k_first, dt,
-          ready, cnt):
-    """Samples (k_first + i) dt in (t, t_new] from the step's dense output; returns (i_next, ready)."""
-    n = y.shape[0]
-    while i_next < Y.shape[0]:
-        ts = (k_first + i_next) * dt
-        if ts > t_new:
-            break
-        if ts == t_new and not ready:  # exactly at a full step's end: the end state itself
-            for i in range(n):
-                Y[i_next, i] = ynew[i]
-            i_next += 1
-            continue
-        if not ready:
-            if kind == DENSE_DOP853:
-                dop853_dense_prepare(t, y, hs, p, cfg, sl, sp, W[0:16], W[17], ynew, W[24:31])
-                cnt[C_EVALS] += 3
-            else:
-                dopri5_dense_prepare(hs, W[0:16], W[24:31])
-            ready = True
-        interpolate(kind, (ts - t) / hs, hs, y, f0, ynew, fnew, W[24:31], Y[i_next], n)
-        i_next += 1
-    return i_next, ready
-
-
-@njit
-def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
-    """Advance y in place from t to exactly t_end; returns the status (0 ok).
-
-    With a dense-output scheme and rows in Y, the samples at (k_first + i) dt (all in (t, t_end])
-    are taken from the continuous extension of the steps that cover them (steps are not cut at
-    them); otherwise Y must have no rows."""
+def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
+    """Advance y in place from t to exactly t_end (the last step is cut to land on it); status 0 ok."""
     n = y.shape[0]
     f0, ytmp, ynew, fnew, yint, ylast = W[16], W[17], W[18], W[19], W[20], W[21]
     m = _translational(cfg)
@@ -180,7 +151,6 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
     status = 0
     steps = 0
     zero_events = 0
-    i_next = 0
     err_prev = 1.0
     first_in_mode = False
     stiff = 0
@@ -214,8 +184,6 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
             cnt[C_EVENTS] += 1
         if which < 0:                              # accepted, no switch inside
             t_new = t_end if last else t + hs
-            i_next, _ = _emit(kind, scheme, t, hs, t_new, y, f0, ynew, fnew, p, cfg, sl, sp, W, Y,
-                              i_next, k_first, dt, False, cnt)
             t = t_new
             for i in range(n):
                 y[i] = ynew[i]
@@ -232,8 +200,9 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
                 stiff = 0
             # PI step-size control (Gustafsson): err^-(alpha) err_prev^beta, growth <= 6
             fac = 6.0 if err == 0.0 else min(6.0, 0.9 * err ** (expo + 0.75 * PI_BETA) * err_prev ** PI_BETA)
-            err_prev = max(err, 1e-4)
-            if first_in_mode:
+            if not last:
+                err_prev = max(err, 1e-4)
+            if first_in_mode and not last:         # (a step cut at the sample says nothing)
                 st[S_HMODE + int(contact_on(sl, sp, cfg))] = hs
                 first_in_mode = False
             if not last or hs * fac > h:
@@ -248,8 +217,6 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
             if th > 0.0:                           # the state at the event from the dense output
                 he = th * hs
                 t_new = t_end if (last and th >= 1.0) else t + he
-                i_next, _ = _emit(kind, scheme, t, hs, t_new, y, f0, ynew, fnew, p, cfg, sl, sp, W, Y,
-                                  i_next, k_first, dt, True, cnt)
                 interpolate(kind, th, hs, y, f0, ynew, fnew, W[24:31], yint, n)
                 for i in range(n):
                     y[i] = yint[i]
@@ -294,29 +261,19 @@ def integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, Y, k_first, dt):
 
 
 @njit
-def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
-    """Advance y in place from t to exactly t_end (no intermediate samples)."""
-    return integrate(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs, W[0:0], np.int64(0), 1.0)
-
-
-@njit
 def drive_many(scheme, k0, dt, y, Y, p, cfg, st, cnt, W, piv, gs):
     """n = len(Y) output intervals from t = k0 dt; Y[i] = state at (k0 + 1 + i) dt.
 
-    Dense-output schemes integrate across the samples in one call (samples from the continuous
-    extension, the last one exact); the others stop at every sample. Returns (status, samples done)."""
-    nY = Y.shape[0]
-    if _KIND[scheme] != HERMITE:
-        status = integrate(scheme, k0 * dt, y, (k0 + nY) * dt, p, cfg, st, cnt, W, piv, gs,
-                           Y[:nY - 1], k0 + 1, dt)
-        Y[nY - 1] = y
-        return status, (nY if status == 0 else 0)
-    for i in range(nY):
+    Every interval is one ``drive`` to its sample (steps land on the samples, the step size and
+    mode carry over), so a block of n gives bit for bit the states of n calls of one interval:
+    the node (one interval per tick) and ``simulate`` (blocks) agree exactly.
+    Returns (status, intervals done)."""
+    for i in range(Y.shape[0]):
         status = drive(scheme, (k0 + i) * dt, y, (k0 + 1 + i) * dt, p, cfg, st, cnt, W, piv, gs)
         Y[i] = y
         if status != 0:
             return status, i
-    return 0, nY
+    return 0, Y.shape[0]
 
 
 def mode_is_contact(sl: float, sp: float, cfg) -> bool:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .._jit import njit
 from .explicit_rk import dop853_dense, dopri5_dense
 from .switched import rates, switching
@@ -33,6 +35,7 @@ def hermite(theta, h, y0, f0, y1, f1, out, m):
 
 
 HERMITE, DENSE_DOP853, DENSE_DOPRI5 = 0, 1, 2
+_HERM = np.array([HERMITE])   # read at run time: one compiled _gk/_illinois for every kind, not a literal copy
 
 
 @njit
@@ -112,8 +115,8 @@ def _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, c
     """(theta, g) at the minimum of g on [a, b] (unimodal there), stopping early once g < 0."""
     x1 = a + _GOLD * (b - a)
     x2 = b - _GOLD * (b - a)
-    g1 = _gk(HERMITE, x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
-    g2 = _gk(HERMITE, x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
+    g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
+    g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
     for _ in range(40):
         if g1 < 0.0:
             return x1, g1
@@ -122,11 +125,11 @@ def _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, c
         if g1 < g2:
             b, x2, g2 = x2, x1, g1
             x1 = a + _GOLD * (b - a)
-            g1 = _gk(HERMITE, x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
+            g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
         else:
             a, x1, g1 = x1, x2, g2
             x2 = b - _GOLD * (b - a)
-            g2 = _gk(HERMITE, x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
+            g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
         if b - a < 1e-9:
             break
     return (x1, g1) if g1 < g2 else (x2, g2)
@@ -137,7 +140,7 @@ def _first_root(gs, which, sgn, rate0, rate1, t0, h, y0, f0, y1, f1, yint, m, p,
     """Earliest theta in (0, 1] where the signed function g = gs[which] turns negative, or 2.0."""
     for k in range(1, NS + 1):
         if gs[which, k] < 0.0:
-            return _illinois(HERMITE, (k - 1) / NS, max(gs[which, k - 1], 0.0), k / NS, gs[which, k],
+            return _illinois(_HERM[0], (k - 1) / NS, max(gs[which, k - 1], 0.0), k / NS, gs[which, k],
                              which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, cfg, tol)
     # no sign change at a sample: look for a dip between samples (grazing)
     for k in range(0, NS + 1):
@@ -159,9 +162,9 @@ def _first_root(gs, which, sgn, rate0, rate1, t0, h, y0, f0, y1, f1, yint, m, p,
         if a >= 0.0:
             tm, gm = _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, cfg)
             if gm < 0.0:
-                ga = _gk(HERMITE, a, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, cfg) if a > 0.0 \
+                ga = _gk(_HERM[0], a, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, cfg) if a > 0.0 \
                     else 0.0
-                return _illinois(HERMITE, a, max(ga, 0.0), tm, gm, which, sgn, t0, h, y0, f0, y1, f1, gs,
+                return _illinois(_HERM[0], a, max(ga, 0.0), tm, gm, which, sgn, t0, h, y0, f0, y1, f1, gs,
                                  yint, m, p, cfg, tol)
     return 2.0
 

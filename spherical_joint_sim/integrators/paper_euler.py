@@ -6,9 +6,10 @@ step before an output sample is shortened to land on it. It is the baseline, not
 is only conditionally stable. On m x'' + c x' + k x = 0 one step multiplies the amplitude by
 |1 + h lambda|, which is < 1 only for h < c / k (underdamped) or h < 2 / |lambda_max| (overdamped).
 Before integrating, the link (Ks, Cs) and the contact (Ks + Kp, Cs + Cp; dynamic socket also
-K1 + Kp, C1 + Cp) are checked: a step above the largest stable step (|1 + h lambda| > 1, every
-contact would gain energy) raises ``IntegrationError`` naming it (friction's regularisation and
-the Hunt-Crossley damping are not included in this linear check).
+K1 + Kp, C1 + Cp) are checked: a step whose oscillation grows by more than ``MAX_GROWTH`` (1 %)
+per half period raises ``IntegrationError`` naming the largest stable step (|1 + h lambda| = 1).
+Undamped cells (c = 0, unstable for every h) stay usable at small steps, where the gain per
+contact is tiny (friction's regularisation and the Hunt-Crossley damping are not in this check).
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ import numpy as np
 from .._jit import njit
 from ..physics import truss_cell as tc
 from .base import IntegrationError, Method, register
+
+MAX_GROWTH = 1.01       # amplitude factor per half period above which a step is refused
 
 
 def amplification(h, m, k, c):
@@ -95,8 +98,8 @@ class PaperEuler(Method):
     def _stability_message(self):
         """The error text when solver.time_step is unstable for one of the oscillators, else ''."""
         for name, m, k, c in self.oscillators:
-            if self.h > stable_step(m, k, c) * (1.0 + 1e-9):
-                g = growth_per_half_period(self.h, m, k, c)
+            g = growth_per_half_period(self.h, m, k, c)
+            if g > MAX_GROWTH:
                 return (
                     f"solver.method = 'paper_euler': solver.time_step = {self.h:.3g} s is above the stability "
                     f"limit of eq. 24 (forward Euler): the {name} oscillation (m = {m:.3g} kg, k = {k:.3g} N/m, "
