@@ -41,10 +41,10 @@ spherical_joint_sim:
       arma_sigma: 1.0e-4              # [m]
       seed: 1
     solver:
-      method: dop853                  # dop853 (default) | dopri5 | rodas4 (stiff contact) | paper_euler (eq. 24)
+      method: paper_euler             # paper_euler (eq. 24) | dop853 (recommended: see docs/integration.md) | dopri5 | rodas4 (stiff contact)
       time_step: 1.0e-6               # [s] paper_euler's step; first trial step of the adaptive methods
-      rtol: 1.0e-8                    # adaptive methods: error per step <= atol + rtol |y|
-      atol: 1.0e-11
+      rtol: 1.0e-9                    # adaptive methods: error per step <= atol + rtol |y|
+      atol: 1.0e-12
       max_step: 0.0                   # [s] 0: bounded by the output interval only
     node:
       rate: 1000.0                    # [Hz]

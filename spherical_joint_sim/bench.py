@@ -231,7 +231,7 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
             "statistics": {k: v for k, v in ref_stats.items() if k != "psd"}}
     log(f"[{name}] reference horizon {ref.horizon * 1e3:.0f} ms (tolerances agree to {ref.agreement:.1e})")
     rows: list[Row] = []
-    settings = {k: (v[1:3] if quick else v) for k, v in SETTINGS.items()}
+    settings = {k: (v[1::2] if quick else v) for k, v in SETTINGS.items()}
     for method, variants in settings.items():
         for extra in variants:
             sc = scene.with_values({"solver.method": method, **extra})
@@ -428,9 +428,22 @@ def plot(rows: list[Row], path: Path) -> None:
     plt.close(fig)
 
 
+def rewrite(out: Path, default=("dop853", "rtol=1e-09")) -> dict:
+    """Recompute the speed-ups and the markdown/plot of an existing bench.json (no re-run)."""
+    result = json.loads((out / "bench.json").read_text())
+    rows = [Row(**r) for r in result["rows"]]
+    result["speedups"] = speedups(rows, default)
+    result["default"] = list(default)
+    (out / "bench.json").write_text(json.dumps(result, indent=1, default=float))
+    (out / "bench.md").write_text(markdown(rows, result["scenes"], result["speedups"], result["command"],
+                                           result.get("compile_cold_s")))
+    plot(rows, out / "work_precision.png")
+    return result
+
+
 def run(scenes: dict[str, Scene], out: Path, duration: float = 1.0, peer_duration: float = 0.2,
         horizon: float = 0.05, quick: bool = False, command: str = "spherical-joint-sim bench",
-        default=("dop853", "rtol=1e-08"), compile_probe: bool = True) -> dict:
+        default=("dop853", "rtol=1e-09"), compile_probe: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     rows, info = [], {}
     compile_cold = {}

@@ -50,7 +50,7 @@ def test_reference_horizon_and_pointwise_error(base):
 
 
 def test_statistics_have_confidence_intervals(base):
-    s = simulate(base.with_values({"node.rate": 5000.0}), 0.3)
+    s = simulate(base.with_values({"node.rate": 5000.0, "solver.method": "dop853"}), 0.3)
     st = errors.statistics(s, base["excitation.direction"], skip=0.02, batches=6)
     for name in ("rms_force", "peak_force", "contacts_per_second", "rms_displacement"):
         value, half = st[name]

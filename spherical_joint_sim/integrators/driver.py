@@ -125,6 +125,22 @@ def _newton_event(scheme, t, y, f0, he, hs, p, cfg, sl, sp, rtol, atol, W, piv, 
 
 
 @njit
+def _start_derivative(t, y, p, cfg, sl, sp, f0, ytmp, cnt):
+    """f at a (re)start. Exactly at the socket centre (|d| = 0, zero clearance) the contact
+    direction is undefined and the field jumps: take its limit along the motion (one tiny Euler
+    predictor), so that the first step's error estimate does not see a spurious jump."""
+    rhs_mode(t, y, p, cfg, sl, sp, f0)
+    cnt[C_EVALS] += 1
+    lam, _, _ = switching(t, y, p, cfg)
+    if lam + p[tc.P_DELTA] == 0.0:
+        eps = 1e-12 * max(1.0, abs(t))
+        for i in range(y.shape[0]):
+            ytmp[i] = y[i] + eps * f0[i]
+        rhs_mode(t + eps, ytmp, p, cfg, sl, sp, f0)
+        cnt[C_EVALS] += 1
+
+
+@njit
 def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
     """Advance y in place from t to exactly t_end (the last step is cut to land on it); status 0 ok."""
     n = y.shape[0]
@@ -144,8 +160,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
     watch = monitors_phi(p, cfg)
     rtol, atol, hmax = st[S_RTOL], st[S_ATOL], st[S_HMAX]
     expo = ERROR_EXPONENT[scheme]
-    rhs_mode(t, y, p, cfg, sl, sp, f0)
-    cnt[C_EVALS] += 1
+    _start_derivative(t, y, p, cfg, sl, sp, f0, ytmp, cnt)
     cnt[C_JAC] = 0
     h = st[S_H]
     status = 0
@@ -244,8 +259,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
             if st[S_HMODE + int(now_on)] > 0.0:
                 h = st[S_HMODE + int(now_on)]
             first_in_mode = True
-        rhs_mode(t, y, p, cfg, sl, sp, f0)
-        cnt[C_EVALS] += 1
+        _start_derivative(t, y, p, cfg, sl, sp, f0, ytmp, cnt)
         cnt[C_JAC] = 0
     for i in range(n):
         if not math.isfinite(y[i]):
