@@ -41,7 +41,7 @@ spherical_joint_sim:
       arma_sigma: 1.0e-4              # [m]
       seed: 1
     solver:
-      method: paper_euler             # paper_euler (eq. 24) | dop853 (recommended: see docs/integration.md) | dopri5 | rodas4 (stiff contact)
+      method: dop853                  # dop853 (default: see docs/integration.md) | dopri5 | rodas4 (stiff contact) | paper_euler (eq. 24)
       time_step: 1.0e-6               # [s] paper_euler's step; first trial step of the adaptive methods
       rtol: 1.0e-9                    # adaptive methods: error per step <= atol + rtol |y|
       atol: 1.0e-12

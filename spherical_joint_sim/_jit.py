@@ -1,18 +1,50 @@
 """One switch for compiled code: numba ``njit`` with an on-disk cache, or plain Python.
 
 Set ``SPHERICAL_JOINT_SIM_NO_JIT=1`` to run every kernel as plain Python (debugging, coverage).
+
+numba invalidates a cached function only when *its own* file changes, not when a kernel it calls
+(in another module) does: an integrator cached before a change of ``physics/`` would keep running
+the old physics. So the cache lives in a directory keyed on a hash of the compiled sources (this file,
+``physics/`` and ``integrators/``: ``<user cache>/spherical_joint_sim/numba-<hash>``); any change of
+them starts a fresh cache. A
+``NUMBA_CACHE_DIR`` set by the user is respected as the parent directory.
 """
 from __future__ import annotations
 
+import hashlib
 import os
+from pathlib import Path
 
 JIT_ENABLED = os.environ.get("SPHERICAL_JOINT_SIM_NO_JIT", "") in ("", "0")
 
+
+KERNEL_SOURCES = ("_jit.py", "physics", "integrators")
+
+
+def source_hash() -> str:
+    """Hash of the sources numba compiles (path and content)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha1()
+    files = [root / "_jit.py"] + [p for d in KERNEL_SOURCES[1:] for p in (root / d).rglob("*.py")]
+    for path in sorted(files):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "spherical_joint_sim" / f"numba-{source_hash()}"
+
+
 if JIT_ENABLED:
     import numba
+    import numba.core.config
+
+    numba.core.config.CACHE_DIR = str(cache_dir())
 
     def njit(fn=None, **kwargs):
-        """``numba.njit(cache=True, fastmath=False)`` unless told otherwise."""
+        """``numba.njit(cache=True)`` unless told otherwise."""
         kwargs.setdefault("cache", True)
         if fn is None:
             return lambda f: numba.njit(**kwargs)(f)

@@ -125,7 +125,7 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=1.0),
     _p("excitation.seed", "int", 1, "seed of the random excitation and random friction", "",
        low=0, high=2**63 - 1),
-    _p("solver.method", "str", "paper_euler", "integration method (" + SOLVER_METHODS_HINT + ")"),
+    _p("solver.method", "str", "dop853", "integration method (" + SOLVER_METHODS_HINT + ")"),
     _p("solver.time_step", "float", 1.0e-6, "step of fixed-step methods; initial step of adaptive ones", "s",
        low=0.0, high=1.0, low_open=True),
     _p("solver.rtol", "float", 1.0e-8, "relative tolerance of adaptive methods", "",

@@ -76,7 +76,7 @@ def test_ros2_run_contract_publishes_and_stops_on_sigint(workspace, monkeypatch,
     executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     try:
-        end = time.monotonic() + 30
+        end = time.monotonic() + 240   # a fresh install compiles the numba kernels on first start (~35 s)
         while len(got) < 20 and time.monotonic() < end and proc.poll() is None:
             executor.spin_once(timeout_sec=0.05)
         running = proc.poll() is None

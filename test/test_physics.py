@@ -108,7 +108,7 @@ def test_energy_conserved_to_first_order_without_damping_and_friction():
     """Undamped, frictionless impacts: paper_euler's energy drift halves with the step (first order)."""
     def drift(h):
         s = scene(joint__clearance=1e-3, joint__contact_damping=0.0, ball__link_damping=0.0,
-                  ball__link_stiffness=0.0,
+                  ball__link_stiffness=0.0, solver__method="paper_euler",
                   model__friction="none", ball__initial_velocity=[0.3, 0.2, -0.1],
                   ball__initial_position=[0.0, 5e-4, 0.0], solver__time_step=h, node__rate=1000.0)
         r = simulate(s, 0.04)
@@ -130,7 +130,9 @@ def _rotation(axis, angle):
 @pytest.mark.parametrize("friction", ["coulomb", "paper"])
 def test_rotating_the_scene_rotates_the_response(friction):
     R = _rotation([0.3, -0.5, 0.8], 1.1)
-    base = Scene.default().with_values({"model.friction": friction, "solver.time_step": 1e-6,
+    # a fixed-step method: an adaptive one picks other steps in rotated axes (error norms are per component)
+    base = Scene.default().with_values({"model.friction": friction, "solver.method": "paper_euler",
+                                        "solver.time_step": 1e-6,
                                         "ball.initial_angular_velocity": [5.0, -3.0, 2.0]})
     rot = base.with_values({k: list(R @ np.array(base[k])) for k in (
         "excitation.direction", "socket.angular_velocity", "ball.initial_angular_velocity")})
@@ -149,6 +151,7 @@ def test_planar_scene_equals_spatial_model_in_the_plane(friction, socket):
         "model.dimension": "planar", "model.friction": friction, "socket.mode": socket,
         "excitation.direction": [0.6, 0.8, 0.0], "socket.angular_velocity": [0.0, 0.0, 40.0],
         "ball.initial_angular_velocity": [0.0, 0.0, -10.0], "solver.time_step": 1e-6,
+        "solver.method": "paper_euler",   # fixed steps: the models, not step-size control, are compared
         "excitation.amplitude": 1.5e-3 if socket == "prescribed" else 4e-3})
     spatial = planar.with_values({"model.dimension": "spatial"})
     reduced = Simulation(planar)
@@ -165,7 +168,7 @@ def test_planar_scene_equals_spatial_model_in_the_plane(friction, socket):
 
 
 def test_frictionless_scene_drops_rotation_and_matches_the_full_model():
-    s = Scene.default().with_values({"joint.friction_coefficient": 0.0,
+    s = Scene.default().with_values({"joint.friction_coefficient": 0.0, "solver.method": "paper_euler",
                                      "ball.initial_angular_velocity": [1.0, 2.0, 3.0]})
     reduced, full = Simulation(s), Simulation(s, reduce=False)
     assert reduced.model.n_states == 6 and full.model.n_states == 13
@@ -272,7 +275,7 @@ def test_paper_euler_converges_at_first_order():
 
     def err(h):
         s = scene(joint__clearance=0.5, ball__initial_position=[x0, 0.0, 0.0], model__friction="none",
-                  solver__time_step=h, node__rate=100.0)
+                  solver__method="paper_euler", solver__time_step=h, node__rate=100.0)
         r = simulate(s, 0.02)
         t = r.t
         exact = np.exp(-zeta * wn * t) * (x0 * np.cos(wd * t) + zeta * wn * x0 / wd * np.sin(wd * t))
@@ -284,7 +287,7 @@ def test_paper_euler_converges_at_first_order():
 
 def test_paper_euler_converges_with_contacts():
     def run(h):
-        s = Scene.default().with_values({"solver.time_step": h})
+        s = Scene.default().with_values({"solver.method": "paper_euler", "solver.time_step": h})
         return simulate(s, 0.01).ball_position
     ref = run(2.5e-8)
     e1 = np.max(np.abs(run(4e-7) - ref))
@@ -306,3 +309,13 @@ def test_passive_scenes_never_gain_energy(law, socket, seed):
     assert np.sum(r.penetration >= 0) > 3
     assert np.diff(r.energy).max() <= 1e-9 * r.energy[0]
     assert r.energy[-1] < r.energy[0]
+
+
+def test_reduced_models_agree_with_the_default_adaptive_method():
+    """With dop853 the reduced and full models take different steps; they agree to its tolerance."""
+    s = Scene.default().with_values({"model.dimension": "planar", "excitation.direction": [0.6, 0.8, 0.0],
+                                     "socket.angular_velocity": [0.0, 0.0, 40.0]})
+    a = simulate(s, 0.02)
+    b = simulate(s.with_values({"model.dimension": "spatial"}), 0.02)
+    assert np.sum(a.penetration >= 0) > 5
+    assert np.max(np.abs(a.ball_position - b.ball_position)) < 1e-6 * s["joint.clearance"]

@@ -1,0 +1,18 @@
+"""The numba cache is keyed on the compiled sources, so a physics change never runs stale kernels."""
+from __future__ import annotations
+
+import shutil
+
+from spherical_joint_sim import _jit
+
+
+def test_cache_dir_changes_with_kernel_sources(tmp_path, monkeypatch):
+    pkg = tmp_path / "spherical_joint_sim"
+    shutil.copytree(_jit.Path(_jit.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(_jit, "__file__", str(pkg / "_jit.py"))
+    before = _jit.source_hash()
+    (pkg / "cli" / "simulate.py").write_text("# not compiled\n")
+    assert _jit.source_hash() == before
+    contact = pkg / "physics" / "contact.py"
+    contact.write_text(contact.read_text() + "\n# changed\n")
+    assert _jit.source_hash() != before
