@@ -153,46 +153,6 @@ def rhs_mode(t, y, p, cfg, s_lam, s_phi, out):
             fz += ffz
             r = p[tc.P_R2]
             tx, ty, tz = friction.cross(r * nx, r * ny, r * nz, ffx, ffy, ffz)
-    assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
-             fx, fy, fz, tx, ty, tz, out)
+    tc.assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
+                fx, fy, fz, tx, ty, tz, out)
 
-
-@njit(inline="always")
-def assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
-             fx, fy, fz, tx, ty, tz, out):
-    """Derivatives from the joint force/torque on the ball (eq. 13, 19; dq/dt = 1/2 (0, w) q)."""
-    nd = cfg[tc.C_ND]
-    inv_m = 1.0 / p[tc.P_M]
-    for i in range(nd):
-        out[i] = y[nd + i]
-    out[nd] = (fx - p[tc.P_KS] * y[0] - p[tc.P_CS] * y[nd]) * inv_m
-    out[nd + 1] = (fy - p[tc.P_KS] * y[1] - p[tc.P_CS] * y[nd + 1]) * inv_m
-    if nd == 3:
-        out[5] = (fz - p[tc.P_KS] * y[2] - p[tc.P_CS] * y[5]) * inv_m
-    k = 2 * nd
-    if cfg[tc.C_DYN]:
-        m1 = p[tc.P_M1]
-        k1 = p[tc.P_K1]
-        c1 = p[tc.P_C1]
-        for i in range(nd):
-            out[k + i] = y[k + nd + i]
-        out[k + nd] = (-fx - k1 * (r1x - bx) - c1 * (v1x - bdx)) / m1
-        out[k + nd + 1] = (-fy - k1 * (r1y - by) - c1 * (v1y - bdy)) / m1
-        if nd == 3:
-            out[k + nd + 2] = (-fz - k1 * (r1z - bz) - c1 * (v1z - bdz)) / m1
-        k += 2 * nd
-    if cfg[tc.C_ROT]:
-        inv_i = 1.0 / p[tc.P_I]
-        if nd == 2:
-            out[k] = tz * inv_i
-            out[k + 1] = y[k]
-        else:
-            wx, wy, wz = y[k], y[k + 1], y[k + 2]
-            qx, qy, qz, qw = y[k + 3], y[k + 4], y[k + 5], y[k + 6]
-            out[k] = tx * inv_i
-            out[k + 1] = ty * inv_i
-            out[k + 2] = tz * inv_i
-            out[k + 3] = 0.5 * (wx * qw + wy * qz - wz * qy)
-            out[k + 4] = 0.5 * (wy * qw + wz * qx - wx * qz)
-            out[k + 5] = 0.5 * (wz * qw + wx * qy - wy * qx)
-            out[k + 6] = 0.5 * (-wx * qx - wy * qy - wz * qz)

@@ -183,21 +183,18 @@ def joint_state(t, y, p, cfg):
     return (r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz, lam, fx, fy, fz, tx, ty, tz)
 
 
-@njit
-def rhs(t, y, p, cfg, out):
-    """dy/dt of the reduced truss-cell state into ``out`` (eq. 19, 23)."""
+@njit(inline="always")
+def assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
+             fx, fy, fz, tx, ty, tz, out):
+    """Derivatives from the joint force/torque on the ball (eq. 13, 19; dq/dt = 1/2 (0, w) q)."""
     nd = cfg[C_ND]
-    (r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz,
-     lam, fx, fy, fz, tx, ty, tz) = joint_state(t, y, p, cfg)
-    m = p[P_M]
-    ks = p[P_KS]
-    cs = p[P_CS]
+    inv_m = 1.0 / p[P_M]
     for i in range(nd):
         out[i] = y[nd + i]
-    out[nd] = (fx - ks * y[0] - cs * y[nd]) / m
-    out[nd + 1] = (fy - ks * y[1] - cs * y[nd + 1]) / m
+    out[nd] = (fx - p[P_KS] * y[0] - p[P_CS] * y[nd]) * inv_m
+    out[nd + 1] = (fy - p[P_KS] * y[1] - p[P_CS] * y[nd + 1]) * inv_m
     if nd == 3:
-        out[5] = (fz - ks * y[2] - cs * y[5]) / m
+        out[5] = (fz - p[P_KS] * y[2] - p[P_CS] * y[5]) * inv_m
     k = 2 * nd
     if cfg[C_DYN]:
         m1 = p[P_M1]
@@ -214,23 +211,26 @@ def rhs(t, y, p, cfg, out):
         inv_i = 1.0 / p[P_I]
         if nd == 2:
             out[k] = tz * inv_i
-            out[k + 1] = y[k]                     # rotation angle about z
+            out[k + 1] = y[k]
         else:
-            wx = y[k]
-            wy = y[k + 1]
-            wz = y[k + 2]
+            wx, wy, wz = y[k], y[k + 1], y[k + 2]
+            qx, qy, qz, qw = y[k + 3], y[k + 4], y[k + 5], y[k + 6]
             out[k] = tx * inv_i
             out[k + 1] = ty * inv_i
             out[k + 2] = tz * inv_i
-            qx = y[k + 3]
-            qy = y[k + 4]
-            qz = y[k + 5]
-            qw = y[k + 6]
-            # dq/dt = 1/2 (0, w) (x) q, w in world axes
             out[k + 3] = 0.5 * (wx * qw + wy * qz - wz * qy)
             out[k + 4] = 0.5 * (wy * qw + wz * qx - wx * qz)
             out[k + 5] = 0.5 * (wz * qw + wx * qy - wy * qx)
             out[k + 6] = 0.5 * (-wx * qx - wy * qy - wz * qz)
+
+
+@njit
+def rhs(t, y, p, cfg, out):
+    """dy/dt of the reduced truss-cell state into ``out`` (eq. 19, 23)."""
+    (r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz,
+     lam, fx, fy, fz, tx, ty, tz) = joint_state(t, y, p, cfg)
+    assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
+             fx, fy, fz, tx, ty, tz, out)
 
 
 @njit
