@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
 from pathlib import Path
 
 JIT_ENABLED = os.environ.get("SPHERICAL_JOINT_SIM_NO_JIT", "") in ("", "0")
@@ -33,8 +34,18 @@ def source_hash() -> str:
 
 
 def cache_dir() -> Path:
+    """The cache directory; the system temporary directory when the user cache is not writable."""
     base = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "spherical_joint_sim" / f"numba-{source_hash()}"
+    name = Path("spherical_joint_sim") / f"numba-{source_hash()}"
+    for parent in (Path(base), Path(tempfile.gettempdir())):
+        path = parent / name
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            if os.access(path, os.W_OK):
+                return path
+        except OSError:
+            continue
+    return Path(tempfile.gettempdir()) / name
 
 
 if JIT_ENABLED:

@@ -16,3 +16,11 @@ def test_cache_dir_changes_with_kernel_sources(tmp_path, monkeypatch):
     contact = pkg / "physics" / "contact.py"
     contact.write_text(contact.read_text() + "\n# changed\n")
     assert _jit.source_hash() != before
+
+
+def test_unwritable_user_cache_falls_back_to_temp(tmp_path, monkeypatch):
+    blocked = tmp_path / "file-not-dir"
+    blocked.write_text("")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(blocked))
+    path = _jit.cache_dir()
+    assert path.is_dir() and not str(path).startswith(str(blocked))
