@@ -120,8 +120,9 @@ class SphericalJointSimNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.scene = self._declare_scene()
-        Simulation(self.scene).step(1)   # warm-up on a throwaway run: kernels compiled before the clock starts
         self.sim = Simulation(self.scene)
+        self.sim.step(1)                 # warm-up: kernels compiled before the clock starts
+        self.sim.reset()
         self.realtime = self.scene["node.realtime"]
         self.topic_input = self.scene["excitation.source"] == "topic"
         self.lockstep = self.topic_input and not self.realtime
@@ -321,9 +322,9 @@ class SphericalJointSimNode(Node):
 
     # -- reset, recording, diagnostics --
     def on_reset(self, request, response):
-        """Restart from the initial state at t = 0 with the current parameters: a fresh Simulation
-        (same random streams, no integrator state carried over); a new recording file."""
-        self.sim = Simulation(self.sim.scene)
+        """Restart from the initial state at t = 0 with the current parameters (same random
+        streams, no integrator state carried over); a new recording file."""
+        self.sim.reset()
         self._reset_statistics()
         if self.recorder is not None:
             self.recorder.close()

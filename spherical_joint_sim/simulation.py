@@ -35,7 +35,8 @@ class Simulation:
 
     # ---- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Back to t = 0 and the initial state, with the same random streams."""
+        """Back to t = 0 and the initial state, with the same random streams and a fresh integrator."""
+        self.method.reset()
         ex_rng, self._friction_rng = rng_streams(self.scene["excitation.seed"])
         self.source = make_source(self.scene, ex_rng)
         self.model.set_excitation_harmonic(self.scene)

@@ -319,3 +319,16 @@ def test_reduced_models_agree_with_the_default_adaptive_method():
     b = simulate(s.with_values({"model.dimension": "spatial"}), 0.02)
     assert np.sum(a.penetration >= 0) > 5
     assert np.max(np.abs(a.ball_position - b.ball_position)) < 1e-6 * s["joint.clearance"]
+
+
+@pytest.mark.parametrize("method", ["dop853", "paper_euler"])
+def test_reset_replays_a_fresh_run(method):
+    """Simulation.reset forgets the integrator's step size and mode and restarts the random streams."""
+    s = Scene.default().with_values({"solver.method": method, "joint.friction_variation": 0.02})
+    fresh = Simulation(s).step(30)
+    sim = Simulation(s)
+    sim.step(17)
+    sim.reset()
+    again = sim.step(30)
+    assert np.array_equal(fresh.ball_position, again.ball_position)
+    assert np.array_equal(fresh.force, again.force)

@@ -31,6 +31,10 @@ class EventDriven(Method):
         self._st[driver.S_HMAX] = self.max_step
         self._st[driver.S_TLAST] = np.nan         # parameters changed: re-derive the mode
 
+    def reset(self):
+        del self._st                              # fresh work arrays: first trial step, mode unknown
+        super().reset()
+
     @property
     def events(self) -> int:
         """Mode switches located so far (contact onsets, separations, force sign changes)."""

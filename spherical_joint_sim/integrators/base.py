@@ -54,6 +54,11 @@ class Method:
     def configure(self, scene: Scene) -> None:
         """Read the method's settings (``solver.*``); called again on run-time parameter changes."""
 
+    def reset(self) -> None:
+        """Forget everything carried from step to step (statistics, step size, mode): a new run."""
+        self.steps = self.rhs_evals = self.rejected = 0
+        self.configure(self.scene)
+
     def advance(self, t: float, y: np.ndarray, t_end: float) -> None:
         if not t_end > t:
             raise ValueError(f"advance: t_end = {t_end!r} must be after t = {t!r}")
