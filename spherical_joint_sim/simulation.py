@@ -101,10 +101,9 @@ class Simulation:
     def step(self, n: int = 1) -> Samples:
         """Advance n output intervals; the n samples at their ends."""
         ts = (self.k + 1 + np.arange(n)) * self.dt
-        Y = np.empty((n, self.y.size))
-        per_sample = self.varies_per_interval
-        out = np.empty((n, 14)) if per_sample else None
-        if per_sample:
+        if self.varies_per_interval:   # excitation segment or mu change per interval: outputs per sample
+            Y = np.empty((n, self.y.size))
+            out = np.empty((n, 14))
             for i in range(n):
                 self._advance_interval()
                 Y[i] = self.y
