@@ -52,8 +52,6 @@ FREE_RUN_BATCH_SECONDS = 0.05
 MAX_CATCH_UP = 0.05
 #: Sample topics published every period.
 SAMPLE_TOPICS = T.SAMPLE_TOPICS
-#: Bytes before the CDR payload in an MCAP Message record: opcode, length, channel, sequence,
-#: log time, publish time.
 #: Parameters rclpy itself may receive; not scene parameters.
 _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
 

@@ -332,3 +332,14 @@ def test_reset_replays_a_fresh_run(method):
     again = sim.step(30)
     assert np.array_equal(fresh.ball_position, again.ball_position)
     assert np.array_equal(fresh.force, again.force)
+
+
+def test_default_scene_keeps_relative_spin_over_a_run(default_params_file):
+    """Friction needs relative spin (eq. 8-12): the default inertia and socket spin keep it for seconds."""
+    s = Scene.from_yaml(default_params_file)
+    r = simulate(s, 5.0)
+    rel = np.linalg.norm(r.ball_angular_velocity - np.array(s["socket.angular_velocity"]), axis=1)
+    assert rel[0] == 50.0
+    assert 30.0 < rel[1000] < 49.0          # friction acts (spin changes) ...
+    assert rel[5000] > 15.0                 # ... and has not cancelled the relative spin after 5 s
+    assert np.abs(r.torque).max() > 0
