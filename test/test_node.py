@@ -338,12 +338,14 @@ def test_parameters_declared_and_changed_at_run_time(start_node, probe):
     assert set_one("node.input_timeout", 1).successful                    # int for a float
     assert probe.wait(probe.params.get_parameters(["node.input_timeout"])).values[0].double_value == 1.0
     before = probe.got[T.SOCKET_POSE][-1][0]
+    # the socket moves before the change (checked on what arrived so far, not on what is still queued:
+    # how many old messages are queued when the change lands is a race)
+    assert np.any(probe.array(T.SOCKET_POSE)[1][:, :3] != 0.0), "the socket never moved"
     assert set_one("excitation.amplitude", 0.0).successful                # takes effect at the next step
     probe.clear()
     probe.spin_until(lambda: len(probe.got[T.SOCKET_POSE]) > 400, 10, "poses after the change", node)
     stamps, poses = probe.array(T.SOCKET_POSE)
     assert stamps[0] > before, "the node stopped or restarted"
-    assert np.any(poses[:, :3] != 0.0), "the socket never moved"          # queued from before
     np.testing.assert_array_equal(poses[-100:, :3], 0.0)
     assert node.stop(signal.SIGINT) == 0
     assert "parameter change refused: model.contact_law" in node.output
