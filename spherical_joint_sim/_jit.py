@@ -55,8 +55,18 @@ if JIT_ENABLED:
     numba.core.config.CACHE_DIR = str(cache_dir())
 
     def njit(fn=None, **kwargs):
-        """``numba.njit(cache=True)`` unless told otherwise."""
+        """``numba.njit(cache=True, error_model="numpy", _nrt=False)`` unless told otherwise.
+
+        * ``error_model="numpy"``: a float division by zero gives inf/nan (IEEE) instead of raising,
+          which spares a test and a branch at every division of the kernels (they guard their
+          divisions themselves, and the integrators report non-finite states).
+        * ``_nrt=False``: no reference counting of arrays. The kernels never allocate; they work in
+          arrays their Python caller owns, so the atomic incref/decref numba otherwise puts on array
+          arguments and views (measured: ~6 per right-hand-side call, about 6 % of a run) buy
+          nothing. A kernel that must allocate passes ``_nrt=True``."""
         kwargs.setdefault("cache", True)
+        kwargs.setdefault("error_model", "numpy")
+        kwargs.setdefault("_nrt", False)
         if fn is None:
             return lambda f: numba.njit(**kwargs)(f)
         return numba.njit(**kwargs)(fn)

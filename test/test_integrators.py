@@ -189,6 +189,40 @@ def test_dense_output_endpoints(base):
     np.testing.assert_array_equal(out, y)
 
 
+def test_dop853_written_out_equals_the_tableau_loop(base):
+    """The stage-by-stage DOP853 step and its dense output equal the generic tableau evaluation."""
+    from spherical_joint_sim.integrators import explicit_rk as rk
+    model = TrussCellModel(base)
+    y = model.initial_state()
+    y[0], y[1], y[3], y[4] = 1.05e-3, 2e-4, 0.4, -0.3          # in contact, friction active
+    p, cfg, h, n = model.p, model.cfg, 1e-4, y.size
+    f0 = np.empty(n)
+    switched.rhs_mode(0.0, y, p, cfg, 1.0, 1.0, f0)
+    st, cnt, W, piv, gs = driver.work_arrays(n)
+    err = rk.dop853_step(0.0, y, f0, h, p, cfg, 1.0, 1.0, 1e-9, 1e-12, W[0:16], W[17], W[18], W[19], W[23, 0:1])
+    rk.dop853_dense_prepare(0.0, y, h, p, cfg, 1.0, 1.0, W[0:16], W[17], W[18], W[24:31])
+    # generic: every tableau entry, numpy
+    K = np.zeros((16, n))
+    K[0] = f0
+    for s in range(1, 12):
+        switched.rhs_mode(DOP853.C[s] * h, y + h * DOP853.A[s, :s] @ K[:s], p, cfg, 1.0, 1.0, K[s])
+    ynew = y + h * DOP853.B @ K[:12]
+    switched.rhs_mode(h, ynew, p, cfg, 1.0, 1.0, K[12])
+    for s in range(3):
+        switched.rhs_mode(DOP853.C_EXTRA[s] * h, y + h * DOP853.A_EXTRA[s, :13 + s] @ K[:13 + s], p, cfg,
+                          1.0, 1.0, K[13 + s])
+    scale = 1e-12 + 1e-9 * np.maximum(np.abs(y), np.abs(ynew))
+    e5 = np.sum((DOP853.E5 @ K[:13] / scale) ** 2)
+    e3 = np.sum((DOP853.E3 @ K[:13] / scale) ** 2)
+    np.testing.assert_allclose(W[18], ynew, rtol=1e-14, atol=1e-18)
+    np.testing.assert_allclose(W[0:16], K, rtol=1e-12, atol=1e-12 * np.abs(K).max())
+    # the estimates are sums that cancel to ~1e-9 of their terms: rounding shows at ~1e-9 relative
+    assert err == pytest.approx(h * e5 / math.sqrt((e5 + 0.01 * e3) * n), rel=1e-6)
+    dy = ynew - y
+    F = np.vstack([dy, h * K[0] - dy, 2 * dy - h * (K[12] + K[0]), h * DOP853.D @ K])
+    np.testing.assert_allclose(W[24:31], F, rtol=1e-10, atol=1e-12 * np.abs(F).max())
+
+
 # ---- accuracy against a reference, events ------------------------------------------------------
 def _reference(scene, n):
     model = TrussCellModel(scene)

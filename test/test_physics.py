@@ -343,3 +343,25 @@ def test_default_scene_keeps_relative_spin_over_a_run(default_params_file):
     assert 30.0 < rel[1000] < 49.0          # friction acts (spin changes) ...
     assert rel[5000] > 15.0                 # ... and has not cancelled the relative spin after 5 s
     assert np.abs(r.torque).max() > 0
+
+
+def test_excitation_phase_polynomials_match_libm():
+    """tc.harmonic: angle addition + Taylor polynomials within 1 rad of the reference, libm beyond."""
+    w = 800.0
+    p = np.zeros(tc.N_PARAMS)
+    p[tc.P_EXW] = w
+    rng = np.random.default_rng(3)
+    for t_ref in (0.0, 0.0123, 7.3, 3600.0):
+        tc.set_phase_reference(t_ref, p)
+        s0, c0 = math.sin(w * t_ref), math.cos(w * t_ref)
+        for t in t_ref + rng.uniform(-1.5, 1.5, 200) / w:
+            d = w * (t - t_ref)
+            s, c = tc.harmonic(t, p)
+            if abs(d) <= tc.PHASE_SPAN:        # the polynomials against libm's sin d, cos d
+                assert abs(s - (s0 * math.cos(d) + c0 * math.sin(d))) < 4e-16
+                assert abs(c - (c0 * math.cos(d) - s0 * math.sin(d))) < 4e-16
+            else:
+                assert (s, c) == (math.sin(w * t), math.cos(w * t))
+            if t_ref < 1.0:                    # near t = 0: within the rounding of w t (~2 ulp of 10)
+                assert abs(s - math.sin(w * t)) < 4e-15 and abs(c - math.cos(w * t)) < 4e-15
+        assert tc.harmonic(t_ref, p) == (s0, c0)

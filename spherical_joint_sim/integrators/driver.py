@@ -158,6 +158,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
     else:
         sl, sp = signs_of(t, y, p, cfg)
     watch = monitors_phi(p, cfg)
+    tc.set_phase_reference(t, p)                   # the excitation's phase, cheap within the interval
     rtol, atol, hmax = st[S_RTOL], st[S_ATOL], st[S_HMAX]
     expo = ERROR_EXPONENT[scheme]
     _start_derivative(t, y, p, cfg, sl, sp, f0, ytmp, cnt)
@@ -284,7 +285,8 @@ def drive_many(scheme, k0, dt, y, Y, p, cfg, st, cnt, W, piv, gs):
     Returns (status, intervals done)."""
     for i in range(Y.shape[0]):
         status = drive(scheme, (k0 + i) * dt, y, (k0 + 1 + i) * dt, p, cfg, st, cnt, W, piv, gs)
-        Y[i] = y
+        for j in range(y.shape[0]):
+            Y[i, j] = y[j]
         if status != 0:
             return status, i
     return 0, Y.shape[0]

@@ -53,6 +53,7 @@ def euler_advance(t, y, t_end, h, p, cfg, f):
     n = int(math.ceil((t_end - t) / h * (1.0 - 1e-12)))
     if n < 1:
         n = 1
+    tc.set_phase_reference(t, p)
     for k in range(n):
         tk = t + k * h
         hk = h if k < n - 1 else t_end - tk
@@ -68,7 +69,8 @@ def euler_many(k0, dt, y, Y, h, p, cfg, f):
     n = 0
     for i in range(Y.shape[0]):
         n += euler_advance((k0 + i) * dt, y, (k0 + 1 + i) * dt, h, p, cfg, f)
-        Y[i] = y
+        for j in range(y.shape[0]):
+            Y[i, j] = y[j]
     return n
 
 

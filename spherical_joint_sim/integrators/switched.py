@@ -41,7 +41,7 @@ def _relative(t, y, p, cfg):
             r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz)
 
 
-@njit
+@njit(inline="always")
 def raw_normal_force(law, lam, lam_dot, kp, cp, exponent, alpha):
     """F_n of eq. 1 without the clamp, extended smoothly to lambda < 0 (where it pulls)."""
     if law == contact.HUNT_CROSSLEY:
@@ -82,7 +82,7 @@ def rates(t, y, f, p, cfg):
     if cfg[tc.C_DYN]:
         a1x, a1y, a1z = tc._load3(f, 3 * nd, nd)
     else:
-        w2s = -p[tc.P_EXW] ** 2 * math.sin(p[tc.P_EXW] * t)
+        w2s = -p[tc.P_EXW] ** 2 * tc.harmonic(t, p)[0]
         a1x, a1y, a1z = p[tc.P_EXA] * w2s, p[tc.P_EXA + 1] * w2s, p[tc.P_EXA + 2] * w2s
     u_dot = (dx * dvx + dy * dvy + dz * dvz) / U
     u_ddot = ((dvx * dvx + dvy * dvy + dvz * dvz - u_dot * u_dot)
@@ -103,7 +103,7 @@ def monitors_phi(p, cfg):
     return cfg[tc.C_ROT] != 0 and cfg[tc.C_FRICTION] != friction.NONE
 
 
-@njit
+@njit(inline="always")
 def contact_on(s_lam, s_phi, cfg):
     """Mode from the signs: force active in contact unless the law clamps a negative phi."""
     if s_lam < 0.0:

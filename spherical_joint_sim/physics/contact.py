@@ -16,7 +16,7 @@ LAW_CODES = {"kelvin_voigt": KELVIN_VOIGT, "kelvin_voigt_clamped": KELVIN_VOIGT_
              "hunt_crossley": HUNT_CROSSLEY}
 
 
-@njit
+@njit(inline="always")
 def normal_force(law, lam, lam_dot, kp, cp, exponent, alpha):
     """F_n of eq. 1 (S(lambda) = 1 is the caller's test). Positive pushes the ball back to the centre."""
     if law == HUNT_CROSSLEY:

@@ -25,12 +25,12 @@ COULOMB = 2
 LAW_CODES = {"none": NONE, "paper": PAPER, "coulomb": COULOMB}
 
 
-@njit
+@njit(inline="always")
 def cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@njit
+@njit(inline="always")
 def friction_force(law, mu_fn, radius, U, nx, ny, nz, dvx, dvy, dvz,
                    w2x, w2y, w2z, w1x, w1y, w1z, v_reg):
     """F_f on the ball. mu_fn = mu |F_c|; dv = v_ball - v_socket; w2, w1 ball and socket spins."""

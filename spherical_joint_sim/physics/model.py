@@ -69,6 +69,7 @@ class TrussCellModel:
         else:
             p[tc.P_EXA:tc.P_EXA + 3] = 0.0
             p[tc.P_EXW] = 0.0
+        p[tc.P_PHT], p[tc.P_PHS], p[tc.P_PHC] = 0.0, 0.0, 1.0   # phase reference t_r = 0 for this w
 
     def set_excitation_segment(self, t0: float, x0, x1, duration: float) -> None:
         """Sampled excitation: straight from x0 at t0 to x1 at t0 + duration (x1 = x0: held)."""

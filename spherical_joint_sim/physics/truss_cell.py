@@ -39,7 +39,8 @@ P_EXV = 24       # 3: v
 P_EXA = 27       # 3: a
 P_EXW = 30       # w
 P_EXT0 = 31      # t0
-N_PARAMS = 32
+P_PHT, P_PHS, P_PHC = 32, 33, 34   # phase reference t_r and sin, cos(w t_r) (``set_phase_reference``)
+N_PARAMS = 35
 
 # ---- configuration vector cfg (int64) -------------------------------------------------------
 C_ND, C_ROT, C_DYN, C_CONTACT, C_FRICTION = 0, 1, 2, 3, 4
@@ -103,11 +104,47 @@ class Layout:
         return np.array(idx, dtype=np.int64)
 
 
+PHASE_SPAN = 1.0   # [rad]: |w (t - t_r)| up to which ``harmonic`` uses its polynomials
+
+
 @njit
+def set_phase_reference(t, p):
+    """Make t the phase reference of ``harmonic``: the integrators call it where an interval starts."""
+    p[P_PHT] = t
+    p[P_PHS] = math.sin(p[P_EXW] * t)
+    p[P_PHC] = math.cos(p[P_EXW] * t)
+
+
+@njit(inline="always")
+def harmonic(t, p):
+    """(sin w t, cos w t) of the excitation.
+
+    Within PHASE_SPAN of the reference t_r, by angle addition from the stored sin, cos(w t_r) and
+    Taylor polynomials of d = w (t - t_r) (truncation < 1e-17 for |d| <= 1 rad): about half the cost
+    of the libm call, which every right-hand side and switching function pays otherwise. Farther away,
+    libm. Invariant: p[P_PHS], p[P_PHC] = sin, cos(w t_r) for the current w (model and
+    ``set_phase_reference`` keep it)."""
+    w = p[P_EXW]
+    d = w * (t - p[P_PHT])
+    if abs(d) > PHASE_SPAN:
+        return math.sin(w * t), math.cos(w * t)
+    d2 = d * d
+    sd = d * (1.0 + d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0 + d2 * (
+        1.0 / 362880.0 + d2 * (-1.0 / 39916800.0 + d2 * (1.0 / 6227020800.0 + d2 * (
+            -1.0 / 1307674368000.0 + d2 * (1.0 / 355687428096000.0)))))))))
+    cd = 1.0 + d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40320.0 + d2 * (
+        -1.0 / 3628800.0 + d2 * (1.0 / 479001600.0 + d2 * (-1.0 / 87178291200.0 + d2 * (
+            1.0 / 20922789888000.0 + d2 * (-1.0 / 6402373705728000.0)))))))))
+    s0 = p[P_PHS]
+    c0 = p[P_PHC]
+    return s0 * cd + c0 * sd, c0 * cd - s0 * sd
+
+
+@njit(inline="always")
 def excitation(t, p):
     """Excitation displacement and velocity at time t (socket or base)."""
-    s = math.sin(p[P_EXW] * t)
-    c = math.cos(p[P_EXW] * t) * p[P_EXW]
+    s, c = harmonic(t, p)
+    c *= p[P_EXW]
     dt = t - p[P_EXT0]
     return (p[P_EXC] + p[P_EXV] * dt + p[P_EXA] * s,
             p[P_EXC + 1] + p[P_EXV + 1] * dt + p[P_EXA + 1] * s,
@@ -115,14 +152,14 @@ def excitation(t, p):
             p[P_EXV] + p[P_EXA] * c, p[P_EXV + 1] + p[P_EXA + 1] * c, p[P_EXV + 2] + p[P_EXA + 2] * c)
 
 
-@njit
+@njit(inline="always")
 def _load3(y, start, nd):
     if nd == 3:
         return y[start], y[start + 1], y[start + 2]
     return y[start], y[start + 1], 0.0
 
 
-@njit
+@njit(inline="always")
 def _spins(y, p, cfg):
     nd = cfg[C_ND]
     if cfg[C_ROT] == 0:
@@ -260,8 +297,12 @@ def energy(t, y, p, cfg):
 
 @njit
 def outputs(ts, Y, p, cfg, out):
-    """Per sample: socket position (3), force (3), torque (3), excitation (3), lambda, energy -> out (N, 14)."""
+    """Per sample: socket position (3), force (3), torque (3), excitation (3), lambda, energy -> out (N, 14).
+
+    Each sample is its own phase reference, so an output does not depend on where the last
+    integration interval started (the node's per-sample and ``simulate``'s block outputs agree)."""
     for i in range(ts.shape[0]):
+        set_phase_reference(ts[i], p)
         j = joint_state(ts[i], Y[i], p, cfg)
         out[i, 0] = j[0]
         out[i, 1] = j[1]
