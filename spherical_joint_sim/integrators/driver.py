@@ -147,6 +147,8 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
     f0, ytmp, ynew, fnew, yint, ylast = W[16], W[17], W[18], W[19], W[20], W[21]
     m = _translational(cfg)
     kind = _KIND[scheme]
+    # theta tolerance on the Hermite interpolant: loose where the dense output refines the root
+    coarse = 1e-7 if kind != HERMITE else 0.0
     same = st[S_TLAST] == t
     if same:
         for i in range(n):
@@ -167,7 +169,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
     status = 0
     steps = 0
     zero_events = 0
-    err_prev = 1.0
+    err_prev_beta = 1.0                            # err_prev ** PI_BETA of the last accepted step
     first_in_mode = False
     stiff = 0
     while t < t_end:
@@ -193,7 +195,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
                 break
             continue
         theta, which = locate(t, hs, y, f0, ynew, fnew, yint, m, p, cfg, sl, sp,
-                              watch and zero_events < 8, gs, 1e-13 / hs * max(1.0, abs(t)))
+                              watch and zero_events < 8, gs, max(1e-13 / hs * max(1.0, abs(t)), coarse))
         if which == 0 and sl > 0.0 and not contact_on(sl, sp, cfg) and _stays_crossed(gs, theta):
             which = -1                             # lambda < 0 after a clamped separation: no force
             sl = -1.0                              # on either side, so no restart is needed
@@ -215,9 +217,9 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
             else:
                 stiff = 0
             # PI step-size control (Gustafsson): err^-(alpha) err_prev^beta, growth <= 6
-            fac = 6.0 if err == 0.0 else min(6.0, 0.9 * err ** (expo + 0.75 * PI_BETA) * err_prev ** PI_BETA)
+            fac = 6.0 if err == 0.0 else min(6.0, 0.9 * err ** (expo + 0.75 * PI_BETA) * err_prev_beta)
             if not last:
-                err_prev = max(err, 1e-4)
+                err_prev_beta = max(err, 1e-4) ** PI_BETA
             if first_in_mode and not last:         # (a step cut at the sample says nothing)
                 st[S_HMODE + int(contact_on(sl, sp, cfg))] = hs
                 first_in_mode = False

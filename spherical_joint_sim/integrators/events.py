@@ -15,7 +15,7 @@ import numpy as np
 
 from .._jit import njit
 from .explicit_rk import dop853_dense, dopri5_dense
-from .switched import rates, switching
+from .switched import contact_on, rates, switching
 
 NS = 8              # samples of the switching functions per step
 _GOLD = 0.3819660112501051
@@ -197,6 +197,22 @@ def _near(g0, g1, d0, d1):
 
 
 @njit
+def _single_crossing(g0, g1, d0, d1):
+    """The cubic Hermite of g falls from g0 >= 0 to g1 < 0 without a stationary point in (0, 1):
+    one crossing, found without sampling (grazing dips need a turning point, so none hides here)."""
+    if not (g0 >= 0.0 and g1 < 0.0 and d0 < 0.0 and d1 < 0.0):
+        return False
+    c2 = -3.0 * g0 - 2.0 * d0 + 3.0 * g1 - d1
+    c3 = 2.0 * g0 + d0 - 2.0 * g1 + d1
+    a, b, c = 3.0 * c3, 2.0 * c2, d0                 # g' = c + b x + a x^2, negative at both ends
+    if a < 0.0:                                      # concave g': its maximum may rise to >= 0 inside
+        x = -b / (2.0 * a)
+        if 0.0 < x < 1.0 and c + x * (b + x * a) >= 0.0:
+            return False
+    return True                                      # convex or linear g' < 0 at both ends: < 0 between
+
+
+@njit
 def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, tol):
     """(theta, which) of the first switching event in the step, theta in (0, 1]; which = -1: none.
 
@@ -206,22 +222,41 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, 
     nf = 2 if (watch_phi and s_lam > 0.0) else 1
     l0, p0, ld0, pd0 = rates(t0, y0, f0, p, cfg)
     l1, p1, ld1, pd1 = rates(t0 + h, y1, f1, p, cfg)
-    if not (_near(s_lam * l0, s_lam * l1, s_lam * h * ld0, s_lam * h * ld1) or
-            (nf == 2 and _near(s_phi * p0, s_phi * p1, s_phi * h * pd0, s_phi * h * pd1))):
+    near_l = _near(s_lam * l0, s_lam * l1, s_lam * h * ld0, s_lam * h * ld1)
+    near_p = nf == 2 and _near(s_phi * p0, s_phi * p1, s_phi * h * pd0, s_phi * h * pd1)
+    if not (near_l or near_p):
         return 2.0, -1
-    lam, phi, rate0 = switching(t0, y0, p, cfg)
-    gs[0, 0] = s_lam * lam
-    gs[1, 0] = s_phi * phi
-    rate1 = 0.0
-    for k in range(1, NS + 1):
+    # a plain crossing (no turning point of g in the step, the other function clear): no sampling.
+    # Not with the force off inside lambda > 0, where the caller reads the lambda samples.
+    if s_lam < 0.0 or contact_on(s_lam, s_phi, cfg):
+        one_l = _single_crossing(s_lam * l0, s_lam * l1, s_lam * h * ld0, s_lam * h * ld1)
+        one_p = nf == 2 and _single_crossing(s_phi * p0, s_phi * p1, s_phi * h * pd0, s_phi * h * pd1)
+        if (one_l or not near_l) and (one_p or not near_p):
+            best = 2.0
+            which = -1
+            if one_l:
+                best = _illinois(_HERM[0], 0.0, s_lam * l0, 1.0, s_lam * l1, 0, s_lam, t0, h, y0, f0,
+                                 y1, f1, gs, yint, m, p, cfg, tol)
+                which = 0
+            if one_p:
+                th = _illinois(_HERM[0], 0.0, s_phi * p0, 1.0, s_phi * p1, 1, s_phi, t0, h, y0, f0,
+                               y1, f1, gs, yint, m, p, cfg, tol)
+                if th < best:
+                    best = th
+                    which = 1
+            return best, which
+    gs[0, 0] = s_lam * l0                            # switching() at the ends = rates()' first three
+    gs[1, 0] = s_phi * p0
+    rate0 = ld0
+    for k in range(1, NS):
         theta = k / NS
-        if k == NS:
-            lam, phi, rate1 = switching(t0 + h, y1, p, cfg)
-        else:
-            hermite(theta, h, y0, f0, y1, f1, yint, m)
-            lam, phi, _ = switching(t0 + theta * h, yint, p, cfg)
+        hermite(theta, h, y0, f0, y1, f1, yint, m)
+        lam, phi, _ = switching(t0 + theta * h, yint, p, cfg)
         gs[0, k] = s_lam * lam
         gs[1, k] = s_phi * phi
+    gs[0, NS] = s_lam * l1
+    gs[1, NS] = s_phi * p1
+    rate1 = ld1
     best = 2.0
     which = -1
     for f in range(nf):
