@@ -43,8 +43,8 @@ spherical_joint_sim:
     solver:
       method: dop853                  # dop853 (default: see docs/integration.md) | dopri5 | rodas4 (stiff contact) | paper_euler (eq. 24)
       time_step: 1.0e-6               # [s] paper_euler's step; first trial step of the adaptive methods
-      rtol: 1.0e-9                    # adaptive methods: error per step <= atol + rtol |y|
-      atol: 1.0e-12
+      rtol: 5.0e-9                    # adaptive methods: error per step <= atol + rtol |y| (see docs/integration.md)
+      atol: 5.0e-12
       max_step: 0.0                   # [s] 0: bounded by the output interval only
     node:
       rate: 1000.0                    # [Hz]

@@ -26,7 +26,7 @@ from .scene import Scene
 from .simulation import Simulation
 
 SETTINGS = {     # method -> list of solver.* overrides
-    "dop853": [{"solver.rtol": r, "solver.atol": r * 1e-3} for r in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10)],
+    "dop853": [{"solver.rtol": r, "solver.atol": r * 1e-3} for r in (1e-6, 1e-7, 1e-8, 5e-9, 2e-9, 1e-9, 1e-10)],
     "dopri5": [{"solver.rtol": r, "solver.atol": r * 1e-3} for r in (1e-5, 1e-6, 1e-7, 1e-8)],
     "rodas4": [{"solver.rtol": r, "solver.atol": r * 1e-3} for r in (1e-4, 1e-6, 1e-8)],
 }
@@ -82,14 +82,32 @@ def warm_up(scene: Scene) -> float:
     return _compiled[name]
 
 
-def run_ours(scene: Scene, duration: float):
-    """(samples, wall, method stats) of one run from t = 0; samples start at the first output."""
+REPEATS = 3      # our runs are timed as the fastest of this many (identical) runs: a shared machine's noise
+
+
+def run_ours(scene: Scene, duration: float, repeats: int = REPEATS):
+    """(samples, wall, method stats) of a run from t = 0; samples start at the first output.
+
+    The run is repeated ``repeats`` times (bit-identical results) and the fastest wall time kept."""
     from .samples import Samples
-    sim = Simulation(scene)
-    n = int(round(duration / sim.dt))
-    t0 = time.perf_counter()
-    samples = Samples.concatenate([sim.current_sample(), sim.step(n)])
-    return samples, time.perf_counter() - t0, sim.method.stats()
+    best = float("inf")
+    for _ in range(max(1, repeats)):
+        sim = Simulation(scene)
+        n = int(round(duration / sim.dt))
+        t0 = time.perf_counter()
+        samples = Samples.concatenate([sim.current_sample(), sim.step(n)])
+        best = min(best, time.perf_counter() - t0)
+        if best > 2.0:                    # slow settings: once is enough
+            break
+    return samples, best, sim.method.stats()
+
+
+def default_setting(scene: Scene) -> tuple[str, str]:
+    """(method, setting label) of the scene's own solver settings: the row the targets refer to."""
+    method = scene["solver.method"]
+    if method == "paper_euler":
+        return method, f"h={scene['solver.time_step']:.3g}"
+    return method, f"rtol={scene['solver.rtol']:g}"
 
 
 def cold_compile_seconds() -> dict:
@@ -231,7 +249,10 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
             "statistics": {k: v for k, v in ref_stats.items() if k != "psd"}}
     log(f"[{name}] reference horizon {ref.horizon * 1e3:.0f} ms (tolerances agree to {ref.agreement:.1e})")
     rows: list[Row] = []
-    settings = {k: (v[1::2] if quick else v) for k, v in SETTINGS.items()}
+    settings = {k: list(v[1::2] if quick else v) for k, v in SETTINGS.items()}
+    own = {"solver.rtol": scene["solver.rtol"], "solver.atol": scene["solver.atol"]}
+    if scene["solver.method"] in settings and own not in settings[scene["solver.method"]]:
+        settings[scene["solver.method"]].append(own)          # the scene's own setting is always measured
     for method, variants in settings.items():
         for extra in variants:
             sc = scene.with_values({"solver.method": method, **extra})
@@ -428,9 +449,10 @@ def plot(rows: list[Row], path: Path) -> None:
     plt.close(fig)
 
 
-def rewrite(out: Path, default=("dop853", "rtol=1e-09")) -> dict:
+def rewrite(out: Path, default=None) -> dict:
     """Recompute the speed-ups and the markdown/plot of an existing bench.json (no re-run)."""
     result = json.loads((out / "bench.json").read_text())
+    default = default or tuple(result["default"])
     rows = [Row(**r) for r in result["rows"]]
     result["speedups"] = speedups(rows, default)
     result["default"] = list(default)
@@ -443,8 +465,10 @@ def rewrite(out: Path, default=("dop853", "rtol=1e-09")) -> dict:
 
 def run(scenes: dict[str, Scene], out: Path, duration: float = 1.0, peer_duration: float = 0.2,
         horizon: float = 0.05, quick: bool = False, command: str = "spherical-joint-sim bench",
-        default=("dop853", "rtol=1e-09"), compile_probe: bool = True) -> dict:
+        default=None, compile_probe: bool = True) -> dict:
+    """``default``: (method, setting) of the targets' row; the reference scene's own settings."""
     out.mkdir(parents=True, exist_ok=True)
+    default = default or default_setting(next(iter(scenes.values())))
     rows, info = [], {}
     compile_cold = {}
     if compile_probe:

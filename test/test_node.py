@@ -383,9 +383,9 @@ def test_reset_sigterm_and_recording(start_node, probe, default_params_file, tmp
 
 
 def test_realtime_overruns_are_counted_and_reported(start_node, probe):
-    """A period that costs more than the period (10000 Euler steps per 1 ms): overruns and a
-    real-time factor below 1 in /diagnostics (WARN), stamps still one period apart."""
-    node = start_node(node__realtime="true", solver__method="paper_euler", solver__time_step=1e-7)
+    """A period that costs more than the period (50000 Euler steps per 1 ms, ~3 ms of work): overruns
+    and a real-time factor below 1 in /diagnostics (WARN), stamps still one period apart."""
+    node = start_node(node__realtime="true", solver__method="paper_euler", solver__time_step=2e-8)
     probe.spin_until(lambda: len(probe.got["diag"]) >= 3, 30, "three diagnostics messages", node)
     diag = probe.last_diagnostics()
     assert int(diag["overruns"]) > 0 and float(diag["real_time_factor"]) < 0.9, diag
