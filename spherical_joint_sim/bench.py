@@ -82,24 +82,29 @@ def warm_up(scene: Scene) -> float:
     return _compiled[name]
 
 
-REPEATS = 3      # our runs are timed as the fastest of this many (identical) runs: a shared machine's noise
+ROUNDS = 5       # extra timing rounds over all our fast settings, round robin; the fastest run counts
+ROUND_LIMIT = 0.5  # [s]: runs slower than this are timed once
 
 
-def run_ours(scene: Scene, duration: float, repeats: int = REPEATS):
-    """(samples, wall, method stats) of a run from t = 0; samples start at the first output.
-
-    The run is repeated ``repeats`` times (bit-identical results) and the fastest wall time kept."""
+def run_ours(scene: Scene, duration: float):
+    """(samples, wall, method stats) of one run from t = 0; samples start at the first output."""
     from .samples import Samples
-    best = float("inf")
-    for _ in range(max(1, repeats)):
-        sim = Simulation(scene)
-        n = int(round(duration / sim.dt))
-        t0 = time.perf_counter()
-        samples = Samples.concatenate([sim.current_sample(), sim.step(n)])
-        best = min(best, time.perf_counter() - t0)
-        if best > 2.0:                    # slow settings: once is enough
-            break
-    return samples, best, sim.method.stats()
+    sim = Simulation(scene)
+    n = int(round(duration / sim.dt))
+    t0 = time.perf_counter()
+    samples = Samples.concatenate([sim.current_sample(), sim.step(n)])
+    return samples, time.perf_counter() - t0, sim.method.stats()
+
+
+def retime(runs: list[tuple[Row, Scene]], rounds: int = ROUNDS) -> None:
+    """Time every fast run ``rounds`` more times, one round over all of them after another, and keep
+    each one's fastest wall time: the results are bit-identical, and a slow spell of a shared machine
+    then spreads over all settings instead of hitting a few (seen: +25 % on three rows of one run)."""
+    fast = [(r, sc) for r, sc in runs if r.wall_per_second * r.simulated < ROUND_LIMIT]
+    for _ in range(rounds):
+        for row, sc in fast:
+            _, wall, _ = run_ours(sc, row.simulated)
+            row.wall_per_second = min(row.wall_per_second, wall / row.simulated)
 
 
 def default_setting(scene: Scene) -> tuple[str, str]:
@@ -251,8 +256,10 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
     rows: list[Row] = []
     settings = {k: list(v[1::2] if quick else v) for k, v in SETTINGS.items()}
     own = {"solver.rtol": scene["solver.rtol"], "solver.atol": scene["solver.atol"]}
-    if scene["solver.method"] in settings and own not in settings[scene["solver.method"]]:
+    if scene["solver.method"] in settings and not any(
+            all(np.isclose(v[k], own[k], rtol=1e-9, atol=0) for k in own) for v in settings[scene["solver.method"]]):
         settings[scene["solver.method"]].append(own)          # the scene's own setting is always measured
+    timed = []
     for method, variants in settings.items():
         for extra in variants:
             sc = scene.with_values({"solver.method": method, **extra})
@@ -266,7 +273,11 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
             rows.append(Row(name, "ours", method, label, duration, wall / duration, comp,
                             st["steps"] / duration, st["rhs_evals"] / duration, ref.error(samples),
                             _stats_deviation(samples, ref_stats, direction, skip)))
+            timed.append((rows[-1], sc))
             log(f"[{name}] {method:11s} {label:12s} {1e3 * wall / duration:9.2f} ms/s  error {rows[-1].error:.2e}")
+    retime(timed)
+    for row, _ in timed:
+        log(f"[{name}] {row.method:11s} {row.setting:12s} fastest of {ROUNDS + 1}: {1e3 * row.wall_per_second:9.2f} ms/s")
     rows += _bench_euler(name, scene, ref, horizon, quick)
     rows += _bench_scipy(name, scene, ref, peer_duration, quick)
     if name == "planar":
@@ -390,7 +401,7 @@ def speedups(rows: list[Row], default: str) -> dict:
 
 
 def markdown(rows: list[Row], info: dict, speed: dict, command: str, compile_cold: dict | None = None) -> str:
-    lines = [f"Benchmark (`{command}`); wall time per simulated second after warm-up, one core. "
+    lines = [f"Benchmark (`{command}`); wall time per simulated second after warm-up, one core; our runs: the fastest of {ROUNDS + 1} (round robin over the settings). "
              "'compile s' is the first call in the benchmark process (numba cache load when cached).", ""]
     if compile_cold:
         lines.append("* numba compile from an empty cache (first call per method, child process): "
