@@ -105,6 +105,8 @@ class Layout:
 
 
 PHASE_SPAN = 1.0   # [rad]: |w (t - t_r)| up to which ``harmonic`` uses its polynomials
+_S3, _S5, _S7, _S9, _S11, _S13, _S15, _S17 = (1.0 / math.factorial(k) for k in range(3, 18, 2))
+_C4, _C6, _C8, _C10, _C12, _C14, _C16, _C18 = (1.0 / math.factorial(k) for k in range(4, 19, 2))
 
 
 @njit
@@ -131,12 +133,10 @@ def harmonic(t, p):
     d2 = d * d                                     # Estrin's scheme: short dependency chains
     d4 = d2 * d2
     d8 = d4 * d4
-    sd = d * ((1.0 - d2 / 6.0) + d4 * (1.0 / 120.0 - d2 / 5040.0)
-              + d8 * ((1.0 / 362880.0 - d2 / 39916800.0) + d4 * (1.0 / 6227020800.0 - d2 / 1307674368000.0)
-                      + d8 * (1.0 / 355687428096000.0)))
-    cd = ((1.0 - 0.5 * d2) + d4 * (1.0 / 24.0 - d2 / 720.0)
-          + d8 * ((1.0 / 40320.0 - d2 / 3628800.0) + d4 * (1.0 / 479001600.0 - d2 / 87178291200.0)
-                  + d8 * (1.0 / 20922789888000.0 - d2 / 6402373705728000.0)))
+    sd = d * ((1.0 - d2 * _S3) + d4 * (_S5 - d2 * _S7)
+              + d8 * ((_S9 - d2 * _S11) + d4 * (_S13 - d2 * _S15) + d8 * _S17))
+    cd = ((1.0 - 0.5 * d2) + d4 * (_C4 - d2 * _C6)
+          + d8 * ((_C8 - d2 * _C10) + d4 * (_C12 - d2 * _C14) + d8 * (_C16 - d2 * _C18)))
     s0 = p[P_PHS]
     c0 = p[P_PHC]
     return s0 * cd + c0 * sd, c0 * cd - s0 * sd
