@@ -13,7 +13,7 @@ Arrays shared with the Python side (one set per method instance):
   cnt int64[8]:    steps, rhs evaluations, rejected steps, events, status, Jacobian valid, -, -
   W   float64[32 + 2n, n]: K stages (rows 0-15), f0, ytmp, ynew, fnew, yint, ylast, ft, -,
                    dense output F (rows 24-30), -, J (n rows), LU (n rows);
-  piv int64[n];  gs float64[2, NS + 1]
+  piv int64[n];  gs float64[3, NS + 1]: ``events.locate``'s scratch and its switching values at the step ends
 Status: 0 ok, 1 step size underflow, 2 non-finite state, 3 too many steps, 4 too stiff for an
 explicit scheme (STIFF_STEPS consecutive accepted steps limited by stability, not accuracy).
 """
@@ -46,7 +46,7 @@ def work_arrays(n: int):
     st = np.zeros(12)
     st[S_TLAST] = np.nan
     return st, np.zeros(8, dtype=np.int64), np.zeros((32 + 2 * n, n)), np.zeros(n, dtype=np.int64), \
-        np.zeros((2, NS + 1))
+        np.zeros((3, NS + 1))
 
 
 @njit
@@ -165,6 +165,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
     expo = ERROR_EXPONENT[scheme]
     _start_derivative(t, y, p, cfg, sl, sp, f0, ytmp, cnt)
     cnt[C_JAC] = 0
+    gs[2, NS] = 0.0                                # y, p may have changed since the last call
     h = st[S_H]
     status = 0
     steps = 0
@@ -206,6 +207,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
             for i in range(n):
                 y[i] = ynew[i]
                 f0[i] = fnew[i]
+            gs[2, NS] = 1.0                        # locate may start from this step's end values
             cnt[C_STEPS] += 1
             cnt[C_JAC] = 0
             zero_events = 0

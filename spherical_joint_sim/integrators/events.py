@@ -17,7 +17,7 @@ from .._jit import njit
 from .explicit_rk import dop853_dense, dopri5_dense
 from .switched import contact_on, rates, switching
 
-NS = 8              # samples of the switching functions per step
+NS = 8              # samples of the switching functions per step (>= 8: gs[2] holds 8 end values)
 _GOLD = 0.3819660112501051
 
 
@@ -217,11 +217,21 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, 
     """(theta, which) of the first switching event in the step, theta in (0, 1]; which = -1: none.
 
     which 0: lambda crosses (contact onset or separation); 1: phi crosses (the normal force changes
-    sign inside contact). ``gs`` is scratch (2, NS + 1); tol the root tolerance in theta.
+    sign inside contact). ``gs`` is scratch (3, NS + 1); its row 2 keeps lambda, phi and their rates
+    at both ends ([0:4] at t0, [4:8] at t0 + h); with row 2 [NS] = 1 (set by the caller after an
+    accepted step without a switch) the end values of the last call are this call's start values.
+    tol is the root tolerance in theta.
     """
     nf = 2 if (watch_phi and s_lam > 0.0) else 1
-    l0, p0, ld0, pd0 = rates(t0, y0, f0, p, cfg)
+    ends = gs[2]
+    if ends[NS] == 1.0:              # the caller vouches: y0 is where the last accepted step ended
+        l0, p0, ld0, pd0 = ends[4], ends[5], ends[6], ends[7]
+    else:
+        l0, p0, ld0, pd0 = rates(t0, y0, f0, p, cfg)
     l1, p1, ld1, pd1 = rates(t0 + h, y1, f1, p, cfg)
+    ends[0], ends[1], ends[2], ends[3] = l0, p0, ld0, pd0
+    ends[4], ends[5], ends[6], ends[7] = l1, p1, ld1, pd1
+    ends[NS] = 0.0
     near_l = _near(s_lam * l0, s_lam * l1, s_lam * h * ld0, s_lam * h * ld1)
     near_p = nf == 2 and _near(s_phi * p0, s_phi * p1, s_phi * h * pd0, s_phi * h * pd1)
     if not (near_l or near_p):
