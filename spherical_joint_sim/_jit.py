@@ -63,10 +63,14 @@ if JIT_ENABLED:
         * ``_nrt=False``: no reference counting of arrays. The kernels never allocate; they work in
           arrays their Python caller owns, so the atomic incref/decref numba otherwise puts on array
           arguments and views (measured: ~6 per right-hand-side call, about 6 % of a run) buy
-          nothing. A kernel that must allocate passes ``_nrt=True``."""
+          nothing. A kernel that must allocate passes ``_nrt=True``.
+        * ``fastmath={"contract"}``: a * b + c may become one fused multiply-add (one rounding
+          instead of two); nothing else of IEEE arithmetic is relaxed (NaN, inf, signed zeros and
+          the order of operations stay). About 7 % faster on the reference scene."""
         kwargs.setdefault("cache", True)
         kwargs.setdefault("error_model", "numpy")
         kwargs.setdefault("_nrt", False)
+        kwargs.setdefault("fastmath", {"contract"})
         if fn is None:
             return lambda f: numba.njit(**kwargs)(f)
         return numba.njit(**kwargs)(fn)
