@@ -189,6 +189,25 @@ def test_dense_output_endpoints(base):
     np.testing.assert_array_equal(out, y)
 
 
+@pytest.mark.parametrize("law", ["kelvin_voigt", "kelvin_voigt_clamped", "hunt_crossley"])
+def test_rates_start_with_the_switching_functions(base, law):
+    """locate takes the end values of its sampling from rates(): they must be switching()'s, also at
+    the socket centre (U = 0) with zero clearance."""
+    scene = base.with_values({"model.contact_law": law, "joint.hunt_crossley_damping": 0.4,
+                              "joint.clearance": 0.0})
+    model = TrussCellModel(scene)
+    rng = np.random.default_rng(5)
+    f = np.empty(model.n_states)
+    for k in range(20):
+        y = model.initial_state()
+        if k:
+            y[:6] = rng.normal(size=6) * [1e-3, 1e-3, 1e-3, 0.3, 0.3, 0.3]
+        t = 0.0 if k == 0 else float(rng.uniform(0, 0.01))   # k = 0: ball and socket at the centre
+        switched.rhs_mode(t, y, model.p, model.cfg, 1.0, 1.0, f)
+        assert switched.rates(t, y, f, model.p, model.cfg)[:3] == pytest.approx(
+            switched.switching(t, y, model.p, model.cfg), rel=1e-12, abs=1e-300)   # fused multiply-adds may differ
+
+
 def test_dop853_written_out_equals_the_tableau_loop(base):
     """The stage-by-stage DOP853 step and its dense output equal the generic tableau evaluation."""
     from spherical_joint_sim.integrators import explicit_rk as rk

@@ -76,8 +76,9 @@ def rates(t, y, f, p, cfg):
     dx, dy, dz, dvx, dvy, dvz = j[0], j[1], j[2], j[3], j[4], j[5]
     U = math.sqrt(dx * dx + dy * dy + dz * dz)
     lam = U - p[tc.P_DELTA]
-    if U == 0.0:
-        return lam, 0.0, 0.0, 0.0
+    if U == 0.0:                      # as ``switching`` there (its first three values, always)
+        phi0 = 1.0 if cfg[tc.C_CONTACT] == contact.HUNT_CROSSLEY else p[tc.P_KP] * lam
+        return lam, phi0, 0.0, 0.0
     ax, ay, az = tc._load3(f, nd, nd)
     if cfg[tc.C_DYN]:
         a1x, a1y, a1z = tc._load3(f, 3 * nd, nd)
