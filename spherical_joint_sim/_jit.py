@@ -33,8 +33,14 @@ def source_hash() -> str:
     return h.hexdigest()[:16]
 
 
+STALE_DAYS = 30   # caches of other kernel sources unused this long are removed
+
+
 def cache_dir() -> Path:
-    """The cache directory; the system temporary directory when the user cache is not writable."""
+    """The cache directory; the system temporary directory when the user cache is not writable.
+
+    Marks it as used (its mtime) and removes sibling caches of other kernel sources (older versions,
+    other checkouts) that nobody has used for ``STALE_DAYS`` days: each is ~10 MB."""
     base = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     name = Path("spherical_joint_sim") / f"numba-{source_hash()}"
     for parent in (Path(base), Path(tempfile.gettempdir())):
@@ -42,10 +48,28 @@ def cache_dir() -> Path:
         try:
             path.mkdir(parents=True, exist_ok=True)
             if os.access(path, os.W_OK):
+                os.utime(path)
+                prune_stale_caches(path)
                 return path
         except OSError:
             continue
     return Path(tempfile.gettempdir()) / name
+
+
+def prune_stale_caches(current: Path, max_age_days: float = STALE_DAYS) -> list[Path]:
+    """Remove the ``numba-*`` siblings of ``current`` not used for ``max_age_days``; returns them."""
+    import shutil
+    import time
+    cutoff = time.time() - max_age_days * 86400.0
+    removed = []
+    for other in current.parent.glob("numba-*"):
+        try:
+            if other != current and other.is_dir() and other.stat().st_mtime < cutoff:
+                shutil.rmtree(other)
+                removed.append(other)
+        except OSError:        # in use, removed meanwhile, or not ours to remove: leave it
+            continue
+    return removed
 
 
 if JIT_ENABLED:
