@@ -433,7 +433,9 @@ def _e(x) -> str:
     return "-" if not np.isfinite(x) else f"{x:.1e}"
 
 
-def plot(rows: list[Row], path: Path) -> None:
+def plot(rows: list[Row], path: Path, default: tuple[str, str] | None = None) -> None:
+    """Error against wall time per scene, log-log; the real-time and 100x-real-time lines, and the
+    ``default`` (method, setting) ringed."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -448,8 +450,15 @@ def plot(rows: list[Row], path: Path) -> None:
             rs = sorted(rs, key=lambda r: r.wall_per_second)
             ax.loglog([r.wall_per_second for r in rs], [r.error for r in rs], "o-" if label.startswith("ours")
                       else "s--", label=label)
-        ax.axvline(1.0, color="grey", lw=0.8)
-        ax.text(1.0, ax.get_ylim()[0], " real time", color="grey", va="bottom")
+        if default is not None:
+            for r in rows:
+                if r.scene == scene and (r.method, r.setting) == tuple(default) and r.family == "ours" \
+                        and np.isfinite(r.wall_per_second) and r.error > 0:
+                    ax.loglog([r.wall_per_second], [r.error], "o", ms=14, mfc="none", mec="black",
+                              label=f"default ({r.method} {r.setting})")
+        for x, text in ((1.0, " real time"), (0.01, " 100x real time")):
+            ax.axvline(x, color="grey", lw=0.8, ls="-" if x == 1.0 else ":")
+            ax.text(x, ax.get_ylim()[0], text, color="grey", va="bottom")
         ax.set_xlabel("wall time per simulated second [s]")
         ax.set_ylabel("max |r - r_ref| / clearance (short horizon)")
         ax.set_title(scene)
@@ -470,7 +479,7 @@ def rewrite(out: Path, default=None) -> dict:
     (out / "bench.json").write_text(json.dumps(result, indent=1, default=float))
     (out / "bench.md").write_text(markdown(rows, result["scenes"], result["speedups"], result["command"],
                                            result.get("compile_cold_s")))
-    plot(rows, out / "work_precision.png")
+    plot(rows, out / "work_precision.png", default)
     return result
 
 
@@ -496,5 +505,5 @@ def run(scenes: dict[str, Scene], out: Path, duration: float = 1.0, peer_duratio
               "rows": [asdict(r) for r in rows], "speedups": speed, "default": list(default)}
     (out / "bench.json").write_text(json.dumps(result, indent=1, default=float))
     (out / "bench.md").write_text(markdown(rows, info, speed, command, compile_cold))
-    plot(rows, out / "work_precision.png")
+    plot(rows, out / "work_precision.png", default)
     return result
