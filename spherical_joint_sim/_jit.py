@@ -78,6 +78,17 @@ if JIT_ENABLED:
 
     numba.core.config.CACHE_DIR = str(cache_dir())
 
+    def _has_nrt_option() -> bool:
+        """numba's ``_nrt`` option is underscored (private; numba 0.68 has it): should a release drop it,
+        the kernels keep numba's reference counting and run ~20 % slower, but they run."""
+        try:
+            from numba.core.cpu import CPUTargetOptions
+            return "_nrt" in getattr(CPUTargetOptions, "__dict__", {}) or hasattr(CPUTargetOptions, "_nrt")
+        except ImportError:
+            return False
+
+    _NRT_OPTION = _has_nrt_option()
+
     def njit(fn=None, **kwargs):
         """``numba.njit(cache=True, error_model="numpy", _nrt=False)`` unless told otherwise.
 
@@ -93,7 +104,8 @@ if JIT_ENABLED:
           the order of operations stay). About 7 % faster on the reference scene."""
         kwargs.setdefault("cache", True)
         kwargs.setdefault("error_model", "numpy")
-        kwargs.setdefault("_nrt", False)
+        if _NRT_OPTION:
+            kwargs.setdefault("_nrt", False)
         kwargs.setdefault("fastmath", {"contract"})
         if fn is None:
             return lambda f: numba.njit(**kwargs)(f)
