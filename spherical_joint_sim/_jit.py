@@ -83,9 +83,9 @@ if JIT_ENABLED:
         the kernels keep numba's reference counting and run ~20 % slower, but they run."""
         try:
             from numba.core.cpu import CPUTargetOptions
-            return "_nrt" in getattr(CPUTargetOptions, "__dict__", {}) or hasattr(CPUTargetOptions, "_nrt")
         except ImportError:
             return False
+        return hasattr(CPUTargetOptions, "_nrt")
 
     _NRT_OPTION = _has_nrt_option()
 

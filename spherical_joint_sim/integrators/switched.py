@@ -82,9 +82,12 @@ def rates(t, y, f, p, cfg):
     ax, ay, az = tc._load3(f, nd, nd)
     if cfg[tc.C_DYN]:
         a1x, a1y, a1z = tc._load3(f, 3 * nd, nd)
-    else:
-        w2s = -p[tc.P_EXW] ** 2 * tc.harmonic(t, p)[0]
-        a1x, a1y, a1z = p[tc.P_EXA] * w2s, p[tc.P_EXA + 1] * w2s, p[tc.P_EXA + 2] * w2s
+    else:                             # prescribed: a1 = -w^2 a sin(w t) = -w^2 (b - c - v (t - t0)),
+        w2 = -p[tc.P_EXW] ** 2        # b = j[12:15] as _relative evaluated it (no second sin)
+        tau = t - p[tc.P_EXT0]
+        a1x = w2 * (j[12] - p[tc.P_EXC] - p[tc.P_EXV] * tau)
+        a1y = w2 * (j[13] - p[tc.P_EXC + 1] - p[tc.P_EXV + 1] * tau)
+        a1z = w2 * (j[14] - p[tc.P_EXC + 2] - p[tc.P_EXV + 2] * tau)
     u_dot = (dx * dvx + dy * dvy + dz * dvz) / U
     u_ddot = ((dvx * dvx + dvy * dvy + dvz * dvz - u_dot * u_dot)
               + dx * (ax - a1x) + dy * (ay - a1y) + dz * (az - a1z)) / U

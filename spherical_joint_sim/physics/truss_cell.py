@@ -281,8 +281,13 @@ def gap(t, y, p, cfg):
 @njit
 def energy(t, y, p, cfg):
     """Mechanical energy: kinetic + link springs + contact spring (potential of the clearance law)."""
+    return _energy(y, p, cfg, joint_state(t, y, p, cfg))
+
+
+@njit(inline="always")
+def _energy(y, p, cfg, j):
+    """``energy`` from the state and its ``joint_state`` j (base position j[6:9], lambda j[12])."""
     nd = cfg[C_ND]
-    j = joint_state(t, y, p, cfg)
     e = 0.0
     for i in range(nd):
         e += 0.5 * p[P_M] * y[nd + i] ** 2 + 0.5 * p[P_KS] * y[i] ** 2
@@ -315,4 +320,4 @@ def outputs(ts, Y, p, cfg, out):
         out[i, 10] = j[7]
         out[i, 11] = j[8]
         out[i, 12] = j[12]
-        out[i, 13] = energy(ts[i], Y[i], p, cfg)
+        out[i, 13] = _energy(Y[i], p, cfg, j)
