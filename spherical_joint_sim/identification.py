@@ -37,12 +37,14 @@ Preprocessing (reported in ``Results.preprocessing``):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Sequence
 
 import numpy as np
 from scipy import signal
+
+from .arma import characteristic_roots
 
 __all__ = ["Mode", "ModalModel", "ModalResults", "poles_to_modes", "eq29"]
 
@@ -183,6 +185,7 @@ class _Fit:
     c: np.ndarray
     sigma2: float
     nobs: int
+    resid: np.ndarray                # y[start:] minus its one-step prediction
 
     @property
     def k(self) -> int:
@@ -202,18 +205,14 @@ def _ls_fit(y, u, e, na, nb, nc, start) -> _Fit:
     ar = theta[:na]
     b = theta[na: na + (nb if u is not None else 0)]
     c = theta[na + b.size:]
-    return _Fit(na, b.size, c.size, ar, b, c, float(resid @ resid / resid.size), resid.size)
+    return _Fit(na, b.size, c.size, ar, b, c, float(resid @ resid / resid.size), resid.size, resid)
 
 
 def _innovations(y, u, order) -> np.ndarray:
     """Residuals of a long ARX/AR (Hannan-Rissanen stage 1), zero for the first ``order`` samples."""
     fit = _ls_fit(y, u, None, order, order + 1 if u is not None else 0, 0, order)
-    X = [_lagged(y, range(1, order + 1), order)]
-    if u is not None:
-        X.append(_lagged(u, range(0, order + 1), order))
-    pred = np.hstack(X) @ np.r_[fit.ar, fit.b]
     e = np.zeros_like(y)
-    e[order:] = y[order:] - pred
+    e[order:] = fit.resid
     return e
 
 
@@ -258,6 +257,8 @@ class ModalModel:
             model = "armax" if self.input is not None else "arma"
         if model in ("arx", "armax") and self.input is None:
             raise ValueError(f"model {model!r} needs an input series; use 'arma' or 'ar' for output-only data")
+        if model in ("ar", "arma"):
+            self.input = None                       # output-only asked for: the input plays no part
         self.model = model
         if axis not in ("principal", "all", *AXES):
             raise ValueError(f"axis must be 'principal', 'all', 'x', 'y' or 'z', got {axis!r}")
@@ -331,11 +332,16 @@ class ModalModel:
         channels = self._channels()
         if not channels:
             raise ValueError("no axis to fit: every output axis is still or has no input")
+        # one decimation for every channel (the smallest factor: the widest motion band), so that the
+        # results' dt, decimation and poles hold for all of them
+        q, band, why = min((self._decimation(y - y.mean()) for _, y, _, _ in channels), key=lambda d: d[0])
+        if len(channels) > 1:
+            why += " (the widest band of the fitted axes)"
         for label, y, u, notes in channels:
-            per_channel.append(self._fit_channel(label, y, u, list(notes)))
+            per_channel.append(self._fit_channel(label, y, u, list(notes), q, band, why))
         return ModalResults(self, per_channel)
 
-    def _fit_channel(self, label, y, u, notes) -> "ChannelFit":
+    def _fit_channel(self, label, y, u, notes, q, band, why) -> "ChannelFit":
         n_raw = y.size
         y = y - y.mean()
         if u is not None:
@@ -346,7 +352,6 @@ class ModalModel:
         if not np.any(y):
             raise ValueError(f"output ({label}) has no motion: every sample is equal")
         notes.append("mean removed")
-        q, band, why = self._decimation(y)
         if q > 1:
             if n_raw // q < 64:
                 raise ValueError(f"too few samples: {n_raw} samples decimated by {q} leave {n_raw // q}")
@@ -406,7 +411,7 @@ class ChannelFit:
         return min(self.criteria, key=self.criteria.get)
 
     def poles(self, na: int) -> np.ndarray:
-        return np.roots(np.r_[1.0, -self.fits[na].ar]).astype(complex)
+        return characteristic_roots(self.fits[na].ar)
 
     def candidates(self, na: int) -> list[tuple[float, float, complex]]:
         return poles_to_modes(self.poles(na), self.dt, self.model.max_damping,
@@ -459,7 +464,7 @@ class ModalResults:
 
     @property
     def order(self) -> int:
-        return self.channels[0].order if len(self.channels) == 1 else max(c.order for c in self.channels)
+        return max(c.order for c in self.channels)
 
     @property
     def dt(self) -> float:
@@ -520,9 +525,7 @@ class ModalResults:
                 for g in groups]
 
     def to_dict(self) -> dict:
-        return {"modes": [{"frequency": m.frequency, "damping_ratio": m.damping_ratio,
-                           "frequency_hz": m.frequency_hz, "stable_orders": m.stable_orders}
-                          for m in self.modes],
+        return {"modes": [m.to_dict() for m in self.modes],
                 "model": self.model.model, "order": int(self.order), "criterion": self.model.criterion,
                 "dt": self.dt, "decimation": int(self.decimation), "n_samples": int(self.n_samples),
                 "n_samples_raw": int(self.n_samples_raw), "preprocessing": self.preprocessing,

@@ -164,3 +164,25 @@ def test_bad_input_refused(kwargs, match):
     kwargs.setdefault("dt", DT)
     with pytest.raises(ValueError, match=match):
         ModalModel(**kwargs).fit()
+
+
+def test_output_only_model_ignores_a_given_input(force_driven):
+    """model='arma' with an input: output-only, as asked (a constant input is no error then)."""
+    y, rng = force_driven
+    noisy = y + 0.02 * y.std() * rng.standard_normal(y.size)
+    res = ModalModel(noisy, np.ones(y.size), DT, model="arma").fit()
+    assert res.model.input is None
+    assert_modes(res.modes)
+
+
+def test_all_axes_share_one_decimation(force_driven):
+    """axis='all': one decimation (the widest axis band) for every axis, so dt and poles are common."""
+    y, rng = force_driven
+    slow = signal.sosfiltfilt(signal.butter(6, 20.0, fs=1 / DT, output="sos"), y)   # a narrower band
+    out = np.column_stack([y, slow]) + 1e-3 * y.std() * rng.standard_normal((y.size, 2))
+    model = ModalModel(out, None, DT, axis="all")
+    factors = {model._decimation(c - c.mean())[0] for c in out.T}
+    assert len(factors) == 2                         # the axes alone would be decimated differently
+    res = model.fit()
+    assert {c.decimation for c in res.channels} == {min(factors)} == {res.decimation}
+    assert {c.dt for c in res.channels} == {res.dt}
