@@ -806,16 +806,17 @@ def _decode_topic(scan: _Scan, channel: ChannelInfo, messages: list, expected: s
     return logs[order], stamps[order], values[order], frame
 
 
-def _align(base_log, base_stamp, logs, stamps, values) -> np.ndarray:
-    """``values`` on the base timeline: exact header-stamp match, or hold by log time."""
+def _align(base_log, base_stamp, logs, stamps, values, per_sample: bool) -> np.ndarray:
+    """``values`` on the base timeline: a per-sample topic by exact header-stamp match (NaN where
+    its message is missing); an input topic (sparse, its own timing) held by log time."""
     out = np.full((len(base_log), values.shape[1]), np.nan)
     if len(logs) == 0:
         return out
-    order = np.argsort(stamps, kind="stable")
-    s_sorted = stamps[order]
-    pos = np.clip(np.searchsorted(s_sorted, base_stamp), 0, len(s_sorted) - 1)
-    hit = s_sorted[pos] == base_stamp
-    if hit.sum() >= 0.5 * min(len(base_stamp), len(stamps)):
+    if per_sample:
+        order = np.argsort(stamps, kind="stable")
+        s_sorted = stamps[order]
+        pos = np.clip(np.searchsorted(s_sorted, base_stamp), 0, len(s_sorted) - 1)
+        hit = s_sorted[pos] == base_stamp
         out[hit] = values[order[pos[hit]]]
         return out
     idx = np.searchsorted(logs, base_log, side="right") - 1
@@ -850,11 +851,12 @@ def read_run(path) -> RecordedRun:
     series = {base: _decode_topic(scan, info, by_channel.get(info.id, []), expected[base])
               for base, info in found.items()}
     base_log, base_stamp, ball, _ = series[T.BALL_POSE]
-    aligned = {base: _align(base_log, base_stamp, *series[base][:3])
+    aligned = {base: _align(base_log, base_stamp, *series[base][:3], base in T.SAMPLE_TOPICS)
                for base in series if base != T.BALL_POSE}
     n = len(base_log)
-    if not scan.complete and aligned:           # drop a tail sample cut off between chunks
-        complete = np.all([~np.isnan(a).any(axis=1) for a in aligned.values()], axis=0)
+    per_sample = [a for base, a in aligned.items() if base in T.SAMPLE_TOPICS]
+    if not scan.complete and per_sample:        # drop a tail sample cut off between chunks
+        complete = np.all([~np.isnan(a).any(axis=1) for a in per_sample], axis=0)
         n = int(np.nonzero(complete)[0][-1]) + 1 if complete.any() else 0
     socket = aligned.get(T.SOCKET_POSE)
     wrench = aligned.get(T.WRENCH)

@@ -304,6 +304,36 @@ def test_topic_input_excitation_is_held(tmp_path):
     assert np.array_equal(run.excitation[50:], np.tile([4.0, 5.0, 6.0], (50, 1)))
 
 
+def test_sparse_input_stamped_at_sample_times_is_held(tmp_path):
+    """An input at 1/10 of the sample rate, stamped with the sample it reacted to: held by log
+    time between its messages, not NaN wherever no stamp matches."""
+    s = synthetic_samples(100)
+    path = tmp_path / "sparse.mcap"
+    stamps = T.stamp_ns(s.t)
+    with R.McapRecorder(path, excitation_from_samples=False) as rec:
+        for k in range(0, 100, 10):
+            rec.write_excitation(int(stamps[k]), [float(k), 0.0, 0.0], stamp_ns=int(stamps[k]))
+            rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[k:k + 10]
+                                                for f in dataclasses.fields(s)}))
+    run = R.read_run(path)
+    assert not np.isnan(run.excitation).any()
+    np.testing.assert_array_equal(run.excitation[:, 0], np.repeat(np.arange(0, 100, 10), 10))
+
+
+def test_truncated_recording_without_any_input_keeps_its_samples(tmp_path):
+    """A topic-input run cut off (no footer) before any input arrived: its samples are still read."""
+    s = synthetic_samples(500)
+    path = tmp_path / "no_input.mcap"
+    with R.McapRecorder(path, excitation_from_samples=False) as rec:
+        rec.write(s)
+        rec.flush()
+        cut = tmp_path / "cut.mcap"
+        cut.write_bytes(path.read_bytes())          # as a reader sees the file while it is written
+    run = R.read_run(cut)
+    assert run.truncated and run.topics.get("/excitation", 0) == 0
+    assert len(run) == 500 and run.excitation is not None and np.isnan(run.excitation).all()
+
+
 def test_foreign_recording_namespaced_without_metadata(tmp_path):
     """A bag written by another writer (rosbags, as `ros2 bag record` would): namespaced topics,
     receive-time log times that differ per topic, no project metadata."""
