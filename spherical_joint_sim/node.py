@@ -204,7 +204,7 @@ class SphericalJointSimNode(Node):
     def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate run-time changes against the whole scene; refuse with the reason."""
         try:
-            self.sim.scene.with_values(self._changes(params))
+            self.sim.check_update(self._changes(params))
         except ParameterError as exc:
             self.get_logger().warning(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
@@ -238,7 +238,7 @@ class SphericalJointSimNode(Node):
             due = self._max_catch_up
         self._ticks += max(due, 1)
         if self.topic_input:
-            self._check_input_age()
+            self._check_input_age(max(due, 1))
         self._advance(max(due, 1))
 
     def on_free_run(self) -> None:
@@ -282,16 +282,17 @@ class SphericalJointSimNode(Node):
             return f"magnitude above {limit:g} m"
         return None
 
-    def _check_input_age(self) -> None:
+    def _check_input_age(self, periods: int) -> None:
         """Stale input (none for node.input_timeout): the held value decays to zero, time constant
-        node.input_timeout, so the socket returns smoothly to the origin."""
+        node.input_timeout, so the socket returns smoothly to the origin (``periods``: the periods
+        this tick advances, so a catch-up tick decays as much as the ticks it stands for)."""
         timeout = self.sim.scene["node.input_timeout"]
         if time.monotonic() - self._last_input <= timeout:
             return
         if not self._stale:
             self._stale = True
             self.get_logger().warning(f"no excitation message for {timeout:g} s: input decays to zero")
-        self.sim.set_input(self.sim.source.value * math.exp(-self.sim.dt / timeout))
+        self.sim.set_input(self.sim.source.value * math.exp(-periods * self.sim.dt / timeout))
 
     def _advance(self, n: int) -> None:
         """Core call: n periods; then the messages (and the recording) of the n samples."""

@@ -63,8 +63,8 @@ class Simulation:
                              f"not {self.scene['excitation.source']!r}")
         self.source.set(displacement)
 
-    def update(self, changes: dict) -> Scene:
-        """Run-time parameter changes (only those marked runtime); effective from the next interval."""
+    def check_update(self, changes: dict) -> Scene:
+        """The scene ``update`` would make, or ParameterError naming what cannot change now."""
         for name in changes:
             spec = PARAMETERS.get(name)
             if spec is None:
@@ -72,6 +72,15 @@ class Simulation:
             if not spec.runtime:
                 raise ParameterError(f"{name} cannot change while running (restart with the new value)")
         scene = self.scene.with_values(changes)
+        if scene.has_friction and not self.model.layout.rotation:
+            named = ", ".join(f"{k} = {v!r}" for k, v in changes.items())
+            raise ParameterError(f"{named}: this run started frictionless, so its model has no "
+                                 "rotational states for friction to act on; restart with friction")
+        return scene
+
+    def update(self, changes: dict) -> Scene:
+        """Run-time parameter changes (only those marked runtime); effective from the next interval."""
+        scene = self.check_update(changes)
         self.scene = scene
         self.model.scene = scene
         self.model.set_constants(scene)

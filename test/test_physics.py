@@ -365,3 +365,16 @@ def test_excitation_phase_polynomials_match_libm():
             if t_ref < 1.0:                    # near t = 0: within the rounding of w t (~2 ulp of 10)
                 assert abs(s - math.sin(w * t)) < 4e-15 and abs(c - math.cos(w * t)) < 4e-15
         assert tc.harmonic(t_ref, p) == (s0, c0)
+
+
+def test_friction_switched_on_at_run_time_in_a_frictionless_run_is_refused(default_params_file):
+    """A run that started with mu_c = D = 0 has no rotational states: switching friction on would be
+    accepted and silently do nothing, so it is refused with the parameter's name."""
+    from spherical_joint_sim.scene import ParameterError
+    sim = Simulation(Scene.from_yaml(default_params_file).with_values({"joint.friction_coefficient": 0.0}))
+    sim.step(5)
+    with pytest.raises(ParameterError, match="joint.friction_coefficient = 0.3.*frictionless"):
+        sim.update({"joint.friction_coefficient": 0.3})
+    sim.update({"joint.contact_damping": 4.0})              # other run-time changes still apply
+    full = Simulation(Scene.from_yaml(default_params_file))
+    full.update({"joint.friction_coefficient": 0.3})        # with rotational states it is accepted
