@@ -12,6 +12,7 @@ Writes ``bench.json``, ``bench.md`` and ``work_precision.png`` into the output d
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -107,12 +108,18 @@ def retime(runs: list[tuple[Row, Scene]], rounds: int = ROUNDS) -> None:
             row.wall_per_second = min(row.wall_per_second, wall / row.simulated)
 
 
+def setting_label(rtol: float, atol: float) -> str:
+    """A row's setting: rtol, and atol where it is not the table's rtol * 1e-3."""
+    label = f"rtol={rtol:g}"
+    return label if math.isclose(atol, rtol * 1e-3, rel_tol=1e-9) else f"{label}, atol={atol:g}"
+
+
 def default_setting(scene: Scene) -> tuple[str, str]:
     """(method, setting label) of the scene's own solver settings: the row the targets refer to."""
     method = scene["solver.method"]
     if method == "paper_euler":
         return method, f"h={scene['solver.time_step']:.3g}"
-    return method, f"rtol={scene['solver.rtol']:g}"
+    return method, setting_label(scene["solver.rtol"], scene["solver.atol"])
 
 
 def cold_compile_seconds() -> dict:
@@ -122,8 +129,8 @@ def cold_compile_seconds() -> dict:
     import tempfile
     code = ("import time, json; from spherical_joint_sim.scene import Scene; "
             "from spherical_joint_sim.simulation import Simulation; "
-            "from spherical_joint_sim.cli.bench import default_params; out = {}\n"
-            "base = Scene.from_yaml(default_params())\n"
+            "from spherical_joint_sim.scene import default_params_file; out = {}\n"
+            "base = Scene.from_yaml(default_params_file())\n"
             "for m in ('dop853', 'dopri5', 'rodas4', 'paper_euler'):\n"
             "    t = time.perf_counter(); Simulation(base.with_values({'solver.method': m})).step(2)\n"
             "    out[m] = time.perf_counter() - t\n"
@@ -255,16 +262,16 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
     log(f"[{name}] reference horizon {ref.horizon * 1e3:.0f} ms (tolerances agree to {ref.agreement:.1e})")
     rows: list[Row] = []
     settings = {k: list(v[1::2] if quick else v) for k, v in SETTINGS.items()}
-    own = {"solver.rtol": scene["solver.rtol"], "solver.atol": scene["solver.atol"]}
-    if scene["solver.method"] in settings and not any(
-            all(np.isclose(v[k], own[k], rtol=1e-9, atol=0) for k in own) for v in settings[scene["solver.method"]]):
-        settings[scene["solver.method"]].append(own)          # the scene's own setting is always measured
+    own_method, own_label = default_setting(scene)            # the scene's own setting is always measured
+    if own_method in settings and own_label not in [setting_label(v["solver.rtol"], v["solver.atol"])
+                                                    for v in settings[own_method]]:
+        settings[own_method].append({"solver.rtol": scene["solver.rtol"], "solver.atol": scene["solver.atol"]})
     timed = []
     for method, variants in settings.items():
         for extra in variants:
             sc = scene.with_values({"solver.method": method, **extra})
             comp = warm_up(sc)
-            label = ", ".join(f"{k.split('.')[1]}={v:g}" for k, v in extra.items() if k != "solver.atol")
+            label = setting_label(extra["solver.rtol"], extra["solver.atol"])
             try:
                 samples, wall, st = run_ours(sc, duration)
             except IntegrationError as exc:

@@ -64,13 +64,13 @@ class Reference:
 def reference(scene: Scene, duration: float, max_horizon: float = 0.05, agree: float = AGREE) -> Reference:
     """Two tight-tolerance runs; the horizon is the first time their difference exceeds ``agree``."""
     scale = length_scale(scene)
-    a = simulate(reference_scene(scene, REFERENCE_TOLERANCES[0]), duration)
-    b = simulate(reference_scene(scene, REFERENCE_TOLERANCES[1]), duration)
-    diff = np.linalg.norm(a.ball_position - b.ball_position, axis=1) / scale
+    a = simulate(reference_scene(scene, REFERENCE_TOLERANCES[0]), min(duration, max_horizon))  # only to
+    b = simulate(reference_scene(scene, REFERENCE_TOLERANCES[1]), duration)                  # trust b
+    diff = np.linalg.norm(a.ball_position - b.ball_position[:len(a)], axis=1) / scale
     bad = np.nonzero(diff > agree)[0]
     last = (bad[0] - 1) if bad.size else len(diff) - 1
-    horizon = float(min(b.t[max(last, 0)], max_horizon))
-    within = b.t <= horizon * (1 + 1e-12)
+    horizon = float(min(a.t[max(last, 0)], max_horizon))
+    within = a.t <= horizon * (1 + 1e-12)
     return Reference(b, horizon, scale, float(diff[within].max()) if within.any() else 0.0)
 
 

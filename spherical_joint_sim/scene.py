@@ -376,3 +376,18 @@ def parameter_table_markdown() -> str:
         lines.append(f"| `{s.name}` | {s.kind} | `{s.default!r}` | {s.unit} | {allowed} | "
                      f"{'yes' if s.runtime else ''} | {s.description} |")
     return "\n".join(lines) + "\n"
+
+
+def default_params_file() -> Path:
+    """``config/truss_cell.yaml``: of this checkout, else of the installed package's share directory
+    (the ament index, as ``ros2 run`` finds it; else ``<prefix>/share`` of a pip install)."""
+    here = Path(__file__).resolve().parents[1] / "config" / "truss_cell.yaml"
+    if here.exists():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory("spherical_joint_sim"))
+    except (ImportError, LookupError):
+        import sys
+        share = Path(sys.prefix) / "share" / "spherical_joint_sim"
+    return share / "config" / "truss_cell.yaml"

@@ -35,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     chosen = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(chosen if chosen in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
+    args._argv = argv                      # the words given (a subcommand may record its command)
     try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:

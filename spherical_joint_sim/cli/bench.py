@@ -5,7 +5,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from ..scene import ParameterError, Scene
+from ..scene import ParameterError, Scene, default_params_file
 
 HELP = "speed against error of every method, beside SciPy and Exudyn (JSON, markdown, PNG)"
 SCENES = ("reference", "planar")
@@ -29,13 +29,6 @@ def add_arguments(parser) -> None:
                         help="skip measuring numba compile time from an empty cache (a child process)")
 
 
-def default_params() -> Path:
-    here = Path(__file__).resolve().parents[2] / "config" / "truss_cell.yaml"
-    if here.exists():
-        return here
-    return Path(sys.prefix) / "share" / "spherical_joint_sim" / "config" / "truss_cell.yaml"
-
-
 def run(args) -> int:
     from .. import bench
     names = [s.strip() for s in args.scenes.split(",") if s.strip()]
@@ -47,12 +40,12 @@ def run(args) -> int:
         print("error: --duration, --peer-duration and --horizon must be positive", file=sys.stderr)
         return 2
     try:
-        base = Scene.from_yaml(args.params or default_params())
+        base = Scene.from_yaml(args.params or default_params_file())
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     scenes = {"reference": base, "planar": bench.planar_scene(base)}
-    command = "spherical-joint-sim bench " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    command = "spherical-joint-sim " + " ".join(shlex.quote(a) for a in args._argv)
     result = bench.run({n: scenes[n] for n in names}, Path(args.out), args.duration, args.peer_duration,
                        args.horizon, args.quick, command.strip(), compile_probe=not args.no_compile_probe)
     out = Path(args.out).resolve()
