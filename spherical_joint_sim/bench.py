@@ -408,10 +408,13 @@ def speedups(rows: list[Row], default: str) -> dict:
 
 
 def markdown(rows: list[Row], info: dict, speed: dict, command: str, compile_cold: dict | None = None) -> str:
-    lines = [f"Benchmark (`{command}`); wall time per simulated second after warm-up, one core; our runs: the fastest of {ROUNDS + 1} (round robin over the settings). "
+    lines = [f"Benchmark (`{command}`); wall time per simulated second after warm-up, one core; our runs "
+             f"shorter than {ROUND_LIMIT:g} s: the fastest of {ROUNDS + 1} (round robin over the settings); "
+             "paper_euler's and the peers' runs: once. "
              "'compile s' is the first call in the benchmark process (numba cache load when cached).", ""]
     if compile_cold:
-        lines.append("* numba compile from an empty cache (first call per method, child process): "
+        lines.append("* numba compile from an empty cache (child process; each method's first call in turn, "
+                     "so dopri5 and rodas4 reuse the kernels dop853 compiled): "
                      + ", ".join(f"{k} {v:.1f} s" if isinstance(v, float) else f"{k}: {v}"
                                  for k, v in compile_cold.items()))
     for scene, inf in info.items():

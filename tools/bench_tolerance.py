@@ -7,7 +7,9 @@
 Per rtol (atol = rtol * 1e-3, as in ``spherical-joint-sim bench``): steps and right-hand sides per
 simulated second, wall time per simulated second (fastest of --repeats runs of ``Simulation.step``
 over --duration, numba cache warm), and the pointwise error / clearance against ``errors.reference``
-over its horizon (at most 50 ms).
+over its horizon (at most 50 ms). Runs on this checkout's code, also on older commits
+(``git worktree add /tmp/old 6ab72ed && python tools/bench_tolerance.py`` from there, with this file
+copied in).
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from spherical_joint_sim import errors  # noqa: E402
 from spherical_joint_sim.cli.simulate import parse_overrides  # noqa: E402
-from spherical_joint_sim.scene import Scene, default_params_file  # noqa: E402
+from spherical_joint_sim.scene import Scene  # noqa: E402
 from spherical_joint_sim.simulation import Simulation, simulate  # noqa: E402
 
 
@@ -33,7 +35,8 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--no-error", action="store_true", help="timing only (no reference runs)")
     args = parser.parse_args()
-    scene = Scene.from_yaml(args.params or default_params_file()).with_values(parse_overrides(args.set))
+    params = args.params or Path(__file__).resolve().parents[1] / "config" / "truss_cell.yaml"
+    scene = Scene.from_yaml(params).with_values(parse_overrides(args.set))
     ref = None if args.no_error else errors.reference(scene, 0.05)
     if ref is not None:
         print(f"reference horizon {ref.horizon * 1e3:.0f} ms (tolerances agree to {ref.agreement:.1e})")
