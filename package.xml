@@ -15,8 +15,13 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- numba, statsmodels, mcap, mcap-ros2-support, rosbags and dask come from PyPI (setup.py
+       install_requires; tools/setup.sh): they have no rosdep key we can rely on. -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -39,7 +39,6 @@ setup(
     maintainer_email="maintainers@users.noreply.sphericaljointsim.example",
     description="Spherical joint with clearance and friction in a jointed truss cell (ROS 2 Jazzy).",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "node = spherical_joint_sim.node:main",

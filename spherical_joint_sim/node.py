@@ -51,7 +51,6 @@ FREE_RUN_BATCH_SECONDS = 0.05
 #: Real time: missed deadlines are caught up (several periods in one tick) up to this much [s].
 MAX_CATCH_UP = 0.05
 #: Sample topics published every period.
-SAMPLE_TOPICS = T.SAMPLE_TOPICS
 #: Parameters rclpy itself may receive; not scene parameters.
 _ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
@@ -103,7 +102,7 @@ def as_ros_type(spec: ParamSpec, param: Parameter) -> Parameter:
 
 
 def _set_stamp(header, ns: int) -> None:
-    header.stamp.sec, header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    header.stamp.sec, header.stamp.nanosec = T.stamp_fields(ns)
 
 
 def _recording_path(path: Path, run: int) -> Path:
@@ -265,7 +264,7 @@ class SphericalJointSimNode(Node):
             self._stale = False
             self.get_logger().info("excitation input resumed")
         if self.recorder is not None:
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            stamp = T.join_stamp(msg.header.stamp)
             self.recorder.write_excitation(int(T.stamp_ns(self.sim.t)), u, stamp_ns=stamp,
                                            frame_id=msg.header.frame_id)
         if self.lockstep:
@@ -296,20 +295,16 @@ class SphericalJointSimNode(Node):
 
     def _advance(self, n: int) -> None:
         """Core call: n periods; then the messages (and the recording) of the n samples."""
-        start = time.perf_counter_ns()
-        samples = self.sim.step(n)
-        self._publish(samples)
-        self.busy_ns += time.perf_counter_ns() - start
+        self._publish(self.sim.step(n))
 
     def _publish(self, samples) -> None:
         payloads = cdr_payloads(samples)
         for i in range(len(samples)):
             for topic, pub in self.sample_pubs:
                 pub.publish(payloads[topic][i].tobytes())
-        stamps = T.stamp_ns(samples.t[-1:]).tolist()
         if self.clock_pub is not None:
             clock = ClockMsg()
-            clock.clock.sec, clock.clock.nanosec = divmod(stamps[-1], 1_000_000_000)
+            clock.clock.sec, clock.clock.nanosec = T.stamp_fields(T.stamp_ns(samples.t[-1]))
             self.clock_pub.publish(clock)
         if self.recorder is not None:
             self.recorder.write(samples)
@@ -317,7 +312,6 @@ class SphericalJointSimNode(Node):
         self.contact_count += int(np.count_nonzero(contact & ~np.concatenate(([self._in_contact], contact[:-1]))))
         self._in_contact = bool(contact[-1])
         self._last = samples
-        self.published += len(samples)
 
     # -- reset, recording, diagnostics --
     def on_reset(self, request, response):
@@ -368,8 +362,6 @@ class SphericalJointSimNode(Node):
         self.inputs = 0
         self._last_input = time.monotonic()
         self._stale = False
-        self.busy_ns = 0
-        self.published = 0
         self._window = (time.monotonic(), self.sim.t, 0)
 
     def on_diagnostics(self) -> None:

@@ -55,7 +55,7 @@ ROSBAG2_METADATA_VERSION = 9
 ROS_DISTRO = "jazzy"
 _PACKAGE_VERSION = "0.1.0"
 LIBRARY = f"spherical_joint_sim {_PACKAGE_VERSION} (MCAP as rosbag2 jazzy mcap storage)"
-_INFINITE_NS = 2**63 - 1                       # rclpy's Infinite duration
+INFINITE_NS = 2**63 - 1                       # rclpy's Infinite duration
 _MSG_HEAD = 2 + 4 + 8 + 8                       # channel id, sequence, log time, publish time
 
 
@@ -99,7 +99,7 @@ def qos_from_yaml(text: str) -> list[T.QosSpec]:
         return names[value] if isinstance(value, int) and 0 <= value < len(names) else str(value)
 
     def ns(d) -> int:
-        return min(_INFINITE_NS, int(d["sec"]) * 1_000_000_000 + int(d["nsec"]))
+        return min(INFINITE_NS, int(d["sec"]) * 1_000_000_000 + int(d["nsec"]))
 
     return [T.QosSpec(history=name(p["history"], _HISTORY), depth=int(p["depth"]),
                       reliability=name(p["reliability"], _RELIABILITY),
@@ -182,7 +182,7 @@ def _message_record_row(channel: int, frame_id: str, stamp: int, log_time: int,
                         values: list[float]) -> np.ndarray:
     """``_message_records`` for one message, with ``struct`` (same bytes, tested)."""
     layout = _record_struct(frame_id, len(values))
-    sec, nanosec = divmod(stamp, 1_000_000_000)
+    sec, nanosec = T.stamp_fields(stamp)
     if not -2**31 <= sec < 2**31:
         raise ValueError(f"header stamp out of int32 seconds range on channel {channel}")
     frame = frame_id.encode() + b"\0"
@@ -556,7 +556,7 @@ class McapRecorder:
         f = getattr(self, "_file", None)
         counts = f.channel_counts if f else {}
         channels = getattr(self, "_channels", {})
-        start = f.start_time if f and f.start_time is not None else _INFINITE_NS
+        start = f.start_time if f and f.start_time is not None else INFINITE_NS
         duration = (f.end_time - start) if f and f.start_time is not None else 0
         total = f.message_count if f else 0
         topics = []
@@ -791,7 +791,7 @@ def _decode_topic(scan: _Scan, channel: ChannelInfo, messages: list, expected: s
         except Exception as exc:                # rosbags raises plain errors on bad CDR
             raise ValueError(f"{scan.path}: topic {channel.topic}: message {k} at log time "
                              f"{m[1]} ns does not decode as {expected}: {exc}") from None
-        stamps[k] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamps[k] = T.join_stamp(msg.header.stamp)
         frame = msg.header.frame_id
         if expected == T.POSE_STAMPED:
             p, q = msg.pose.position, msg.pose.orientation

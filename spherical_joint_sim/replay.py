@@ -22,11 +22,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
+from rosgraph_msgs.msg import Clock
 
 from . import topics as T
-from .recording import ChannelInfo, iter_messages, read_channels
-
-_INFINITE_NS = 2**63 - 1
+from .recording import INFINITE_NS, ChannelInfo, iter_messages, read_channels
 
 
 def _policy(enum, name: str):
@@ -37,7 +36,7 @@ def _policy(enum, name: str):
 
 
 def _duration(ns: int) -> Duration:
-    return Infinite if ns >= _INFINITE_NS else Duration(nanoseconds=ns)
+    return Infinite if ns >= INFINITE_NS else Duration(nanoseconds=ns)
 
 
 def rclpy_qos(spec: T.QosSpec, default_depth: int = 10) -> QoSProfile:
@@ -72,7 +71,6 @@ class Replay(Node):
         if rate <= 0:
             raise ValueError(f"--rate must be positive, got {rate}")
         self.path, self.rate, self.loop = path, rate, loop
-        self.topics = topics
         wanted = None if topics is None else set(topics)
         self.channels: dict[int, ChannelInfo] = {
             cid: info for cid, info in read_channels(path).items()
@@ -91,7 +89,6 @@ class Replay(Node):
                 message_class(info.type), info.topic, qos)
         self.clock_publisher = None
         if clock:
-            from rosgraph_msgs.msg import Clock
             self.clock_publisher = self.create_publisher(Clock, T.CLOCK,
                                                          rclpy_qos(T.CLOCK_QOS))
         self.published = 0
@@ -109,9 +106,8 @@ class Replay(Node):
         return False
 
     def _publish_clock(self, log_time: int) -> None:
-        from rosgraph_msgs.msg import Clock
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1_000_000_000)
+        msg.clock.sec, msg.clock.nanosec = T.stamp_fields(log_time)
         self.clock_publisher.publish(msg)
 
     def play(self) -> int:

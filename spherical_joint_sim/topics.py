@@ -105,6 +105,16 @@ def split_stamp(ns) -> tuple[np.ndarray, np.ndarray]:
     return ns // 1_000_000_000, ns % 1_000_000_000
 
 
+def stamp_fields(ns) -> tuple[int, int]:
+    """One time in integer ns as Python ints (sec, nanosec): what a message's Time fields take."""
+    return divmod(int(ns), 1_000_000_000)
+
+
+def join_stamp(stamp) -> int:
+    """A message's builtin_interfaces/Time (``.sec``, ``.nanosec``) as integer ns."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 # --- frames ------------------------------------------------------------------------------------
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product (np.cross costs ~70 us per call on small blocks)."""
@@ -199,7 +209,7 @@ def nest(topic: str, stamp: int, values) -> dict:
     if len(values) != len(VALUE_FIELDS[topic]):
         raise ValueError(f"topic {topic} takes {len(VALUE_FIELDS[topic])} values, "
                          f"got {len(values)}")
-    sec, nanosec = divmod(int(stamp), 1_000_000_000)
+    sec, nanosec = stamp_fields(stamp)
     msg = {"header": {"stamp": {"sec": sec, "nanosec": nanosec},
                       "frame_id": TOPICS[topic].frame_id}}
     msg.update(_BODIES[topic](values))
@@ -241,5 +251,5 @@ def sample_messages(samples: Samples, i: int) -> dict[str, dict]:
 
 def clock_message(stamp: int) -> dict:
     """rosgraph_msgs/Clock for a time in integer nanoseconds."""
-    sec, nanosec = divmod(int(stamp), 1_000_000_000)
+    sec, nanosec = stamp_fields(stamp)
     return {"clock": {"sec": sec, "nanosec": nanosec}}

@@ -25,6 +25,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text)
         if name == only:
             module = importlib.import_module(module_name)
+            p.description = module.HELP            # the chosen subcommand's longer line
             module.add_arguments(p)
             p.set_defaults(_run=module.run)
     return parser
