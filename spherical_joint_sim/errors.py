@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal, stats
 
-from .samples import Samples
+from .samples import Samples, contact_force, contact_onsets
 from .scene import Scene
 from .simulation import simulate
 
@@ -75,14 +75,9 @@ def reference(scene: Scene, duration: float, max_horizon: float = 0.05, agree: f
 
 
 # ---- long-run statistics ------------------------------------------------------------------------
-def contact_force(samples: Samples) -> np.ndarray:
-    return np.linalg.norm(samples.force, axis=1)
-
-
 def onsets(samples: Samples) -> np.ndarray:
-    """Indices where the penetration turns non-negative (contact onsets seen at the output rate)."""
-    c = samples.penetration >= 0.0
-    return np.nonzero(c[1:] & ~c[:-1])[0] + 1
+    """Indices where contact begins (seen at the output rate; ``samples.contact_onsets``)."""
+    return contact_onsets(samples.penetration)
 
 
 def _batch_ci(values: np.ndarray, level: float) -> tuple[float, float]:

@@ -38,6 +38,7 @@ from std_srvs.srv import Trigger
 from . import topics as T
 from .recording import cdr_payloads
 from .replay import rclpy_qos
+from .samples import contact_onsets
 from .scene import NODE_NAME, PARAMETERS, ParameterError, ParamSpec, Scene
 from .simulation import Simulation
 
@@ -308,9 +309,8 @@ class SphericalJointSimNode(Node):
             self.clock_pub.publish(clock)
         if self.recorder is not None:
             self.recorder.write(samples)
-        contact = samples.penetration >= 0.0
-        self.contact_count += int(np.count_nonzero(contact & ~np.concatenate(([self._in_contact], contact[:-1]))))
-        self._in_contact = bool(contact[-1])
+        self.contact_count += int(contact_onsets(samples.penetration, self._in_contact).size)
+        self._in_contact = bool(samples.penetration[-1] >= 0.0)
         self._last = samples
 
     # -- reset, recording, diagnostics --

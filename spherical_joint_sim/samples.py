@@ -45,3 +45,16 @@ class Samples:
         """(N, 13) array in the column order of ``CSV_HEADER``."""
         return np.column_stack([self.t, self.ball_position, self.socket_position,
                                 self.force, self.torque])
+
+
+def contact_force(samples) -> np.ndarray:
+    """|F| on the ball (contact + friction) per sample."""
+    return np.linalg.norm(np.asarray(samples.force), axis=1)
+
+
+def contact_onsets(penetration, in_contact_before: bool = False) -> np.ndarray:
+    """Indices of the samples where contact begins: penetration >= 0 after a sample (or, for the first
+    sample, the state before the block: ``in_contact_before``) that was out of contact (eq. 4)."""
+    inside = np.asarray(penetration) >= 0.0
+    before = np.concatenate(([in_contact_before], inside[:-1])) if inside.size else inside
+    return np.nonzero(inside & ~before)[0]

@@ -25,6 +25,8 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .samples import contact_force, contact_onsets
+
 __all__ = ["Axis", "parse_vary", "derive_seed", "Task", "make_tasks", "run_metrics", "run_task",
            "Sweep", "SweepResult", "METRICS"]
 
@@ -127,15 +129,12 @@ def simulate_parameters(parameters: Mapping[str, Any], duration: float):
 
 def contact_count(penetration: np.ndarray) -> int:
     """Contact onsets: samples where penetration becomes >= 0 (a run starting in contact counts one)."""
-    inside = np.asarray(penetration) >= 0.0
-    if inside.size == 0:
-        return 0
-    return int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
+    return int(contact_onsets(penetration).size)
 
 
 def run_metrics(samples, identify: Mapping[str, Any] | None = None) -> dict[str, float]:
     """Per-run numbers of a Samples record (NaN where a mode was not identified)."""
-    f = np.linalg.norm(np.asarray(samples.force), axis=1)
+    f = contact_force(samples)
     out = {"peak_force": float(f.max()) if f.size else math.nan,
            "rms_force": float(np.sqrt(np.mean(f ** 2))) if f.size else math.nan,
            "contacts": float(contact_count(samples.penetration)),

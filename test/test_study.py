@@ -203,3 +203,12 @@ def test_reference_frequencies_for_fig8():
     assert refs["sqrt(Ks/(m+m1))"] == pytest.approx(np.sqrt(1e4 / 0.15))
     assert refs["sqrt((Ks+K1)/(m+m1))"] == pytest.approx(np.sqrt(2e4 / 0.15))
     assert Sweep(params, [Axis("ball.mass", (0.1,))], runs=1, duration=0.1).references() == {}
+
+
+def test_contact_onsets_are_one_definition():
+    """The sweep's count, the statistics' onsets and the node's streaming count agree (a block may
+    start in contact: the sample before decides)."""
+    from spherical_joint_sim.samples import contact_onsets
+    pen = np.array([0.0, -1, 1, 2, -1, -1, 3, -1])
+    assert contact_onsets(pen).tolist() == [0, 2, 6] and contact_count(pen) == 3
+    assert sum(contact_onsets(b, bool(prev >= 0)).size for b, prev in ((pen[:3], -1.0), (pen[3:], pen[2]))) == 3
