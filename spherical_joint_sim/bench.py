@@ -446,9 +446,8 @@ def _e(x) -> str:
 def plot(rows: list[Row], path: Path, default: tuple[str, str] | None = None) -> None:
     """Error against wall time per scene, log-log; the real-time and 100x-real-time lines, and the
     ``default`` (method, setting) ringed."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import pyplot
+    plt = pyplot()
     scenes = sorted({r.scene for r in rows})
     fig, axes = plt.subplots(1, len(scenes), figsize=(6.5 * len(scenes), 5), squeeze=False)
     for ax, scene in zip(axes[0], scenes):

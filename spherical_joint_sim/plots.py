@@ -7,7 +7,8 @@ from .samples import Samples
 from .scene import Scene
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the headless Agg backend (PNG files, no display needed)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -16,7 +17,7 @@ def _pyplot():
 
 def contact_pattern(samples: Samples, scene: Scene, path) -> None:
     """Fig. 4 style: relative displacement |r2 - r1| against the clearance, and the joint force."""
-    plt = _pyplot()
+    plt = pyplot()
     rel = np.linalg.norm(samples.ball_position - samples.socket_position, axis=1)
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
     ax1.plot(samples.t * 1e3, rel * 1e3, lw=0.8, label="|r2 - r1|")

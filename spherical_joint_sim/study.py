@@ -323,9 +323,12 @@ class SweepResult:
 
 
 def aggregate(axes: list[Axis], rows: list[dict]) -> list[dict]:
+    by_point: dict[int, list[dict]] = {}
+    for r in rows:
+        by_point.setdefault(r["point"], []).append(r)
     points = []
-    for p in sorted({r["point"] for r in rows}):
-        mine = [r for r in rows if r["point"] == p]
+    for p in sorted(by_point):
+        mine = by_point[p]
         point = {"point": p, **{a.name: mine[0][a.name] for a in axes}, "runs": len(mine)}
         for m in METRICS:
             s = summarize(r[m] for r in mine)
@@ -421,9 +424,8 @@ PLOTTED = (("peak_force", "peak contact force [N]"), ("rms_force", "RMS contact 
 def plot_sweep(result: SweepResult, path) -> None:
     """Mean and 95 % interval of each metric against the first varied parameter (a line per
     combination of the others)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import pyplot
+    plt = pyplot()
     if not result.axes:
         return
     x_axis, others = result.axes[0], result.axes[1:]

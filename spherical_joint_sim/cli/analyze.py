@@ -82,9 +82,8 @@ def _int(text: str) -> int | None:
 
 def plot_spectrum(rec, res, out: str) -> None:
     """Welch spectrum of the ball displacement (fitted projection) with the identified modes marked."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..plots import pyplot
+    plt = pyplot()
     import numpy as np
     from scipy import signal
 

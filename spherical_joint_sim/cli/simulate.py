@@ -94,8 +94,7 @@ def run(args) -> int:
                 n += len(block)
                 if keep is not None:
                     keep.append(block)
-    except KeyboardInterrupt:
-        writer.close()
+    except KeyboardInterrupt:                   # (finally closes the file)
         print(f"interrupted at t = {sim.t:.6g} s: wrote {n} samples to {out.resolve()}", file=sys.stderr)
         return 130
     finally:
