@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         for c in res.channels:
             c.preprocessing.insert(0, "recording is truncated (no summary section); read up to the damage")
     if args.plot:
-        plot_spectrum(rec, res, args.plot)
+        plot_spectrum(res, args.plot)
     if args.json:
         doc = {"file": str(path), **res.to_dict()}
         if args.plot:
@@ -80,23 +80,15 @@ def _int(text: str) -> int | None:
     return value if value >= 1 else None
 
 
-def plot_spectrum(rec, res, out: str) -> None:
-    """Welch spectrum of the ball displacement (fitted projection) with the identified modes marked."""
+def plot_spectrum(res, out: str) -> None:
+    """Welch spectrum of the series that were fitted (the model's own projection of its uniform,
+    trimmed output) with the identified modes marked."""
     from ..plots import pyplot
     plt = pyplot()
-    import numpy as np
     from scipy import signal
 
-    from ..identification import principal_direction, uniform_series
-
-    dt, (y,), _ = uniform_series(rec.t, rec.ball_position)
-    y = y.reshape(len(y), -1)
-    if res.model.axis in ("x", "y", "z"):
-        series = {res.model.axis: y[:, "xyz".index(res.model.axis)]}
-    elif res.model.axis == "all":
-        series = {c.label: y[:, "xyz".index(c.label)] for c in res.channels}
-    else:
-        series = {"principal": y @ principal_direction(y)}
+    dt = res.model.dt
+    series = {label: y for label, y, _, _ in res.model._channels()}
     fig, ax = plt.subplots(figsize=(7, 4))
     for label, s in series.items():
         f, p = signal.welch(s - s.mean(), fs=1.0 / dt, nperseg=int(min(len(s), 4096)))
