@@ -66,10 +66,6 @@ class Method:
         self.steps += int(steps)
         self.rhs_evals += int(evals)
         self.rejected += int(rejected)
-        if not np.all(np.isfinite(y)):
-            raise IntegrationError(
-                f"solver.method = {self.name!r}: the state became non-finite between t = {t:.9g} s and "
-                f"{t_end:.9g} s ({self.diagnose()})")
 
     def advance_many(self, k0: int, dt: float, y: np.ndarray, n: int) -> np.ndarray:
         """States at t = (k0 + 1 + i) dt, i < n, advancing y from k0 dt (the run loop's fast path when
@@ -90,4 +86,6 @@ class Method:
                 "rejected_steps": self.rejected}
 
     def _advance_impl(self, t: float, y: np.ndarray, t_end: float) -> tuple[int, int, int]:
+        """Advance y in place; (steps, evaluations, rejected). Raises IntegrationError when the
+        state became non-finite (each method checks it where it knows it cheapest)."""
         raise NotImplementedError

@@ -131,4 +131,7 @@ class PaperEuler(Method):
         if self._unstable:
             raise IntegrationError(self._unstable)
         n = euler_advance(t, y, t_end, self.h, self.model.p, self.model.cfg, self._f)
+        if not np.all(np.isfinite(y)):
+            raise IntegrationError(f"solver.method = 'paper_euler': the state became non-finite between "
+                                   f"t = {t:.9g} s and {t_end:.9g} s ({self.diagnose()})")
         return n, n, 0
