@@ -299,7 +299,8 @@ class SphericalJointSimNode(Node):
         self._publish(self.sim.step(n))
 
     def _publish(self, samples) -> None:
-        payloads = cdr_payloads(samples)
+        """Record (if recording) and publish a block: the bytes are serialized once for both."""
+        payloads = cdr_payloads(samples) if self.recorder is None else self.recorder.write(samples)
         for i in range(len(samples)):
             for topic, pub in self.sample_pubs:
                 pub.publish(payloads[topic][i].tobytes())
@@ -307,8 +308,6 @@ class SphericalJointSimNode(Node):
             clock = ClockMsg()
             clock.clock.sec, clock.clock.nanosec = T.stamp_fields(T.stamp_ns(samples.t[-1]))
             self.clock_pub.publish(clock)
-        if self.recorder is not None:
-            self.recorder.write(samples)
         self.contact_count += int(contact_onsets(samples.penetration, self._in_contact).size)
         self._in_contact = bool(samples.penetration[-1] >= 0.0)
         self._last = samples

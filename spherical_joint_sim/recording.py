@@ -441,18 +441,21 @@ class McapRecorder:
         return self._closed
 
     # -- writing --
-    def write(self, samples: Samples) -> None:
-        """Record wrench, ball_pose, socket_pose (and excitation) of every sample of a block."""
+    def write(self, samples: Samples) -> dict[str, np.ndarray]:
+        """Record wrench, ball_pose, socket_pose (and excitation) of every sample of a block.
+
+        Returns what ``cdr_payloads(samples)`` would, cut from the records just written (the node
+        publishes these bytes: one serialization for the file and the wire)."""
         self._check_open()
         n = len(samples)
         if n == 0:
-            return
+            return cdr_payloads(samples)
         log_times = T.stamp_ns(samples.t)
         if log_times[0] < 0 or (n > 1 and np.any(np.diff(log_times) < 0)):
             raise ValueError(f"{self.path}: sample times must be >= 0 and non-decreasing "
                              f"(block from t = {samples.t[0]} s)")
         values = T.message_values(samples)
-        parts, layout, offset = [], [], 0
+        parts, layout, offset, payloads = [], [], 0, {}
         for base in T.RECORDED_TOPICS:
             if base not in self._channels or (base == T.EXCITATION
                                               and not self._excitation_from_samples):
@@ -460,10 +463,14 @@ class McapRecorder:
             block = _message_records(self._channels[base], T.TOPICS[base].frame_id, log_times,
                                      log_times, values[base])
             parts.append(block)
+            payloads[base] = block[:, _RECORD_HEADER:]
             layout.append((self._channels[base], offset))
             offset += block.shape[1]
         if parts:
             self._append(np.hstack(parts), log_times, layout)
+        if all(base in payloads for base in T.SAMPLE_TOPICS):
+            return {base: payloads[base] for base in T.SAMPLE_TOPICS}
+        return cdr_payloads(samples)
 
     def write_excitation(self, log_time_ns: int, vector, *, stamp_ns: int | None = None,
                          frame_id: str = T.WORLD_FRAME) -> None:

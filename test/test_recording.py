@@ -561,3 +561,15 @@ def test_records_a_simulated_run(tmp_path, default_params_file):
     np.testing.assert_array_equal(run.ball_position, s.ball_position)
     np.testing.assert_array_equal(run.excitation, s.excitation)
     np.testing.assert_allclose(run.force, s.force, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [1, 37])
+def test_write_returns_the_cdr_payloads(tmp_path, n):
+    """The node publishes what write() returns: the same bytes cdr_payloads() serializes."""
+    s = synthetic_samples(n)
+    with R.McapRecorder(tmp_path / "p.mcap") as rec:
+        got = rec.write(s)
+    want = R.cdr_payloads(s)
+    assert set(got) == set(want) == set(T.SAMPLE_TOPICS)
+    for topic in T.SAMPLE_TOPICS:
+        np.testing.assert_array_equal(got[topic], want[topic])
