@@ -403,7 +403,6 @@ class McapRecorder:
         self._flushed = 0
         self._file = _ChunkedFile(self.path, "ros2", LIBRARY, chunk_size, fsync)
         try:
-            self._file.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
             project = {"format_version": "1", "package_version": _PACKAGE_VERSION}
             if parameters is not None:
                 project["parameters"] = json.dumps(parameters, default=_json_default)
@@ -421,6 +420,8 @@ class McapRecorder:
                     names[base], schema_ids[spec.type], "cdr",
                     {"offered_qos_profiles": qos_to_yaml([spec.qos]),
                      "topic_type_hash": TYPE_HASHES[spec.type]})
+            # after the channels: a file cut off before close() still lists its topics here
+            self._file.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
         except BaseException:
             self._file.abandon()
             raise
@@ -560,14 +561,13 @@ class McapRecorder:
     # -- rosbag2 bag metadata --
     def _rosbag2_metadata(self) -> str:
         """rosbag2 BagMetadata (version 9) as its ``rosbag2`` metadata record holds it."""
-        f = getattr(self, "_file", None)
-        counts = f.channel_counts if f else {}
-        channels = getattr(self, "_channels", {})
-        start = f.start_time if f and f.start_time is not None else INFINITE_NS
-        duration = (f.end_time - start) if f and f.start_time is not None else 0
-        total = f.message_count if f else 0
+        f = self._file
+        counts = f.channel_counts
+        start = f.start_time if f.start_time is not None else INFINITE_NS
+        duration = (f.end_time - start) if f.start_time is not None else 0
+        total = f.message_count
         topics = []
-        for base, channel in channels.items():
+        for base, channel in self._channels.items():
             spec = T.TOPICS[base]
             topics.append({"topic_metadata": {
                 "name": self._names[base], "type": spec.type, "serialization_format": "cdr",

@@ -573,3 +573,18 @@ def test_write_returns_the_cdr_payloads(tmp_path, n):
     assert set(got) == set(want) == set(T.SAMPLE_TOPICS)
     for topic in T.SAMPLE_TOPICS:
         np.testing.assert_array_equal(got[topic], want[topic])
+
+
+def test_rosbag2_metadata_written_at_open_lists_the_topics(tmp_path):
+    """A recording cut off before close(): its (open-time) rosbag2 metadata names every topic."""
+    path = tmp_path / "open.mcap"
+    with R.McapRecorder(path) as rec:
+        rec.write(synthetic_samples(10))
+        rec.flush()
+        cut = tmp_path / "cut.mcap"
+        cut.write_bytes(path.read_bytes())
+    scan = R._Scan(cut)
+    list(scan.records())                            # metadata records are collected on the way
+    meta = yaml.safe_load(scan.metadata["rosbag2"]["serialized_metadata"])
+    names = {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]}
+    assert names == {f"/{t}" for t in T.RECORDED_TOPICS}
