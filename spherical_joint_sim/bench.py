@@ -285,14 +285,14 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
     retime(timed)
     for row, _ in timed:
         log(f"[{name}] {row.method:11s} {row.setting:12s} fastest of {ROUNDS + 1}: {1e3 * row.wall_per_second:9.2f} ms/s")
-    rows += _bench_euler(name, scene, ref, horizon, quick)
+    rows += _bench_euler(name, scene, ref, quick)
     rows += _bench_scipy(name, scene, ref, peer_duration, quick)
     if name == "planar":
         rows += _bench_exudyn(name, scene, ref, peer_duration)
     return rows, info
 
 
-def _bench_euler(name, scene, ref, horizon, quick) -> list[Row]:
+def _bench_euler(name, scene, ref, quick) -> list[Row]:
     """paper_euler over the horizon: at its largest stable step, then 10x smaller steps until the
     error is below 1e-3 (or the step 1e-4 of the stable one); the step for 1e-3 is interpolated."""
     from .integrators.paper_euler import PaperEuler

@@ -113,11 +113,10 @@ class TrussCellModel:
         return tc.energy(t, y, self.p, self.cfg)
 
     # ---- views of a state ------------------------------------------------------------------
-    def full_vectors(self, Y: np.ndarray, block: slice | None, fill=0.0) -> np.ndarray:
+    def full_vectors(self, Y: np.ndarray, block: slice) -> np.ndarray:
         """(N, 3) world vectors of a translational block (z = 0 in a planar scene)."""
-        out = np.full((Y.shape[0], 3), fill)
-        if block is not None:
-            out[:, :self.layout.nd] = Y[:, block]
+        out = np.zeros((Y.shape[0], 3))
+        out[:, :self.layout.nd] = Y[:, block]
         return out
 
     def ball_angular_velocity(self, Y: np.ndarray) -> np.ndarray:
