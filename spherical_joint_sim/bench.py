@@ -131,7 +131,8 @@ def cold_compile_seconds() -> dict:
             "from spherical_joint_sim.simulation import Simulation; "
             "from spherical_joint_sim.scene import default_params_file; out = {}\n"
             "base = Scene.from_yaml(default_params_file())\n"
-            "for m in ('dop853', 'dopri5', 'rodas4', 'paper_euler'):\n"
+            "from spherical_joint_sim.integrators import METHODS\n"
+            "for m in METHODS:\n"
             "    t = time.perf_counter(); Simulation(base.with_values({'solver.method': m})).step(2)\n"
             "    out[m] = time.perf_counter() - t\n"
             "print(json.dumps(out))")
