@@ -41,8 +41,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "node = spherical_joint_sim.node:main",
-            "replay = spherical_joint_sim.replay:main",
+            "node = spherical_joint_sim.ros.node:main",
+            "replay = spherical_joint_sim.ros.replay:main",
             "spherical-joint-sim = spherical_joint_sim.cli:main",
         ],
     },

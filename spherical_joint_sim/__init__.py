@@ -6,3 +6,5 @@ The physics never imports rclpy; only :mod:`node` and :mod:`replay` do.
 """
 
 __version__ = "0.1.0"
+#: The node name, the parameters file top-level key and the diagnostics hardware id.
+NODE_NAME = "spherical_joint_sim"

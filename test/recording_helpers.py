@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from spherical_joint_sim.samples import Samples
+from spherical_joint_sim.core.samples import Samples
 
 
 def synthetic_samples(n: int, *, start: int = 0, dt: float = 1e-3, seed: int = 0) -> Samples:

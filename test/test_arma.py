@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from statsmodels.tsa.stattools import acf as sample_acf
 
-from spherical_joint_sim.arma import ArmaProcess, characteristic_roots, rng_streams
+from spherical_joint_sim.core.arma import ArmaProcess, characteristic_roots, rng_streams
 
 CASES = {
     "ar2": ([1.6, -0.81], []),
@@ -116,6 +116,7 @@ def test_bad_rng_and_n():
 
 
 def test_scene_refuses_non_stationary_arma_by_name():
-    from spherical_joint_sim.scene import ParameterError, Scene
+    from spherical_joint_sim.core.parameters import ParameterError
+    from spherical_joint_sim.core.scene import Scene
     with pytest.raises(ParameterError, match=r"excitation.arma_ar.*not stationary"):
         Scene.from_parameters({"excitation": {"source": "arma", "arma_ar": [0.5, 0.6]}})

@@ -6,9 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from spherical_joint_sim import bench, errors
+from spherical_joint_sim.analysis import bench
+from spherical_joint_sim.analysis import accuracy as errors
 from spherical_joint_sim.cli import main
-from spherical_joint_sim.scene import Scene
+from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.simulation import simulate
 
 

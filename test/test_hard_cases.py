@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from spherical_joint_sim.integrators import IntegrationError
-from spherical_joint_sim.scene import Scene
+from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.simulation import Simulation
 
 ADAPTIVE = ["dop853", "dopri5", "rodas4"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from spherical_joint_sim.identification import ModalModel, eq29, poles_to_modes
+from spherical_joint_sim.analysis.identification import ModalModel, eq29, poles_to_modes
 
 DT = 1.0 / 2000.0
 

@@ -11,7 +11,7 @@ from spherical_joint_sim.integrators import METHODS, IntegrationError, driver, s
 from spherical_joint_sim.integrators.tableaus import DOP853, DOPRI5, RODAS4
 from spherical_joint_sim.physics import TrussCellModel
 from spherical_joint_sim.physics import truss_cell as tc
-from spherical_joint_sim.scene import Scene
+from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.simulation import Simulation
 
 ADAPTIVE = ["dop853", "dopri5", "rodas4"]

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import shutil
 
-from spherical_joint_sim import _jit
+from spherical_joint_sim.core import jit as _jit
 
 
 def test_cache_dir_changes_with_kernel_sources(tmp_path, monkeypatch):
     pkg = tmp_path / "spherical_joint_sim"
-    shutil.copytree(_jit.Path(_jit.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    monkeypatch.setattr(_jit, "__file__", str(pkg / "_jit.py"))
+    shutil.copytree(_jit.Path(_jit.__file__).parents[1], pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(_jit, "__file__", str(pkg / "core" / "jit.py"))
     before = _jit.source_hash()
     (pkg / "cli" / "simulate.py").write_text("# not compiled\n")
     assert _jit.source_hash() == before

@@ -19,9 +19,9 @@ from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from spherical_joint_sim import topics as T  # noqa: E402
-from spherical_joint_sim.replay import rclpy_qos as qos_profile  # noqa: E402
-from spherical_joint_sim.scene import Scene  # noqa: E402
+from spherical_joint_sim.interface import topics as T  # noqa: E402
+from spherical_joint_sim.ros.qos import rclpy_qos as qos_profile  # noqa: E402
+from spherical_joint_sim.core.scene import Scene  # noqa: E402
 from spherical_joint_sim.simulation import Simulation, simulate  # noqa: E402
 
 NODE = "/spherical_joint_sim"
@@ -29,13 +29,13 @@ NODE = "/spherical_joint_sim"
 
 # ---- harness -------------------------------------------------------------------------------------
 class NodeProcess:
-    """``python -m spherical_joint_sim.node --ros-args --params-file F -p name:=value ...``."""
+    """``python -m spherical_joint_sim.ros.node --ros-args --params-file F -p name:=value ...``."""
 
     def __init__(self, env, params_file, overrides: dict, cmd=None):
         args = ["--ros-args", "--params-file", str(params_file)]
         for name, value in overrides.items():
             args += ["-p", f"{name}:={value}"]
-        self.cmd = (cmd or [sys.executable, "-m", "spherical_joint_sim.node"]) + args
+        self.cmd = (cmd or [sys.executable, "-m", "spherical_joint_sim.ros.node"]) + args
         self.proc = subprocess.Popen(self.cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                      text=True)
         self.output = ""
@@ -272,7 +272,7 @@ def test_lockstep_topic_excitation_matches_offline_and_drops_bad_input(start_nod
         probe.spin_until(lambda: probe.got[T.WRENCH] and probe.got[T.WRENCH][-1][0] >= (k + 1) * dt_ns,
                          10, f"the response to input {k}", node)
     probe.spin_for(0.2)
-    from spherical_joint_sim.samples import Samples
+    from spherical_joint_sim.core.samples import Samples
     samples = Samples.concatenate(blocks)
     stamps = probe.array(T.WRENCH)[0]
     assert stamps[-1] == n * dt_ns, "bad messages advanced the simulation"
@@ -399,7 +399,7 @@ def test_exception_in_a_step_leaves_a_readable_recording(tmp_path, default_param
     """main() in this process; the 5th step raises: the error propagates, the MCAP is complete."""
     from mcap.reader import make_reader
 
-    from spherical_joint_sim import node as node_module
+    from spherical_joint_sim.ros import node as node_module
     calls = []
     advance = node_module.SphericalJointSimNode._advance
 

@@ -58,8 +58,8 @@ def test_ros2_run_contract_publishes_and_stops_on_sigint(workspace, monkeypatch,
     rclpy = pytest.importorskip("rclpy")
     from geometry_msgs.msg import WrenchStamped
 
-    from spherical_joint_sim import topics as T
-    from spherical_joint_sim.replay import rclpy_qos as qos_profile
+    from spherical_joint_sim.interface import topics as T
+    from spherical_joint_sim.ros.qos import rclpy_qos as qos_profile
 
     prefix = _prefix(workspace, monkeypatch)
     site = next((prefix / "lib").glob("python3*/site-packages"))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from spherical_joint_sim.physics import TrussCellModel
-from spherical_joint_sim.scene import Scene
+from spherical_joint_sim.core.scene import Scene
 
 
 def paper_accelerations(s: Scene, r2, v2, w2, r1, v1, w1):

@@ -12,7 +12,7 @@ import pytest
 
 from spherical_joint_sim.physics import TrussCellModel
 from spherical_joint_sim.physics import truss_cell as tc
-from spherical_joint_sim.scene import Scene
+from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.simulation import Simulation, simulate
 
 FREE = {"excitation.source": "none", "socket.angular_velocity": [0.0, 0.0, 0.0]}
@@ -370,7 +370,7 @@ def test_excitation_phase_polynomials_match_libm():
 def test_friction_switched_on_at_run_time_in_a_frictionless_run_is_refused(default_params_file):
     """A run that started with mu_c = D = 0 has no rotational states: switching friction on would be
     accepted and silently do nothing, so it is refused with the parameter's name."""
-    from spherical_joint_sim.scene import ParameterError
+    from spherical_joint_sim.core.parameters import ParameterError
     sim = Simulation(Scene.from_yaml(default_params_file).with_values({"joint.friction_coefficient": 0.0}))
     sim.step(5)
     with pytest.raises(ParameterError, match="joint.friction_coefficient = 0.3.*frictionless"):

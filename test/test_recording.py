@@ -21,9 +21,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from recording_helpers import synthetic_samples
-from spherical_joint_sim import recording as R
-from spherical_joint_sim import topics as T
-from spherical_joint_sim.msg_definitions import DEFINITIONS, TYPE_HASHES, full_text, msg_files_in
+from spherical_joint_sim.recording import recording as R
+from spherical_joint_sim.interface import topics as T
+from spherical_joint_sim.interface.msgdefs import DEFINITIONS, TYPE_HASHES, full_text, msg_files_in
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
 PARAMS = {"model": {"dimension": "spatial", "contact_law": "kelvin_voigt"},
@@ -545,8 +545,8 @@ def test_write_speed(tmp_path):
 
 def test_records_a_simulated_run(tmp_path, default_params_file):
     """The lead's simulation blocks record and read back (world-axes force, parameters)."""
-    from spherical_joint_sim.samples import Samples
-    from spherical_joint_sim.scene import Scene
+    from spherical_joint_sim.core.samples import Samples
+    from spherical_joint_sim.core.scene import Scene
     from spherical_joint_sim.simulation import Simulation
     scene = Scene.from_yaml(default_params_file)
     path = tmp_path / "sim.mcap"

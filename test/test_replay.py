@@ -13,9 +13,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from recording_helpers import synthetic_samples
-from spherical_joint_sim import topics as T
+from spherical_joint_sim.interface import topics as T
 from spherical_joint_sim.recording import McapRecorder
-from spherical_joint_sim.replay import rclpy_qos
+from spherical_joint_sim.ros.qos import rclpy_qos
 
 N = 400                                   # 0.4 s at 1 kHz
 
@@ -75,7 +75,7 @@ def test_replay_republishes_in_order_with_values(bag, ros, python, subprocess_en
     got = listen(node, {"/wrench": WrenchStamped, "/ball_pose": PoseStamped,
                         "/socket_pose": PoseStamped, "/excitation": Vector3Stamped,
                         T.CLOCK: Clock})
-    child = subprocess.Popen([python, "-m", "spherical_joint_sim.replay", str(path), "--clock",
+    child = subprocess.Popen([python, "-m", "spherical_joint_sim.ros.replay", str(path), "--clock",
                               "--wait-subscribers", "15", "--delay", "0.3"],
                              env=subprocess_env, stderr=subprocess.PIPE, text=True)
     try:
@@ -109,7 +109,7 @@ def test_replay_rate_topics_loop_and_qos(bag, ros, python, subprocess_env):
     path, _ = bag
     node, executor = ros
     got = listen(node, {"/ball_pose": PoseStamped, "/wrench": WrenchStamped})
-    child = subprocess.Popen([python, "-m", "spherical_joint_sim.replay", str(path), "--rate",
+    child = subprocess.Popen([python, "-m", "spherical_joint_sim.ros.replay", str(path), "--rate",
                               "4", "--loop", "--topics", "ball_pose", "--wait-subscribers", "15"],
                              env=subprocess_env, stderr=subprocess.PIPE, text=True)
     try:
@@ -133,6 +133,6 @@ def test_replay_rate_topics_loop_and_qos(bag, ros, python, subprocess_env):
 def test_replay_reports_bad_file(tmp_path, python, subprocess_env):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"nothing")
-    result = subprocess.run([python, "-m", "spherical_joint_sim.replay", str(bad)],
+    result = subprocess.run([python, "-m", "spherical_joint_sim.ros.replay", str(bad)],
                             env=subprocess_env, capture_output=True, text=True, timeout=30)
     assert result.returncode == 1 and "bad.mcap is not an MCAP file" in result.stderr

@@ -4,7 +4,8 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from spherical_joint_sim.scene import PARAMETERS, ParameterError, Scene, flatten, load_yaml
+from spherical_joint_sim.core.parameters import PARAMETERS, ParameterError, flatten, load_yaml
+from spherical_joint_sim.core.scene import Scene
 
 
 def test_default_file_loads_with_design_names(default_params_file):
@@ -105,5 +106,5 @@ def test_scene_is_frozen():
 
 
 def test_parameter_reference_is_current(repo_root):
-    from spherical_joint_sim.scene import parameter_table_markdown
+    from spherical_joint_sim.core.parameters import parameter_table_markdown
     assert (repo_root / "docs" / "parameters.md").read_text() == parameter_table_markdown()

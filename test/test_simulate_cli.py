@@ -6,8 +6,8 @@ import subprocess
 import numpy as np
 
 from spherical_joint_sim.cli import main
-from spherical_joint_sim.samples import CSV_HEADER
-from spherical_joint_sim.scene import Scene
+from spherical_joint_sim.core.samples import CSV_HEADER
+from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.simulation import simulate
 
 

@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from spherical_joint_sim.arma import ArmaProcess, rng_streams
-from spherical_joint_sim.samples import Samples
-from spherical_joint_sim.study import (Axis, Sweep, contact_count, derive_seed, make_tasks, parse_vary,
+from spherical_joint_sim.core.arma import ArmaProcess, rng_streams
+from spherical_joint_sim.core.samples import Samples
+from spherical_joint_sim.analysis.sweep import (Axis, Sweep, contact_count, derive_seed, make_tasks, parse_vary,
                                        run_metrics, summarize, write_outputs)
 
 
@@ -108,7 +108,7 @@ def test_local_processes_equal_in_process(in_process):
 
 def _real_sweep(default_params_file):
     """The real simulation (random ARMA excitation and random friction D > 0), tiny grid."""
-    from spherical_joint_sim.scene import Scene
+    from spherical_joint_sim.core.scene import Scene
     scene = Scene.from_yaml(default_params_file).with_values({"joint.friction_variation": 0.02})
     return Sweep(scene.to_parameters(), [Axis("joint.clearance", (2e-4, 1e-3))], runs=2, duration=0.05,
                  identify={"max_order": 8})
@@ -208,7 +208,7 @@ def test_reference_frequencies_for_fig8():
 def test_contact_onsets_are_one_definition():
     """The sweep's count, the statistics' onsets and the node's streaming count agree (a block may
     start in contact: the sample before decides)."""
-    from spherical_joint_sim.samples import contact_onsets
+    from spherical_joint_sim.core.samples import contact_onsets
     pen = np.array([0.0, -1, 1, 2, -1, -1, 3, -1])
     assert contact_onsets(pen).tolist() == [0, 2, 6] and contact_count(pen) == 3
     assert sum(contact_onsets(b, bool(prev >= 0)).size for b, prev in ((pen[:3], -1.0), (pen[3:], pen[2]))) == 3

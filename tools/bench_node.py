@@ -3,7 +3,7 @@
     /tmp/venv/bin/python tools/bench_node.py --realtime false --seconds 10
     /tmp/venv/bin/python tools/bench_node.py --realtime true --seconds 10
 
-Starts ``python -m spherical_joint_sim.node`` on config/truss_cell.yaml in a private ROS domain
+Starts ``python -m spherical_joint_sim.ros.node`` on config/truss_cell.yaml in a private ROS domain
 (loopback only), subscribes to wrench, ball_pose, socket_pose and /diagnostics from this process,
 and prints the node's own diagnostics (real-time factor, overruns, tick-interval jitter p99) and what
 the subscriber saw (messages per second, inter-arrival p99).
@@ -47,11 +47,11 @@ def main() -> int:
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, WrenchStamped
 
-    from spherical_joint_sim import topics as T
-    from spherical_joint_sim.replay import rclpy_qos as qos_profile
+    from spherical_joint_sim.interface import topics as T
+    from spherical_joint_sim.ros.qos import rclpy_qos as qos_profile
 
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = (["chrt", "-f", str(args.fifo)] if args.fifo else []) + [sys.executable, "-m", "spherical_joint_sim.node", "--ros-args", "--params-file",
+    cmd = (["chrt", "-f", str(args.fifo)] if args.fifo else []) + [sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file",
            str(ROOT / "config" / "truss_cell.yaml"), "-p", f"node.realtime:={args.realtime}"]
     for extra in args.p:
         cmd += ["-p", extra]

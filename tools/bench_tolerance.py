@@ -20,9 +20,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from spherical_joint_sim import errors  # noqa: E402
+from spherical_joint_sim.analysis import accuracy as errors  # noqa: E402
 from spherical_joint_sim.cli.simulate import parse_overrides  # noqa: E402
-from spherical_joint_sim.scene import Scene  # noqa: E402
+from spherical_joint_sim.core.scene import Scene  # noqa: E402
 from spherical_joint_sim.simulation import Simulation, simulate  # noqa: E402
 
 

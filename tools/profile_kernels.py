@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from numba.core.registry import CPUDispatcher  # noqa: E402
 
 from spherical_joint_sim.cli.simulate import parse_overrides  # noqa: E402
-from spherical_joint_sim.scene import Scene  # noqa: E402
+from spherical_joint_sim.core.scene import Scene  # noqa: E402
 from spherical_joint_sim.simulation import Simulation  # noqa: E402
 
 

@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.path)
     if not path.is_file():
         return _fail(f"{path}: no such file", 2)
-    from ..identification import identify_record
+    from ..analysis.identification import identify_record
     from ..recording import read_run
 
     try:
@@ -83,7 +83,7 @@ def _int(text: str) -> int | None:
 def plot_spectrum(res, out: str) -> None:
     """Welch spectrum of the series that were fitted (the model's own projection of its uniform,
     trimmed output) with the identified modes marked."""
-    from ..plots import pyplot
+    from ..analysis.plots import pyplot
     plt = pyplot()
     from scipy import signal
 

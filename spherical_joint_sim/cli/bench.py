@@ -5,7 +5,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from ..scene import ParameterError, Scene, default_params_file
+from ..core.scene import ParameterError, Scene, default_params_file
 
 HELP = "speed against error of every method, beside SciPy and Exudyn (JSON, markdown, PNG)"
 SCENES = ("reference", "planar")
@@ -30,7 +30,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from .. import bench
+    from ..analysis import bench
     names = [s.strip() for s in args.scenes.split(",") if s.strip()]
     unknown = [n for n in names if n not in SCENES]
     if unknown or not names:

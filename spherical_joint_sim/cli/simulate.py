@@ -6,9 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..samples import CSV_HEADER
-from ..scene import ParameterError, Scene
-from ..simulation import ProgressBar, Simulation
+from ..core.samples import CSV_HEADER
+from ..core.scene import ParameterError, Scene
+from ..core.progress import ProgressBar
+from ..simulation import Simulation
 from ._signals import sigterm_raises
 
 HELP = "run a scene offline and write its samples (CSV, or MCAP with the node's topics)"
@@ -26,7 +27,7 @@ def add_arguments(parser) -> None:
 
 
 def parse_overrides(items: list[str]) -> dict:
-    from ..scene import load_yaml
+    from ..core.scene import load_yaml
     changes = {}
     for item in items:
         name, sep, text = item.partition("=")
@@ -84,7 +85,7 @@ def run(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     sim = Simulation(scene)
-    progress = ProgressBar("simulate", force=args.progress)
+    progress = ProgressBar("simulate", enabled=True if args.progress else None)
     keep = [] if args.plot else None
     n = 0
     try:
@@ -102,8 +103,8 @@ def run(args) -> int:
     print(f"wrote {n} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
           f"method {scene['solver.method']}) to {out.resolve()}")
     if keep is not None:
-        from ..plots import contact_pattern
-        from ..samples import Samples
+        from ..analysis.plots import contact_pattern
+        from ..core.samples import Samples
         contact_pattern(Samples.concatenate(keep), scene, args.plot)
         print(f"contact pattern plot: {Path(args.plot).resolve()}")
     return 0

@@ -30,8 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..scene import ParameterError, Scene
-    from ..study import Sweep, parse_vary, write_outputs
+    from ..core.scene import ParameterError, Scene
+    from ..analysis.sweep import Sweep, parse_vary, write_outputs
     from .simulate import parse_overrides
 
     try:

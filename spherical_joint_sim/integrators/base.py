@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..physics import TrussCellModel
-from ..scene import Scene
+from ..core.scene import Scene
 
 METHODS: dict[str, type["Method"]] = {}
 

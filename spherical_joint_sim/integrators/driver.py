@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from .._jit import njit
+from ..core.jit import njit
 from ..physics import truss_cell as tc
 from .events import DENSE_DOP853, DENSE_DOPRI5, HERMITE, NS, interpolate, locate, refine
 from .explicit_rk import dop853_dense_prepare, dop853_step, dopri5_dense_prepare, dopri5_step

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .._jit import njit
+from ..core.jit import njit
 from .explicit_rk import dop853_dense, dopri5_dense
 from .switched import contact_on, rates, switching
 

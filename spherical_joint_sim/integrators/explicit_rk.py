@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import njit
+from ..core.jit import njit
 from .switched import rhs_mode
 from .tableaus import DOP853, DOPRI5
 

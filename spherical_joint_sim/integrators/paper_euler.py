@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .._jit import njit
+from ..core.jit import njit
 from ..physics import truss_cell as tc
 from .base import IntegrationError, Method, register
 

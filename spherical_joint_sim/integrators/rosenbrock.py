@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import njit
+from ..core.jit import njit
 from ..physics import truss_cell as tc
 from .switched import contact_on, rhs_mode, switching
 from .tableaus import RODAS4

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import njit
+from ..core.jit import njit
 from ..physics import contact, friction
 from ..physics import truss_cell as tc
 

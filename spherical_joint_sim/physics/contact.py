@@ -6,7 +6,7 @@ the ball is -F_n n (eq. 1), n = d/U the contact direction (eq. 3).
 """
 from __future__ import annotations
 
-from .._jit import njit
+from ..core.jit import njit
 
 KELVIN_VOIGT = 0          # eq. 1 as printed: F_n = Cp dU/dt + Kp lambda, may be negative (tensile)
 KELVIN_VOIGT_CLAMPED = 1  # eq. 1 with F_n >= 0: the damper cannot pull the surfaces together

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import njit
+from ..core.jit import njit
 
 NONE = 0
 PAPER = 1

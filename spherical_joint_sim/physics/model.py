@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..scene import Scene
+from ..core.scene import Scene
 from . import contact, friction
 from . import truss_cell as tc
 

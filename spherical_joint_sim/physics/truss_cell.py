@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._jit import njit
+from ..core.jit import njit
 from . import contact, friction
 
 # ---- parameter vector p -----------------------------------------------------------------------

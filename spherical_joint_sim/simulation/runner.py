@@ -8,19 +8,17 @@ same parameters give the same samples.
 """
 from __future__ import annotations
 
-import sys
-import time
 from typing import Callable, Iterator
 
 import numpy as np
 
-from .arma import rng_streams
+from ..core.arma import rng_streams
 from .excitation import HeldInput, make_source
-from .integrators import get_method
-from .physics import TrussCellModel
-from .physics import truss_cell as tc
-from .samples import Samples
-from .scene import PARAMETERS, ParameterError, Scene
+from ..integrators import get_method
+from ..physics import TrussCellModel
+from ..physics import truss_cell as tc
+from ..core.samples import Samples
+from ..core.scene import PARAMETERS, ParameterError, Scene
 
 
 class Simulation:
@@ -168,31 +166,3 @@ class Simulation:
 def simulate(scene: Scene, duration: float, method=None, reduce: bool = True) -> Samples:
     """All samples of a run of ``duration`` seconds from t = 0 (t = 0 included)."""
     return Samples.concatenate(list(Simulation(scene, method, reduce=reduce).run(duration)))
-
-
-class ProgressBar:
-    """A one-line progress report on stderr for long runs (silent when not a terminal unless forced)."""
-
-    def __init__(self, label: str, stream=sys.stderr, force: bool = False, min_interval: float = 0.5):
-        self.label, self.stream = label, stream
-        self.enabled = force or getattr(stream, "isatty", lambda: False)()
-        self.min_interval = min_interval
-        self._start = time.perf_counter()
-        self._last = 0.0
-
-    def __call__(self, done: float, total: float) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self._last < self.min_interval and done < total:
-            return
-        self._last = now
-        frac = done / total if total else 1.0
-        elapsed = now - self._start
-        eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
-        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {done:.3f}/{total:.3f} s simulated"
-                          f"  {elapsed:.1f} s elapsed, ~{eta:.1f} s left")
-        if done >= total:
-            self.stream.write("\n")
-        self.stream.flush()

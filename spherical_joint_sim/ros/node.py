@@ -35,12 +35,14 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from . import topics as T
-from .recording import cdr_payloads
-from .replay import rclpy_qos
-from .samples import contact_onsets
-from .scene import NODE_NAME, PARAMETERS, ParameterError, ParamSpec, Scene
-from .simulation import Simulation
+from ..interface import topics as T
+from ..recording import cdr_payloads
+from .qos import rclpy_qos
+from ..core.samples import contact_onsets
+from .. import NODE_NAME
+from ..core.parameters import PARAMETERS, ParameterError, ParamSpec
+from ..core.scene import Scene
+from ..simulation import Simulation
 
 #: frame_id values accepted on the excitation topic (displacement in world axes).
 INPUT_FRAMES = ("", T.WORLD_FRAME, "base")
@@ -332,7 +334,7 @@ class SphericalJointSimNode(Node):
         path = self.scene["node.record"]
         if not path:
             return
-        from .recording import McapRecorder
+        from ..recording import McapRecorder
         names = {T.WRENCH: self.wrench_pub.topic_name, T.BALL_POSE: self.ball_pub.topic_name,
                  T.SOCKET_POSE: self.socket_pub.topic_name}
         if self.topic_input:

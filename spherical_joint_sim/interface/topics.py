@@ -14,10 +14,9 @@ from typing import Iterator
 
 import numpy as np
 
-from .samples import Samples
+from ..core.samples import Samples
 
 # --- names -------------------------------------------------------------------------------------
-NODE_NAME = "spherical_joint_sim"
 
 WRENCH = "wrench"
 BALL_POSE = "ball_pose"
@@ -40,6 +39,10 @@ DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 SOCKET_FRAME = "socket"
 #: Poses and the excitation displacement, in world axes.
 WORLD_FRAME = "world"
+
+
+#: rclpy's Infinite duration [ns] (QoS durations and rosbag2's offered_qos_profiles).
+INFINITE_NS = 2**63 - 1
 
 
 # --- QoS as plain data -------------------------------------------------------------------------

@@ -41,7 +41,7 @@ def characteristic_roots(ar: Sequence[float]) -> np.ndarray:
 
 def _error(message: str) -> Exception:
     """The scene's ParameterError (a ValueError), so CLI and node report it like any parameter."""
-    from .scene import ParameterError
+    from .parameters import ParameterError
     return ParameterError(message)
 
 

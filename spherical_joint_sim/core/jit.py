@@ -19,14 +19,14 @@ from pathlib import Path
 JIT_ENABLED = os.environ.get("SPHERICAL_JOINT_SIM_NO_JIT", "") in ("", "0")
 
 
-KERNEL_SOURCES = ("_jit.py", "physics", "integrators")
+KERNEL_SOURCES = ("core/jit.py", "physics", "integrators")
 
 
 def source_hash() -> str:
     """Hash of the sources numba compiles (path and content)."""
-    root = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parents[1]
     h = hashlib.sha1()
-    files = [root / "_jit.py"] + [p for d in KERNEL_SOURCES[1:] for p in (root / d).rglob("*.py")]
+    files = [root / KERNEL_SOURCES[0]] + [p for d in KERNEL_SOURCES[1:] for p in (root / d).rglob("*.py")]
     for path in sorted(files):
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())

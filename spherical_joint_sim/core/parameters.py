@@ -1,11 +1,8 @@
-"""Scene: the validated, frozen parameter set of one truss-cell run.
+"""The parameter table: every parameter's type, default, allowed range, unit and meaning.
 
-One table (``PARAMETERS``) names every parameter of DESIGN.md with its type, default, allowed range
-and meaning. The same table validates YAML files, ROS parameter overrides and sweep values, and gives
-the node its parameter descriptors. A ``Scene`` is built once by a factory (``from_yaml``,
-``from_parameters``) and never changes; ``with_values`` returns a new one.
-
-YAML layout is a ROS 2 parameters file::
+One table (``PARAMETERS``) serves YAML files, ROS parameter overrides, sweep values and the node's
+parameter descriptors; ``coerce`` checks one value against it. The file layout is a ROS 2 parameters
+file (``node_name: ros__parameters:`` with nested maps, i.e. dotted names)::
 
     spherical_joint_sim:
       ros__parameters:
@@ -16,15 +13,13 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any, Mapping
 
 import yaml
 
-NODE_NAME = "spherical_joint_sim"
-
+from .. import NODE_NAME
 
 class ParameterError(ValueError):
     """A parameter is unknown, of the wrong type or out of range. The message names it."""
@@ -57,7 +52,9 @@ class ParamSpec:
 
 CONTACT_LAWS = ("kelvin_voigt", "kelvin_voigt_clamped", "hunt_crossley")
 FRICTION_LAWS = ("none", "paper", "coulomb")
-SOLVER_METHODS_HINT = "a name from spherical_joint_sim.integrators.METHODS"
+#: The integration methods a scene may name (the registry ``integrators.METHODS`` holds exactly these;
+#: a test keeps them equal). Named here so that validating a scene needs no integrator code.
+SOLVER_METHODS = ("dop853", "dopri5", "rodas4", "paper_euler")
 
 
 def _p(name, kind, default, description, unit="", **kw) -> ParamSpec:
@@ -125,7 +122,7 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=1.0),
     _p("excitation.seed", "int", 1, "seed of the random excitation and random friction", "",
        low=0, high=2**63 - 1),
-    _p("solver.method", "str", "dop853", "integration method (" + SOLVER_METHODS_HINT + ")"),
+    _p("solver.method", "str", "dop853", "integration method", choices=SOLVER_METHODS),
     _p("solver.time_step", "float", 1.0e-6, "step of fixed-step methods; initial step of adaptive ones", "s",
        low=0.0, high=1.0, low_open=True),
     _p("solver.rtol", "float", 5.0e-9, "relative tolerance of adaptive methods", "",
@@ -255,119 +252,11 @@ def ros_parameters_from_file(path: str | Path, node_name: str = NODE_NAME) -> di
                          f"(top-level keys: {sorted(map(str, doc))})")
 
 
-def _check_unit(name: str, vec: list[float]) -> None:
-    norm = math.sqrt(sum(v * v for v in vec))
-    if abs(norm - 1.0) > 1e-6:
-        raise ParameterError(f"{name} = {vec!r} is not a unit vector (norm {norm:.9g}); give it normalised")
-
-
-def _check_scene(v: Mapping[str, Any]) -> None:
-    """Checks that involve more than one parameter."""
-    _check_unit("excitation.direction", v["excitation.direction"])
-    if v["model.dimension"] == "planar":
-        for name in ("excitation.direction", "ball.initial_position", "ball.initial_velocity"):
-            if v[name][2] != 0.0:
-                raise ParameterError(f"{name} = {v[name]!r}: a planar scene (model.dimension: planar) "
-                                     "lies in the x-y plane, the z component must be 0")
-        for name in ("ball.initial_angular_velocity", "socket.angular_velocity"):
-            if v[name][0] != 0.0 or v[name][1] != 0.0:
-                raise ParameterError(f"{name} = {v[name]!r}: a planar scene keeps only the spin about z, "
-                                     "the x and y components must be 0")
-    from .integrators import METHODS  # light: no kernel is compiled by the import
-    if v["solver.method"] not in METHODS:
-        raise ParameterError(f"solver.method = {v['solver.method']!r} is not allowed: one of "
-                             + ", ".join(repr(m) for m in METHODS))
-    if v["excitation.source"] == "arma":
-        from .arma import check_arma_coefficients
-        check_arma_coefficients(v["excitation.arma_ar"], v["excitation.arma_ma"])
-
-
-@dataclass(frozen=True)
-class Scene:
-    """A validated parameter set: ``scene['joint.clearance']``."""
-
-    values: Mapping[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self):
-        object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
-
-    def __getitem__(self, name: str) -> Any:
-        return self.values[name]
-
-    # ---- factories -------------------------------------------------------------------------
-    @classmethod
-    def from_parameters(cls, params: Mapping[str, Any] | None = None) -> "Scene":
-        """From a nested ``ros__parameters`` map or a flat dotted-name map; missing names take defaults."""
-        flat = flatten(params or {})
-        unknown = sorted(set(flat) - set(PARAMETERS))
-        if unknown:
-            raise ParameterError("unknown parameter(s): " + ", ".join(unknown)
-                                 + " (known: see spherical_joint_sim.scene.PARAMETERS or the README)")
-        values = {name: coerce(spec, flat[name]) if name in flat else _copy(spec.default)
-                  for name, spec in PARAMETERS.items()}
-        _check_scene(values)
-        return cls(values)
-
-    @classmethod
-    def from_yaml(cls, path: str | Path, node_name: str = NODE_NAME) -> "Scene":
-        """From a ROS 2 parameters file (the one ``--ros-args --params-file`` takes)."""
-        try:
-            return cls.from_parameters(ros_parameters_from_file(path, node_name))
-        except ParameterError as exc:
-            if str(path) in str(exc):
-                raise
-            raise ParameterError(f"{path}: {exc}") from None
-
-    @classmethod
-    def default(cls) -> "Scene":
-        return cls.from_parameters({})
-
-    def with_values(self, changes: Mapping[str, Any]) -> "Scene":
-        """A new scene with some parameters changed (dotted names), validated as a whole."""
-        merged = dict(self.values)
-        for name, value in flatten(changes).items():
-            if name not in PARAMETERS:
-                raise ParameterError(f"unknown parameter: {name}")
-            merged[name] = coerce(PARAMETERS[name], value)
-        _check_scene(merged)
-        return Scene(merged)
-
-    # ---- views -----------------------------------------------------------------------------
-    def to_parameters(self) -> dict[str, Any]:
-        """Nested ``ros__parameters`` map of every parameter."""
-        return nest(self.values)
-
-    def to_yaml(self, node_name: str = NODE_NAME) -> str:
-        return yaml.safe_dump({node_name: {"ros__parameters": self.to_parameters()}}, sort_keys=False)
-
-    @property
-    def planar(self) -> bool:
-        return self["model.dimension"] == "planar"
-
-    @property
-    def dynamic_socket(self) -> bool:
-        return self["socket.mode"] == "dynamic"
-
-    @property
-    def has_friction(self) -> bool:
-        """False when friction can never act: law 'none', or mu_c = D = 0."""
-        return (self["model.friction"] != "none"
-                and (self["joint.friction_coefficient"] > 0.0 or self["joint.friction_variation"] > 0.0))
-
-    @property
-    def sample_interval(self) -> float:
-        return 1.0 / self["node.rate"]
-
-
-def _copy(value: Any) -> Any:
-    return list(value) if isinstance(value, list) else value
-
-
 def parameter_table_markdown() -> str:
     """The parameter reference (docs/parameters.md is this text; a test keeps them equal)."""
     lines = ["# Parameters", "",
-             "Generated from `spherical_joint_sim.scene.PARAMETERS` by "
-             "`python -c 'from spherical_joint_sim.scene import parameter_table_markdown as t; print(t(), end=\"\")'`.",
+             "Generated from `spherical_joint_sim.core.parameters.PARAMETERS` by "
+             "`python -c 'from spherical_joint_sim.core.parameters import parameter_table_markdown as t; print(t(), end=\"\")'`.",
              "Runtime: may change while the node runs (`ros2 param set`), effective at the next step.", "",
              "| name | type | default | unit | allowed | runtime | meaning |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
@@ -376,18 +265,3 @@ def parameter_table_markdown() -> str:
         lines.append(f"| `{s.name}` | {s.kind} | `{s.default!r}` | {s.unit} | {allowed} | "
                      f"{'yes' if s.runtime else ''} | {s.description} |")
     return "\n".join(lines) + "\n"
-
-
-def default_params_file() -> Path:
-    """``config/truss_cell.yaml``: of this checkout, else of the installed package's share directory
-    (the ament index, as ``ros2 run`` finds it; else ``<prefix>/share`` of a pip install)."""
-    here = Path(__file__).resolve().parents[1] / "config" / "truss_cell.yaml"
-    if here.exists():
-        return here
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory("spherical_joint_sim"))
-    except (ImportError, LookupError):
-        import sys
-        share = Path(sys.prefix) / "share" / "spherical_joint_sim"
-    return share / "config" / "truss_cell.yaml"

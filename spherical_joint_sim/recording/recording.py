@@ -37,9 +37,10 @@ from mcap.data_stream import ReadDataStream
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
-from . import topics as T
-from .msg_definitions import DEFINITIONS, TYPE_HASHES
-from .samples import Samples
+from .. import __version__
+from ..interface import topics as T
+from ..interface.msgdefs import DEFINITIONS, TYPE_HASHES
+from ..core.samples import Samples
 
 __all__ = ["McapRecorder", "RecordedRun", "read_run", "read_channels", "iter_messages",
            "ChannelInfo", "RawMessage", "qos_to_yaml", "qos_from_yaml",
@@ -53,9 +54,9 @@ DEFAULT_CHUNK_DURATION = 0.5
 METADATA_NAME = "spherical_joint_sim"
 ROSBAG2_METADATA_VERSION = 9
 ROS_DISTRO = "jazzy"
-_PACKAGE_VERSION = "0.1.0"
+_PACKAGE_VERSION = __version__
 LIBRARY = f"spherical_joint_sim {_PACKAGE_VERSION} (MCAP as rosbag2 jazzy mcap storage)"
-INFINITE_NS = 2**63 - 1                       # rclpy's Infinite duration
+INFINITE_NS = T.INFINITE_NS
 _MSG_HEAD = 2 + 4 + 8 + 8                       # channel id, sequence, log time, publish time
 
 

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal, stats
 
-from .samples import Samples, contact_force, contact_onsets
-from .scene import Scene
-from .simulation import simulate
+from ..core.samples import Samples, contact_force, contact_onsets
+from ..core.scene import Scene
+from ..simulation import simulate
 
 REFERENCE_TOLERANCES = (1e-12, 1e-13)        # solver.rtol of the two reference runs (dop853)
 AGREE = 1e-9                                  # of the clearance

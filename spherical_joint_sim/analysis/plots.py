@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .samples import Samples
-from .scene import Scene
+from ..core.samples import Samples
+from ..core.scene import Scene
 
 
 def pyplot():

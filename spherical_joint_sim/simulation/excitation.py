@@ -2,7 +2,7 @@
 
 * ``harmonic``: A sin(w t) along ``excitation.direction``, evaluated in closed form by the kernels.
 * ``arma``: a displacement series x_k at the output times t_k = k dt from the ARMA generator
-  (:mod:`spherical_joint_sim.arma`) along the direction, linear between samples.
+  (:mod:`spherical_joint_sim.core.arma`) along the direction, linear between samples.
 * ``topic``: the last received vector, held (the node sets it); see :class:`HeldInput`.
 * ``none``: no motion.
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scene import Scene
+from ..core.scene import Scene
 
 
 class Harmonic:
@@ -36,7 +36,7 @@ class ArmaSeries:
     sampled = True
 
     def __init__(self, scene: Scene, rng: np.random.Generator):
-        from .arma import ArmaProcess
+        from ..core.arma import ArmaProcess
         self._process = ArmaProcess(scene["excitation.arma_ar"], scene["excitation.arma_ma"],
                                     scene["excitation.arma_sigma"], rng=rng)
         self.direction = np.asarray(scene["excitation.direction"], dtype=float)

@@ -2,7 +2,7 @@
 
 Each grid point (a set of dotted-name values, DESIGN.md) is run ``runs`` times, every run with its own
 seed ``derive_seed(base_seed, point, run)``; a seed drives both the ARMA excitation and the random
-friction mu = mu_c + D R(u) (eq. 26) through :func:`spherical_joint_sim.arma.rng_streams`. Per run we
+friction mu = mu_c + D R(u) (eq. 26) through :func:`spherical_joint_sim.core.arma.rng_streams`. Per run we
 keep the peak and RMS contact force |F| (contact + friction on the ball, over all output samples),
 the number of contacts (onsets: penetration crossing to >= 0), the contact fraction, and the first
 identified mode (eq. 27-29). Per point: mean, standard deviation and the 95 % confidence interval of
@@ -25,7 +25,8 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .samples import contact_force, contact_onsets
+from ..core.progress import ProgressBar
+from ..core.samples import contact_force, contact_onsets
 
 __all__ = ["Axis", "parse_vary", "derive_seed", "Task", "make_tasks", "run_metrics", "run_task",
            "Sweep", "SweepResult", "METRICS"]
@@ -122,8 +123,8 @@ def make_tasks(parameters: Mapping[str, Any], axes: Sequence[Axis], runs: int, d
 # ---------------------------------------------------------------------------------------------
 def simulate_parameters(parameters: Mapping[str, Any], duration: float):
     """The default run function: ``simulation.simulate(Scene.from_parameters(parameters), duration)``."""
-    from .scene import Scene
-    from .simulation import simulate
+    from ..core.scene import Scene
+    from ..simulation import simulate
     return simulate(Scene.from_parameters(dict(parameters)), duration)
 
 
@@ -180,46 +181,6 @@ def _run_chunk(tasks: list[Task], function, identify) -> list[dict[str, Any]]:
 # ---------------------------------------------------------------------------------------------
 # executors
 # ---------------------------------------------------------------------------------------------
-class Progress:
-    """Progress on stderr: tqdm when installed, else a plain line updated at most twice a second."""
-
-    def __init__(self, total: int, enabled: bool, label: str = "sweep"):
-        self.total, self.enabled, self.label = total, enabled, label
-        self.done = 0
-        self._start = self._last = time.perf_counter()
-        self._bar = None
-        if enabled:
-            try:
-                from tqdm import tqdm
-                self._bar = tqdm(total=total, desc=label, unit="run", file=sys.stderr)
-            except ImportError:
-                self._bar = None
-
-    def update(self, n: int = 1) -> None:
-        self.done += n
-        if not self.enabled:
-            return
-        if self._bar is not None:
-            self._bar.update(n)
-            return
-        now = time.perf_counter()
-        if now - self._last < 0.5 and self.done < self.total:
-            return
-        self._last = now
-        frac = self.done / self.total if self.total else 1.0
-        elapsed = now - self._start
-        eta = elapsed * (1 - frac) / frac if frac else float("nan")
-        sys.stderr.write(f"\r{self.label} [{'#' * int(30 * frac):<30}] {self.done}/{self.total} runs "
-                         f"{elapsed:.1f} s elapsed, ~{eta:.1f} s left")
-        if self.done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-
-
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
 
@@ -252,35 +213,38 @@ def execute(tasks: list[Task], function=None, identify=None, *, workers: int | N
     ``scheduler``: address of a Dask distributed scheduler (``distributed.Client(address)``);
     otherwise ``workers`` local processes (spawned; 1 = in this process).
     """
-    bar = Progress(len(tasks), progress)
+    bar = ProgressBar("sweep", "runs", enabled=progress, digits=0)
+    done = 0
+
+    def finished(n: int) -> None:
+        nonlocal done
+        done += n
+        bar(done, len(tasks))
     chunks = _chunks(tasks, max(1, int(chunk)))
     results: list[list[dict] | None] = [None] * len(chunks)
-    try:
-        if scheduler:
-            from distributed import Client, as_completed
-            with Client(scheduler) as client:
-                futures = [client.submit(_run_chunk, c, function, identify, pure=False) for c in chunks]
-                index = {f.key: i for i, f in enumerate(futures)}
-                for fut in as_completed(futures):
-                    results[index[fut.key]] = fut.result()
-                    bar.update(len(chunks[index[fut.key]]))
-        elif (workers or os.cpu_count() or 1) <= 1:
-            for i, c in enumerate(chunks):
-                results[i] = _run_chunk(c, function, identify)
-                bar.update(len(c))
-        else:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
-            ctx = multiprocessing.get_context("spawn")
-            with _single_threaded_children(), \
-                    ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=ctx) as pool:
-                futures = {pool.submit(_run_chunk, c, function, identify): i for i, c in enumerate(chunks)}
-                for fut in cf_completed(futures):
-                    i = futures[fut]
-                    results[i] = fut.result()
-                    bar.update(len(chunks[i]))
-    finally:
-        bar.close()
+    if scheduler:
+        from distributed import Client, as_completed
+        with Client(scheduler) as client:
+            futures = [client.submit(_run_chunk, c, function, identify, pure=False) for c in chunks]
+            index = {f.key: i for i, f in enumerate(futures)}
+            for fut in as_completed(futures):
+                results[index[fut.key]] = fut.result()
+                finished(len(chunks[index[fut.key]]))
+    elif (workers or os.cpu_count() or 1) <= 1:
+        for i, c in enumerate(chunks):
+            results[i] = _run_chunk(c, function, identify)
+            finished(len(c))
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed as cf_completed
+        ctx = multiprocessing.get_context("spawn")
+        with _single_threaded_children(), \
+                ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=ctx) as pool:
+            futures = {pool.submit(_run_chunk, c, function, identify): i for i, c in enumerate(chunks)}
+            for fut in cf_completed(futures):
+                i = futures[fut]
+                results[i] = fut.result()
+                finished(len(chunks[i]))
     return [r for part in results for r in part]
 
 
@@ -353,7 +317,7 @@ class Sweep:
                  duration: float = 0.5, base_seed: int | None = None,
                  fixed: Mapping[str, Any] | None = None, identify: Mapping[str, Any] | None = None,
                  function: Callable | str | None = None):
-        from .scene import flatten
+        from ..core.scene import flatten
         self.parameters = flatten(dict(parameters))
         self.axes = list(axes)
         names = [a.name for a in self.axes]
@@ -384,7 +348,7 @@ class Sweep:
 
     def validate(self) -> None:
         """Build the scene of every grid point once (parameter errors before any worker starts)."""
-        from .scene import Scene
+        from ..core.scene import Scene
         seen = set()
         for t in self.tasks:
             if t.point not in seen:

@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 from scipy import signal
 
-from .arma import characteristic_roots
+from ..core.arma import characteristic_roots
 
 __all__ = ["Mode", "ModalModel", "ModalResults", "poles_to_modes", "eq29"]
 
@@ -586,7 +586,7 @@ def uniform_series(t, *series, rtol: float = 0.01):
 def identify_record(record, *, use_input: bool | None = None, **options) -> ModalResults:
     """Modal identification of anything with ``t``, ``ball_position`` and ``excitation`` fields.
 
-    ``record`` is a :class:`~spherical_joint_sim.samples.Samples` block or a recording's
+    ``record`` is a :class:`~spherical_joint_sim.core.samples.Samples` block or a recording's
     ``RecordedRun``. The input is the excitation (socket or base displacement) when it moves and
     ``use_input`` is not False; otherwise the fit is output-only. ``options`` go to :class:`ModalModel`.
     """

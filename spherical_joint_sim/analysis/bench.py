@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import errors
-from .integrators import IntegrationError
-from .physics import TrussCellModel
-from .scene import Scene
-from .simulation import Simulation
+from . import accuracy as errors
+from ..integrators import IntegrationError
+from ..physics import TrussCellModel
+from ..core.scene import Scene
+from ..simulation import Simulation
 
 SETTINGS = {     # method -> list of solver.* overrides
     "dop853": [{"solver.rtol": r, "solver.atol": r * 1e-3} for r in (1e-6, 1e-7, 1e-8, 5e-9, 2e-9, 1e-9, 1e-10)],
@@ -89,7 +89,7 @@ ROUND_LIMIT = 0.5  # [s]: runs slower than this are timed once
 
 def run_ours(scene: Scene, duration: float):
     """(samples, wall, method stats) of one run from t = 0; samples start at the first output."""
-    from .samples import Samples
+    from ..core.samples import Samples
     sim = Simulation(scene)
     n = int(round(duration / sim.dt))
     t0 = time.perf_counter()
@@ -127,9 +127,9 @@ def cold_compile_seconds() -> dict:
     import os
     import subprocess
     import tempfile
-    code = ("import time, json; from spherical_joint_sim.scene import Scene; "
+    code = ("import time, json; from spherical_joint_sim.core.scene import Scene; "
             "from spherical_joint_sim.simulation import Simulation; "
-            "from spherical_joint_sim.scene import default_params_file; out = {}\n"
+            "from spherical_joint_sim.core.scene import default_params_file; out = {}\n"
             "base = Scene.from_yaml(default_params_file())\n"
             "from spherical_joint_sim.integrators import METHODS\n"
             "for m in METHODS:\n"
@@ -296,7 +296,7 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
 def _bench_euler(name, scene, ref, quick) -> list[Row]:
     """paper_euler over the horizon: at its largest stable step, then 10x smaller steps until the
     error is below 1e-3 (or the step 1e-4 of the stable one); the step for 1e-3 is interpolated."""
-    from .integrators.paper_euler import PaperEuler
+    from ..integrators.paper_euler import PaperEuler
     probe = PaperEuler(TrussCellModel(scene), scene)
     h = probe.largest_stable_step
     rows, pts = [], []
