@@ -294,7 +294,7 @@ class SphericalJointSimNode(Node):
         if not self._stale:
             self._stale = True
             self.get_logger().warning(f"no excitation message for {timeout:g} s: input decays to zero")
-        self.sim.set_input(self.sim.source.value * math.exp(-periods * self.sim.dt / timeout))
+        self.sim.decay_input(periods)
 
     def _advance(self, n: int) -> None:
         """Core call: n periods; then the messages (and the recording) of the n samples."""

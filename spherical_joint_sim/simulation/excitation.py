@@ -68,6 +68,10 @@ class HeldInput:
     def set(self, value) -> None:
         self.value = np.asarray(value, dtype=float).copy()
 
+    def decay(self, factor: float) -> None:
+        """Stale input: the held value shrinks by ``factor`` (the node's documented fallback)."""
+        self.value = self.value * factor
+
     def segment(self, k: int):
         return self.value, self.value
 

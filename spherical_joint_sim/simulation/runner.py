@@ -56,10 +56,18 @@ class Simulation:
 
     def set_input(self, displacement) -> None:
         """Excitation topic input (``excitation.source: topic``), held until the next call."""
+        self._held().set(displacement)
+
+    def decay_input(self, periods: int) -> None:
+        """Stale topic input: the held value decays to zero with time constant ``node.input_timeout``
+        over ``periods`` output intervals (the node calls it when no message came for that long)."""
+        self._held().decay(np.exp(-periods * self.dt / self.scene["node.input_timeout"]))
+
+    def _held(self) -> HeldInput:
         if not isinstance(self.source, HeldInput):
-            raise ValueError("set_input needs excitation.source: topic, "
+            raise ValueError("topic input needs excitation.source: topic, "
                              f"not {self.scene['excitation.source']!r}")
-        self.source.set(displacement)
+        return self.source
 
     def check_update(self, changes: dict) -> Scene:
         """The scene ``update`` would make, or ParameterError naming what cannot change now."""
