@@ -8,8 +8,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from spherical_joint_sim.integrators import METHODS, IntegrationError, driver, switched
+from spherical_joint_sim.integrators.base import C_JAC
 from spherical_joint_sim.integrators.tableaus import DOP853, DOPRI5, RODAS4
-from spherical_joint_sim.physics import TrussCellModel
+from kernel_helpers import kernel_model, new_counters
 from spherical_joint_sim.physics import truss_cell as tc
 from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.simulation import Simulation
@@ -81,7 +82,7 @@ def test_registry_names(base):
     {"model.dimension": "planar", "excitation.direction": [1.0, 0.0, 0.0]},
 ], ids=["clamped-coulomb", "kv", "hunt-crossley", "paper", "frictionless", "dynamic", "planar"])
 def test_rhs_mode_matches_truss_cell(base, changes):
-    model = TrussCellModel(base.with_values(changes))
+    model, data = kernel_model(base.with_values(changes))
     rng = np.random.default_rng(3)
     out_a = np.empty(model.n_states)
     out_b = np.empty(model.n_states)
@@ -96,12 +97,20 @@ def test_rhs_mode_matches_truss_cell(base, changes):
         if model.layout.rotation:
             y[model.layout.w2] = rng.uniform(-5, 5, model.layout.nr)
         t = rng.uniform(0, 0.01)
-        tc.rhs(t, y, model.p, model.cfg, out_a)
-        sl, sp = switched.signs_of(t, y, model.p, model.cfg)
-        switched.rhs_mode(t, y, model.p, model.cfg, sl, sp, out_b)
+        tc.rhs(t, y, model.p, data, out_a)
+        sl, sp = switched.signs_of(t, y, model.p, data)
+        switched.rhs_mode(t, y, model.p, data, sl, sp, out_b)
         np.testing.assert_allclose(out_b, out_a, rtol=1e-12, atol=1e-9)
         hits += sl > 0
     assert 30 < hits < 270, hits      # both modes were exercised
+
+
+
+def _rows(W):
+    """The driver's named work rows: stages K, ytmp, ynew, fnew, h|lambda|, dense output F."""
+    d = driver
+    return (W[d.ROW_K:d.ROW_K + d.N_STAGES], W[d.ROW_YTMP], W[d.ROW_YNEW], W[d.ROW_FNEW],
+            W[d.ROW_HLAM, 0:1], W[d.ROW_DENSE:d.ROW_DENSE + d.N_DENSE])
 
 
 # ---- observed order on a smooth scene (no contact) --------------------------------------------
@@ -111,18 +120,19 @@ def _smooth_scene(base):
                              "ball.initial_velocity": [0.2, -0.1, 0.05]})
 
 
-def _fixed_steps(scheme, model, y0, n_steps, T, held=None):
+def _fixed_steps(scheme, model, data, y0, n_steps, T, held=None):
     """y(T) after n fixed steps of a scheme's kernel (the mode of y0, or ``held`` = (s_lam, s_phi))."""
-    st, cnt, W, piv, gs = driver.work_arrays(model.n_states)
+    st, W, piv, gs = driver.work_arrays(model.n_states)
+    cnt = new_counters()
     y = y0.copy()
     h = T / n_steps
-    sl, sp = held if held else switched.signs_of(0.0, y, model.p, model.cfg)
+    sl, sp = held if held else switched.signs_of(0.0, y, model.p, data)
     f0 = np.empty_like(y)
     for k in range(n_steps):
-        switched.rhs_mode(k * h, y, model.p, model.cfg, sl, sp, f0)
-        cnt[driver.C_JAC] = 0
-        driver._step(scheme, k * h, y, f0, h, model.p, model.cfg, sl, sp, 1e-6, 1e-9, W, piv, cnt)
-        y[:] = W[18]
+        switched.rhs_mode(k * h, y, model.p, data, sl, sp, f0)
+        cnt[C_JAC] = 0
+        driver._step(scheme, k * h, y, f0, h, model.p, data, sl, sp, 1e-6, 1e-9, W, piv, cnt)
+        y[:] = W[driver.ROW_YNEW]
     return y
 
 
@@ -134,14 +144,14 @@ SCHEMES = [(driver.DOP853, 8, (5, 10), (4, 8)), (driver.DOPRI5, 5, (20, 40), (32
 def test_observed_order(base, scheme, order, free_steps, contact_steps):
     """No contact: the smooth linear non-autonomous cell (order >= nominal; DOPRI5 is superconvergent
     there). Inside contact with friction (mode held, nonlinear): the nominal order."""
-    model = TrussCellModel(_smooth_scene(base))
+    model, data = kernel_model(_smooth_scene(base))
     y0 = model.initial_state()
     T = 0.01
-    ref = solve_ivp(model.rhs, (0, T), y0, method="DOP853", rtol=1e-13, atol=1e-17).y[:6, -1]
-    e1, e2 = (np.max(np.abs(_fixed_steps(scheme, model, y0, n, T)[:6] - ref)) for n in free_steps)
+    ref = solve_ivp(model.rhs, (0, T), y0, method="DOP853", rtol=1e-13, atol=1e-17, args=(data,)).y[:6, -1]
+    e1, e2 = (np.max(np.abs(_fixed_steps(scheme, model, data, y0, n, T)[:6] - ref)) for n in free_steps)
     assert math.log2(e1 / e2) > order - 0.3, (e1, e2)
 
-    model = TrussCellModel(base.with_values({"excitation.source": "none"}))
+    model, data = kernel_model(base.with_values({"excitation.source": "none"}))
     y0 = model.initial_state()
     y0[:6] = [1.2e-3, 2e-4, 0.0, -0.3, 0.2, 0.0]
     y0[6:9] = [1.0, -2.0, 3.0]
@@ -149,19 +159,20 @@ def test_observed_order(base, scheme, order, free_steps, contact_steps):
 
     def held(t, y):
         out = np.empty_like(y)
-        switched.rhs_mode(t, y, model.p, model.cfg, 1.0, 1.0, out)
+        switched.rhs_mode(t, y, model.p, data, 1.0, 1.0, out)
         return out
 
     ref = solve_ivp(held, (0, T), y0, method="DOP853", rtol=3e-14, atol=1e-18).y[:6, -1]
-    e1, e2 = (np.max(np.abs(_fixed_steps(scheme, model, y0, n, T, (1.0, 1.0))[:6] - ref))
+    e1, e2 = (np.max(np.abs(_fixed_steps(scheme, model, data, y0, n, T, (1.0, 1.0))[:6] - ref))
               for n in contact_steps)
     assert math.log2(e1 / e2) == pytest.approx(order, abs=0.5), (e1, e2)
 
 
 def test_paper_euler_first_order(base):
     scene = _smooth_scene(base).with_values({"solver.method": "paper_euler", "node.rate": 1000.0})
-    model = TrussCellModel(scene)
-    ref = solve_ivp(model.rhs, (0, 0.01), model.initial_state(), method="DOP853", rtol=1e-13, atol=1e-17).y[:6, -1]
+    model, data = kernel_model(scene)
+    ref = solve_ivp(model.rhs, (0, 0.01), model.initial_state(), method="DOP853", rtol=1e-13, atol=1e-17,
+                    args=(data,)).y[:6, -1]
     errs = []
     for h in (1e-6, 5e-7):
         sim = Simulation(scene.with_values({"solver.time_step": h}))
@@ -173,19 +184,19 @@ def test_paper_euler_first_order(base):
 def test_dense_output_endpoints(base):
     """DOP853's continuous extension reproduces both ends of its step."""
     from spherical_joint_sim.integrators.explicit_rk import dop853_dense, dop853_dense_prepare, dop853_step
-    model = TrussCellModel(base)
+    model, data = kernel_model(base)
     y = model.initial_state()
     y[0], y[3] = 1.1e-3, 0.4
-    st, cnt, W, piv, gs = driver.work_arrays(model.n_states)
+    st, W, piv, gs = driver.work_arrays(model.n_states)
+    K, ytmp, ynew, fnew, hlam, F = _rows(W)
     f0 = np.empty_like(y)
-    switched.rhs_mode(0.0, y, model.p, model.cfg, 1.0, 1.0, f0)
-    dop853_step(0.0, y, f0, 1e-4, model.p, model.cfg, 1.0, 1.0, 1e-8, 1e-11, W[0:16], W[17], W[18], W[19],
-                W[23, 0:1])
-    dop853_dense_prepare(0.0, y, 1e-4, model.p, model.cfg, 1.0, 1.0, W[0:16], W[17], W[18], W[24:31])
+    switched.rhs_mode(0.0, y, model.p, data, 1.0, 1.0, f0)
+    dop853_step(0.0, y, f0, 1e-4, model.p, data, 1.0, 1.0, 1e-8, 1e-11, K, ytmp, ynew, fnew, hlam)
+    dop853_dense_prepare(0.0, y, 1e-4, model.p, data, 1.0, 1.0, K, ytmp, ynew, F)
     out = np.empty_like(y)
-    dop853_dense(1.0, y, W[24:31], out, y.size)
-    np.testing.assert_allclose(out, W[18], rtol=1e-13, atol=1e-16)
-    dop853_dense(0.0, y, W[24:31], out, y.size)
+    dop853_dense(1.0, y, F, out, y.size)
+    np.testing.assert_allclose(out, ynew, rtol=1e-13, atol=1e-16)
+    dop853_dense(0.0, y, F, out, y.size)
     np.testing.assert_array_equal(out, y)
 
 
@@ -195,7 +206,7 @@ def test_rates_start_with_the_switching_functions(base, law):
     the socket centre (U = 0) with zero clearance."""
     scene = base.with_values({"model.contact_law": law, "joint.hunt_crossley_damping": 0.4,
                               "joint.clearance": 0.0})
-    model = TrussCellModel(scene)
+    model, data = kernel_model(scene)
     rng = np.random.default_rng(5)
     f = np.empty(model.n_states)
     for k in range(20):
@@ -203,51 +214,52 @@ def test_rates_start_with_the_switching_functions(base, law):
         if k:
             y[:6] = rng.normal(size=6) * [1e-3, 1e-3, 1e-3, 0.3, 0.3, 0.3]
         t = 0.0 if k == 0 else float(rng.uniform(0, 0.01))   # k = 0: ball and socket at the centre
-        switched.rhs_mode(t, y, model.p, model.cfg, 1.0, 1.0, f)
-        assert switched.rates(t, y, f, model.p, model.cfg)[:3] == pytest.approx(
-            switched.switching(t, y, model.p, model.cfg), rel=1e-12, abs=1e-300)   # fused multiply-adds may differ
+        switched.rhs_mode(t, y, model.p, data, 1.0, 1.0, f)
+        assert switched.rates(t, y, f, model.p, data)[:3] == pytest.approx(
+            switched.switching(t, y, model.p, data), rel=1e-12, abs=1e-300)   # fused multiply-adds may differ
 
 
 def test_dop853_written_out_equals_the_tableau_loop(base):
     """The stage-by-stage DOP853 step and its dense output equal the generic tableau evaluation."""
     from spherical_joint_sim.integrators import explicit_rk as rk
-    model = TrussCellModel(base)
+    model, data = kernel_model(base)
     y = model.initial_state()
     y[0], y[1], y[3], y[4] = 1.05e-3, 2e-4, 0.4, -0.3          # in contact, friction active
-    p, cfg, h, n = model.p, model.cfg, 1e-4, y.size
+    p, h, n = model.p, 1e-4, y.size
     f0 = np.empty(n)
-    switched.rhs_mode(0.0, y, p, cfg, 1.0, 1.0, f0)
-    st, cnt, W, piv, gs = driver.work_arrays(n)
-    err = rk.dop853_step(0.0, y, f0, h, p, cfg, 1.0, 1.0, 1e-9, 1e-12, W[0:16], W[17], W[18], W[19], W[23, 0:1])
-    rk.dop853_dense_prepare(0.0, y, h, p, cfg, 1.0, 1.0, W[0:16], W[17], W[18], W[24:31])
+    switched.rhs_mode(0.0, y, p, data, 1.0, 1.0, f0)
+    st, W, piv, gs = driver.work_arrays(n)
+    Kw, ytmp, ynew_w, fnew, hlam, Fw = _rows(W)
+    err = rk.dop853_step(0.0, y, f0, h, p, data, 1.0, 1.0, 1e-9, 1e-12, Kw, ytmp, ynew_w, fnew, hlam)
+    rk.dop853_dense_prepare(0.0, y, h, p, data, 1.0, 1.0, Kw, ytmp, ynew_w, Fw)
     # generic: every tableau entry, numpy
     K = np.zeros((16, n))
     K[0] = f0
     for s in range(1, 12):
-        switched.rhs_mode(DOP853.C[s] * h, y + h * DOP853.A[s, :s] @ K[:s], p, cfg, 1.0, 1.0, K[s])
+        switched.rhs_mode(DOP853.C[s] * h, y + h * DOP853.A[s, :s] @ K[:s], p, data, 1.0, 1.0, K[s])
     ynew = y + h * DOP853.B @ K[:12]
-    switched.rhs_mode(h, ynew, p, cfg, 1.0, 1.0, K[12])
+    switched.rhs_mode(h, ynew, p, data, 1.0, 1.0, K[12])
     for s in range(3):
-        switched.rhs_mode(DOP853.C_EXTRA[s] * h, y + h * DOP853.A_EXTRA[s, :13 + s] @ K[:13 + s], p, cfg,
+        switched.rhs_mode(DOP853.C_EXTRA[s] * h, y + h * DOP853.A_EXTRA[s, :13 + s] @ K[:13 + s], p, data,
                           1.0, 1.0, K[13 + s])
     scale = 1e-12 + 1e-9 * np.maximum(np.abs(y), np.abs(ynew))
     e5 = np.sum((DOP853.E5 @ K[:13] / scale) ** 2)
     e3 = np.sum((DOP853.E3 @ K[:13] / scale) ** 2)
-    np.testing.assert_allclose(W[18], ynew, rtol=1e-14, atol=1e-18)
-    np.testing.assert_allclose(W[0:16], K, rtol=1e-12, atol=1e-12 * np.abs(K).max())
+    np.testing.assert_allclose(ynew_w, ynew, rtol=1e-14, atol=1e-18)
+    np.testing.assert_allclose(Kw, K, rtol=1e-12, atol=1e-12 * np.abs(K).max())
     # the estimates are sums that cancel to ~1e-9 of their terms: rounding shows at ~1e-9 relative
     assert err == pytest.approx(h * e5 / math.sqrt((e5 + 0.01 * e3) * n), rel=1e-6)
     dy = ynew - y
     F = np.vstack([dy, h * K[0] - dy, 2 * dy - h * (K[12] + K[0]), h * DOP853.D @ K])
-    np.testing.assert_allclose(W[24:31], F, rtol=1e-10, atol=1e-12 * np.abs(F).max())
+    np.testing.assert_allclose(Fw, F, rtol=1e-10, atol=1e-12 * np.abs(F).max())
 
 
 # ---- accuracy against a reference, events ------------------------------------------------------
 def _reference(scene, n):
-    model = TrussCellModel(scene)
+    model, data = kernel_model(scene)
     ts = np.arange(1, n + 1) / scene["node.rate"]
     sol = solve_ivp(model.rhs, (0, ts[-1]), model.initial_state(), method="DOP853", rtol=1e-13,
-                    atol=1e-17, t_eval=ts, max_step=2e-5)
+                    atol=1e-17, t_eval=ts, max_step=2e-5, args=(data,))
     return sol.y.T
 
 
@@ -272,7 +284,7 @@ def test_fast_path_matches_interval_loop(base):
     np.testing.assert_array_equal(block.ball_position, single)
     loop = Simulation(scene)
     for k in range(40):
-        loop.method.advance(k * loop.dt, loop.y, (k + 1) * loop.dt)
+        loop.method.advance(k * loop.dt, loop.y, (k + 1) * loop.dt, loop.data)
     np.testing.assert_array_equal(loop.y[:3], block.ball_position[-1])
 
 
@@ -308,3 +320,27 @@ def test_stiff_scene_explicit_stops_with_advice(base):
     with pytest.raises(IntegrationError, match=r"solver.rtol.*stiff.*rodas4"):
         sim.step(20)
     assert sim.method.steps < 200_000
+
+
+# ---- ownership: the scene lives in the Simulation alone -----------------------------------------
+def test_method_registry_is_the_parameter_tables_choice_list():
+    """A scene is validated against the parameter table, which needs no integrator code: the table's
+    solver.method choices and the registry must name the same methods."""
+    from spherical_joint_sim.core.parameters import PARAMETERS
+    assert list(PARAMETERS["solver.method"].choices) == list(METHODS)
+
+
+def test_runtime_update_reaches_model_and_data_and_survives_reset(base):
+    """Simulation owns the scene; the model keeps only its compiled constants and the method its
+    options, so an update cannot leave a stale copy behind (it used to in the method)."""
+    sim = Simulation(base)
+    sim.step(3)
+    sim.update({"joint.clearance": 5e-4, "joint.friction_coefficient": 0.2})
+    assert not hasattr(sim.model, "scene") and not hasattr(sim.method, "scene")
+    assert sim.model.p[tc.P_DELTA] == 5e-4 and sim.data[tc.D_MU] == 0.2
+    fresh = Simulation(base.with_values({"joint.clearance": 5e-4, "joint.friction_coefficient": 0.2}))
+    sim.reset()
+    np.testing.assert_array_equal(sim.model.p, fresh.model.p)
+    np.testing.assert_array_equal(sim.data, fresh.data)
+    assert sim.method.options == fresh.method.options
+    np.testing.assert_array_equal(sim.step(5).force, fresh.step(5).force)

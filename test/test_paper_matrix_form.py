@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spherical_joint_sim.physics import TrussCellModel
+from kernel_helpers import kernel_model
 from spherical_joint_sim.core.scene import Scene
 
 
@@ -47,7 +47,7 @@ def test_kernels_equal_paper_matrix_form(seed):
     s = Scene.default().with_values({"model.friction": "paper", "model.contact_law": "kelvin_voigt",
                                      "excitation.source": "none", "joint.friction_regularization": 1e-12,
                                      "socket.angular_velocity": list(rng.normal(size=3) * 20)})
-    model = TrussCellModel(s)
+    model, data = kernel_model(s)
     L = model.layout
     n = rng.normal(size=3)
     n /= np.linalg.norm(n)
@@ -56,7 +56,7 @@ def test_kernels_equal_paper_matrix_form(seed):
     w2 = rng.normal(size=3) * 30
     y = model.initial_state()
     y[L.r2], y[L.v2], y[L.w2] = r2, v2, w2
-    dy = model.rhs(0.0, y)
+    dy = model.rhs(0.0, y, data)
     a_ref, wd_ref = paper_accelerations(s, r2, v2, w2, np.zeros(3), np.zeros(3),
                                         np.array(s["socket.angular_velocity"]))
     assert np.allclose(dy[L.v2], a_ref, rtol=1e-10, atol=1e-9 * np.abs(a_ref).max())

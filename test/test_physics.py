@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from spherical_joint_sim.physics import TrussCellModel
+from kernel_helpers import kernel_model
 from spherical_joint_sim.physics import truss_cell as tc
 from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.simulation import Simulation, simulate
@@ -182,9 +182,9 @@ def test_frictionless_scene_drops_rotation_and_matches_the_full_model():
 # ---- friction geometry ------------------------------------------------------------------------------
 
 def _joint(scene_, y, t=0.0):
-    model = TrussCellModel(scene_)
-    j = tc.joint_state(t, y, model.p, model.cfg)
-    return model, np.array(j[13:16]), np.array(j[16:19]), j[12]
+    model, data = kernel_model(scene_)
+    j = tc.joint_state(t, y, model.p, data)
+    return model, np.array([j.fx, j.fy, j.fz]), np.array([j.tx, j.ty, j.tz]), j.lam
 
 
 def _contact_state(model, d, w2, v2=(0.0, 0.0, 0.0)):
@@ -200,7 +200,7 @@ def test_paper_friction_is_perpendicular_to_d_and_spin_with_magnitude_mu_fc():
     s = Scene.default().with_values({"model.friction": "paper", "excitation.source": "none",
                                      "model.contact_law": "kelvin_voigt",
                                      "socket.angular_velocity": [1.0, -2.0, 30.0]})
-    model = TrussCellModel(s)
+    model, data = kernel_model(s)
     rng = np.random.default_rng(3)
     for _ in range(20):
         n = rng.normal(size=3)
@@ -223,7 +223,7 @@ def test_paper_friction_is_perpendicular_to_d_and_spin_with_magnitude_mu_fc():
 def test_coulomb_friction_opposes_slip_and_is_regularised_at_zero_slip():
     s = Scene.default().with_values({"excitation.source": "none", "model.contact_law": "kelvin_voigt",
                                      "socket.angular_velocity": [0.0, 0.0, 0.0]})
-    model = TrussCellModel(s)
+    model, data = kernel_model(s)
     n = np.array([0.0, 0.6, 0.8])
     d = n * (s["joint.clearance"] + 1e-4)
     fc = s["joint.contact_stiffness"] * 1e-4
@@ -248,7 +248,7 @@ def test_coulomb_friction_opposes_slip_and_is_regularised_at_zero_slip():
 def test_paper_law_at_zero_relative_spin_is_finite_and_zero():
     s = Scene.default().with_values({"model.friction": "paper", "excitation.source": "none",
                                      "socket.angular_velocity": [0.0, 0.0, 5.0]})
-    model = TrussCellModel(s)
+    model, data = kernel_model(s)
     d = np.array([1.1e-3, 0.0, 0.0])
     _, f, torque, _ = _joint(s, _contact_state(model, d, np.array([0.0, 0.0, 5.0])))
     assert np.all(np.isfinite(f)) and f[1] == 0 and f[2] == 0 and np.all(torque == 0)
@@ -259,8 +259,8 @@ def test_paper_law_at_zero_relative_spin_is_finite_and_zero():
 
 def test_zero_clearance_centred_ball_is_finite():
     s = Scene.default().with_values({"joint.clearance": 0.0, "excitation.source": "none"})
-    model = TrussCellModel(s)
-    dy = model.rhs(0.0, model.initial_state())
+    model, data = kernel_model(s)
+    dy = model.rhs(0.0, model.initial_state(), data)
     assert np.all(np.isfinite(dy))
 
 
@@ -348,15 +348,15 @@ def test_default_scene_keeps_relative_spin_over_a_run(default_params_file):
 def test_excitation_phase_polynomials_match_libm():
     """tc.harmonic: angle addition + Taylor polynomials within 1 rad of the reference, libm beyond."""
     w = 800.0
-    p = np.zeros(tc.N_PARAMS)
-    p[tc.P_EXW] = w
+    data = tc.new_data(0.0)
+    data[tc.D_EXW] = w
     rng = np.random.default_rng(3)
     for t_ref in (0.0, 0.0123, 7.3, 3600.0):
-        tc.set_phase_reference(t_ref, p)
+        tc.set_phase_reference(t_ref, data)
         s0, c0 = math.sin(w * t_ref), math.cos(w * t_ref)
         for t in t_ref + rng.uniform(-1.5, 1.5, 200) / w:
             d = w * (t - t_ref)
-            s, c = tc.harmonic(t, p)
+            s, c = tc.harmonic(t, data)
             if abs(d) <= tc.PHASE_SPAN:        # the polynomials against libm's sin d, cos d
                 assert abs(s - (s0 * math.cos(d) + c0 * math.sin(d))) < 4e-16
                 assert abs(c - (c0 * math.cos(d) - s0 * math.sin(d))) < 4e-16
@@ -364,7 +364,7 @@ def test_excitation_phase_polynomials_match_libm():
                 assert (s, c) == (math.sin(w * t), math.cos(w * t))
             if t_ref < 1.0:                    # near t = 0: within the rounding of w t (~2 ulp of 10)
                 assert abs(s - math.sin(w * t)) < 4e-15 and abs(c - math.cos(w * t)) < 4e-15
-        assert tc.harmonic(t_ref, p) == (s0, c0)
+        assert tc.harmonic(t_ref, data) == (s0, c0)
 
 
 def test_friction_switched_on_at_run_time_in_a_frictionless_run_is_refused(default_params_file):

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from . import accuracy as errors
-from ..integrators import IntegrationError
+from ..integrators import IntegrationError, SolverOptions
 from ..physics import TrussCellModel
 from ..core.scene import Scene
 from ..simulation import Simulation
@@ -150,7 +150,8 @@ def cold_compile_seconds() -> dict:
 def run_scipy(scene: Scene, method: str, rtol: float, duration: float):
     """solve_ivp on model.rhs with lambda = 0 as a terminal event, restarted after each switch."""
     from scipy.integrate import solve_ivp
-    model = TrussCellModel(scene)
+    sim = Simulation(scene)            # the model and its run data (the source wrote the excitation)
+    model, data = sim.model, sim.data
     dt = scene.sample_interval
     ts = np.arange(1, int(round(duration / dt)) + 1) * dt
     y = model.initial_state()
@@ -159,15 +160,15 @@ def run_scipy(scene: Scene, method: str, rtol: float, duration: float):
     done = 0
     nfev = 0
 
-    def gap(t_, y_):
-        return model.gap(t_, y_)
+    def gap(t_, y_, data_):
+        return model.gap(t_, y_, data_)
     gap.terminal = True
-    direction = -1.0 if model.gap(t, y) >= 0.0 else 1.0
+    direction = -1.0 if model.gap(t, y, data) >= 0.0 else 1.0
     t0 = time.perf_counter()
     while done < ts.size:
         gap.direction = direction                   # only the next crossing (not the one just found)
         sol = solve_ivp(model.rhs, (t, ts[-1]), y, method=method, rtol=rtol, atol=rtol * 1e-3,
-                        t_eval=ts[done:], events=gap)
+                        t_eval=ts[done:], events=gap, args=(data,))
         nfev += sol.nfev
         k = len(sol.t)
         if k:
@@ -297,7 +298,7 @@ def _bench_euler(name, scene, ref, quick) -> list[Row]:
     """paper_euler over the horizon: at its largest stable step, then 10x smaller steps until the
     error is below 1e-3 (or the step 1e-4 of the stable one); the step for 1e-3 is interpolated."""
     from ..integrators.paper_euler import PaperEuler
-    probe = PaperEuler(TrussCellModel(scene), scene)
+    probe = PaperEuler(TrussCellModel(scene), SolverOptions.from_scene(scene))
     h = probe.largest_stable_step
     rows, pts = [], []
     for k in range(3 if quick else 5):

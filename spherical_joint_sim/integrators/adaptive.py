@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..physics import truss_cell as tc
 from . import driver
-from .base import IntegrationError, Method, register
+from .base import C_EVENTS, IntegrationError, Method, register
 
 
 class EventDriven(Method):
@@ -18,17 +19,14 @@ class EventDriven(Method):
 
     scheme = -1
 
-    def configure(self, scene):
-        n = self.model.n_states
+    def configure(self, options):
+        super().configure(options)
         if not hasattr(self, "_st"):
-            self._st, self._cnt, self._W, self._piv, self._gs = driver.work_arrays(n)
-            self._st[driver.S_H] = scene["solver.time_step"]
-        self.rtol = scene["solver.rtol"]
-        self.atol = scene["solver.atol"]
-        self.max_step = scene["solver.max_step"]
-        self._st[driver.S_RTOL] = self.rtol
-        self._st[driver.S_ATOL] = self.atol
-        self._st[driver.S_HMAX] = self.max_step
+            self._st, self._W, self._piv, self._gs = driver.work_arrays(self.model.n_states)
+            self._st[driver.S_H] = options.time_step
+        self._st[driver.S_RTOL] = options.rtol
+        self._st[driver.S_ATOL] = options.atol
+        self._st[driver.S_HMAX] = options.max_step
         self._st[driver.S_TLAST] = np.nan         # parameters changed: re-derive the mode
 
     def reset(self):
@@ -38,18 +36,12 @@ class EventDriven(Method):
     @property
     def events(self) -> int:
         """Mode switches located so far (contact onsets, separations, force sign changes)."""
-        return int(self._cnt[driver.C_EVENTS])
+        return int(self.counters[C_EVENTS])
 
     def stats(self) -> dict:
         return {**super().stats(), "events": self.events}
 
-    def _collect(self):
-        c = self._cnt
-        steps, evals, rej = int(c[driver.C_STEPS]), int(c[driver.C_EVALS]), int(c[driver.C_REJ])
-        c[driver.C_STEPS] = c[driver.C_EVALS] = c[driver.C_REJ] = 0
-        return steps, evals, rej
-
-    def _check(self, status, t_from, t_to):
+    def _check(self, status, t_from, t_to, data):
         if status == 0:
             return
         h = self._st[driver.S_H]
@@ -60,15 +52,16 @@ class EventDriven(Method):
                      f"(h = {h:.3g} s): the scene is stiff"}[status]
         raise IntegrationError(
             f"solver.method = {self.name!r}: {reason} between t = {t_from:.9g} s and {t_to:.9g} s "
-            f"(solver.rtol = {self.rtol:g}, solver.atol = {self.atol:g}); {self.diagnose()}")
+            f"(solver.rtol = {self.options.rtol:g}, solver.atol = {self.options.atol:g}); {self.diagnose(data)}")
 
-    def _at_centre(self) -> bool:
+    def _at_centre(self, data) -> bool:
         """The state sits at the socket centre with zero clearance (n = d/|d| undefined, eq. 3)."""
         y = self._W[driver.ROW_YLAST]
-        return self.model.scene["joint.clearance"] == 0.0 and self.model.gap(self._st[driver.S_TLAST], y) < 1e-9
+        return (self.model.p[tc.P_DELTA] == 0.0 and data is not None
+                and self.model.gap(self._st[driver.S_TLAST], y, data) < 1e-9)
 
-    def diagnose(self):
-        if self._at_centre():
+    def diagnose(self, data=None):
+        if self._at_centre(data):
             return ("the ball is at the socket centre with joint.clearance = 0, where the contact "
                     "direction d/|d| (eq. 3) and the damping of eq. 1 jump; use solver.method: dop853 "
                     "or a joint.clearance > 0")
@@ -76,26 +69,17 @@ class EventDriven(Method):
                 "or relax solver.rtol" if self.scheme != driver.RODAS4 else
                 "check joint.contact_stiffness / joint.contact_damping for extreme values")
 
-    def _advance_impl(self, t, y, t_end):
-        status = driver.drive(self.scheme, t, y, t_end, self.model.p, self.model.cfg,
-                              self._st, self._cnt, self._W, self._piv, self._gs)
-        counts = self._collect()
-        if status != 0:
-            self.steps += counts[0]
-            self.rhs_evals += counts[1]
-            self.rejected += counts[2]
-        self._check(status, t, t_end)
-        return counts
+    def _advance_impl(self, t, y, t_end, data):
+        status = driver.drive(self.scheme, t, y, t_end, self.model.p, data,
+                              self._st, self.counters, self._W, self._piv, self._gs)
+        self._check(status, t, t_end, data)
 
-    def advance_many(self, k0, dt, y, n):
+    def advance_many(self, k0, dt, y, n, data):
         Y = np.empty((n, y.size))
-        status, done = driver.drive_many(self.scheme, int(k0), float(dt), y, Y, self.model.p,
-                                         self.model.cfg, self._st, self._cnt, self._W, self._piv, self._gs)
-        steps, evals, rej = self._collect()
-        self.steps += steps
-        self.rhs_evals += evals
-        self.rejected += rej
-        self._check(status, (k0 + done) * dt, (k0 + done + 1) * dt)
+        status, done = driver.drive_many(self.scheme, int(k0), float(dt), y, Y, self.model.p, data,
+                                         self._st, self.counters, self._W, self._piv,
+                                         self._gs)
+        self._check(status, (k0 + done) * dt, (k0 + done + 1) * dt, data)
         return Y
 
 

@@ -10,9 +10,10 @@ Arrays shared with the Python side (one set per method instance):
   st  float64[12]: h (proposed next step), rtol, atol, max_step (0 = none), s_lambda, s_phi,
                    t of the last return (signs are reused when the caller hands back that state),
                    -, last accepted step out of / in contact (the first trial after a switch)
-  cnt int64[8]:    steps, rhs evaluations, rejected steps, events, status, Jacobian valid, -, -
-  W   float64[32 + 2n, n]: K stages (rows 0-15), f0, ytmp, ynew, fnew, yint, ylast, ft, -,
-                   dense output F (rows 24-30), -, J (n rows), LU (n rows);
+  cnt int64[N_COUNTERS]: the method's counters (``base.C_*``: steps, rhs evaluations, rejected
+                   steps, events, status, Jacobian valid), incremented in place
+  W   float64[W_ROWS + 2n, n]: stages, f0, ytmp, ynew, fnew, yint, ylast, ft, h|lambda|, the dense
+                   output, J, LU (the ROW_* constants below);
   piv int64[n];  gs float64[3, NS + 1]: ``events.locate``'s scratch and its switching values at the step ends
 Status: 0 ok, 1 step size underflow, 2 non-finite state, 3 too many steps, 4 too stiff for an
 explicit scheme (STIFF_STEPS consecutive accepted steps limited by stability, not accuracy).
@@ -25,6 +26,7 @@ import numpy as np
 
 from ..core.jit import njit
 from ..physics import truss_cell as tc
+from .base import C_EVALS, C_EVENTS, C_JAC, C_REJ, C_STATUS, C_STEPS
 from .events import DENSE_DOP853, DENSE_DOPRI5, HERMITE, NS, interpolate, locate, refine
 from .explicit_rk import dop853_dense_prepare, dop853_step, dopri5_dense_prepare, dopri5_step
 from .rosenbrock import rodas4_step
@@ -37,32 +39,40 @@ STIFF_STEPS = 1000                 # consecutive stability-limited steps before 
 MAX_STEPS = 50_000_000
 PI_BETA = 0.04                                                    # 0: plain I controller
 S_H, S_RTOL, S_ATOL, S_HMAX, S_LAM, S_PHI, S_TLAST, S_HMODE = 0, 1, 2, 3, 4, 5, 6, 8
-C_STEPS, C_EVALS, C_REJ, C_EVENTS, C_STATUS, C_JAC = 0, 1, 2, 3, 4, 5
-ROW_YLAST = 21                     # W row: the state at the last return (or where it stopped)
+# rows of the work array W (float64[W_ROWS + 2n, n])
+ROW_K = 0                          # 16 rows: the Runge-Kutta / Rosenbrock stages K
+N_STAGES = 16
+ROW_F0, ROW_YTMP, ROW_YNEW, ROW_FNEW, ROW_YINT = 16, 17, 18, 19, 20   # f(t, y), stage state, step result, f at it, interpolant
+ROW_YLAST = 21                     # the state at the last return (or where it stopped)
+ROW_FT = 22                        # df/dt (Rosenbrock)
+ROW_HLAM = 23                      # [0]: h |lambda| of the last step (stiffness estimate)
+ROW_DENSE = 24                     # 7 rows: the dense output's coefficients F
+N_DENSE = 7
+W_ROWS = 32                        # then the Jacobian J (n rows) and its LU factors (n rows)
 
 
 def work_arrays(n: int):
-    """(st, cnt, W, piv, gs) for a state of size n."""
+    """(st, W, piv, gs) for a state of size n (the counters are the method's own)."""
     st = np.zeros(12)
     st[S_TLAST] = np.nan
-    return st, np.zeros(8, dtype=np.int64), np.zeros((32 + 2 * n, n)), np.zeros(n, dtype=np.int64), \
-        np.zeros((3, NS + 1))
+    return st, np.zeros((W_ROWS + 2 * n, n)), np.zeros(n, dtype=np.int64), np.zeros((3, NS + 1))
 
 
 @njit
-def _step(scheme, t, y, f0, h, p, cfg, sl, sp, rtol, atol, W, piv, cnt):
+def _step(scheme, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
     n = y.shape[0]
-    K = W[0:16]
-    ytmp, ynew, fnew, ft = W[17], W[18], W[19], W[22]
+    K = W[ROW_K:ROW_K + N_STAGES]
+    ytmp, ynew, fnew, ft = W[ROW_YTMP], W[ROW_YNEW], W[ROW_FNEW], W[ROW_FT]
+    hlam = W[ROW_HLAM, 0:1]
     if scheme == DOP853:
         cnt[C_EVALS] += 12
-        err = dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, W[23, 0:1])
+        err = dop853_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam)
     elif scheme == DOPRI5:
         cnt[C_EVALS] += 6
-        err = dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, W[23, 0:1])
+        err = dopri5_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam)
     else:                             # RODAS4
-        err = rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew,
-                          W[32:32 + n], W[32 + n:32 + 2 * n], piv, ft, cnt[C_JAC:C_JAC + 1], cnt)
+        err = rodas4_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew,
+                          W[W_ROWS:W_ROWS + n], W[W_ROWS + n:W_ROWS + 2 * n], piv, ft, cnt[C_JAC:C_JAC + 1], cnt)
     return err
 
 
@@ -76,40 +86,40 @@ def _stays_crossed(gs, theta):
 
 
 @njit
-def _translational(cfg):
-    nd = cfg[tc.C_ND]
-    return 4 * nd if cfg[tc.C_DYN] else 2 * nd
+def _translational(p):
+    nd = int(p[tc.P_ND])
+    return 4 * nd if (p[tc.P_DYN] != 0.0) else 2 * nd
 
 
 _KIND = np.array([DENSE_DOP853, DENSE_DOPRI5, HERMITE])
 
 
 @njit
-def _dense_event(scheme, t, y, f0, hs, theta, which, sl, sp, p, cfg, W, m, cnt):
+def _dense_event(scheme, t, y, f0, hs, theta, which, sl, sp, p, data, W, m, cnt):
     """The event's theta on the method's dense output (DOP853: 3 more stages), or -1.0."""
     kind = _KIND[scheme]
     if kind == HERMITE:
         return -1.0
-    K, F = W[0:16], W[24:31]
+    K, F = W[ROW_K:ROW_K + N_STAGES], W[ROW_DENSE:ROW_DENSE + N_DENSE]
     if kind == DENSE_DOP853:
-        dop853_dense_prepare(t, y, hs, p, cfg, sl, sp, K, W[17], W[18], F)
+        dop853_dense_prepare(t, y, hs, p, data, sl, sp, K, W[ROW_YTMP], W[ROW_YNEW], F)
         cnt[C_EVALS] += 3
     else:
         dopri5_dense_prepare(hs, K, F)
-    return refine(kind, theta, which, sl if which == 0 else sp, t, hs, y, f0, W[18], W[19], F, W[20], m,
-                  p, cfg)
+    return refine(kind, theta, which, sl if which == 0 else sp, t, hs, y, f0, W[ROW_YNEW], W[ROW_FNEW], F, W[ROW_YINT], m,
+                  p, data)
 
 
 @njit
-def _newton_event(scheme, t, y, f0, he, hs, p, cfg, sl, sp, rtol, atol, W, piv, cnt):
+def _newton_event(scheme, t, y, f0, he, hs, p, data, sl, sp, rtol, atol, W, piv, cnt):
     """Refine the contact time on the integrator's own solution: tau <- tau - lambda / (dlambda/dt).
 
     The interpolant places the root to ~h^4; the velocity jump at onset (Cp dU/dt / m) turns that
     time error into a state error, so the step to the event is redone until the time moves < 1e-13 s.
     The final state is past the surface (the new mode's side), as the root finder returns it."""
-    ynew = W[18]
+    ynew = W[ROW_YNEW]
     for _ in range(3):
-        lam, _, rate = switching(t + he, ynew, p, cfg)
+        lam, _, rate = switching(t + he, ynew, p, data)
         if rate == 0.0:
             break
         dtau = -lam / rate
@@ -118,34 +128,35 @@ def _newton_event(scheme, t, y, f0, he, hs, p, cfg, sl, sp, rtol, atol, W, piv, 
         hn = he + dtau + 1e-14 * max(1.0, abs(t))   # a hair past the surface
         if not (0.0 < hn <= hs):
             break
-        _step(scheme, t, y, f0, hn, p, cfg, sl, sp, rtol, atol, W, piv, cnt)
+        _step(scheme, t, y, f0, hn, p, data, sl, sp, rtol, atol, W, piv, cnt)
         cnt[C_STEPS] += 1
         he = hn
     return he
 
 
 @njit
-def _start_derivative(t, y, p, cfg, sl, sp, f0, ytmp, cnt):
+def _start_derivative(t, y, p, data, sl, sp, f0, ytmp, cnt):
     """f at a (re)start. Exactly at the socket centre (|d| = 0, zero clearance) the contact
     direction is undefined and the field jumps: take its limit along the motion (one tiny Euler
     predictor), so that the first step's error estimate does not see a spurious jump."""
-    rhs_mode(t, y, p, cfg, sl, sp, f0)
+    rhs_mode(t, y, p, data, sl, sp, f0)
     cnt[C_EVALS] += 1
-    lam, _, _ = switching(t, y, p, cfg)
+    lam, _, _ = switching(t, y, p, data)
     if lam + p[tc.P_DELTA] == 0.0:
         eps = 1e-12 * max(1.0, abs(t))
         for i in range(y.shape[0]):
             ytmp[i] = y[i] + eps * f0[i]
-        rhs_mode(t + eps, ytmp, p, cfg, sl, sp, f0)
+        rhs_mode(t + eps, ytmp, p, data, sl, sp, f0)
         cnt[C_EVALS] += 1
 
 
 @njit
-def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
+def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
     """Advance y in place from t to exactly t_end (the last step is cut to land on it); status 0 ok."""
     n = y.shape[0]
-    f0, ytmp, ynew, fnew, yint, ylast = W[16], W[17], W[18], W[19], W[20], W[21]
-    m = _translational(cfg)
+    f0, ytmp, ynew, fnew = W[ROW_F0], W[ROW_YTMP], W[ROW_YNEW], W[ROW_FNEW]
+    yint, ylast = W[ROW_YINT], W[ROW_YLAST]
+    m = _translational(p)
     kind = _KIND[scheme]
     # theta tolerance on the Hermite interpolant: loose where the dense output refines the root
     coarse = 1e-7 if kind != HERMITE else 0.0
@@ -158,12 +169,12 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
     if same:
         sl, sp = st[S_LAM], st[S_PHI]
     else:
-        sl, sp = signs_of(t, y, p, cfg)
-    watch = monitors_phi(p, cfg)
-    tc.set_phase_reference(t, p)                   # the excitation's phase, cheap within the interval
+        sl, sp = signs_of(t, y, p, data)
+    watch = monitors_phi(p, data)
+    tc.set_phase_reference(t, data)                   # the excitation's phase, cheap within the interval
     rtol, atol, hmax = st[S_RTOL], st[S_ATOL], st[S_HMAX]
     expo = ERROR_EXPONENT[scheme]
-    _start_derivative(t, y, p, cfg, sl, sp, f0, ytmp, cnt)
+    _start_derivative(t, y, p, data, sl, sp, f0, ytmp, cnt)
     cnt[C_JAC] = 0
     gs[2, NS] = 0.0                                # y, p may have changed since the last call
     h = st[S_H]
@@ -182,7 +193,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
         if t + 1.0001 * hs >= t_end:
             hs = t_end - t
             last = True
-        err = _step(scheme, t, y, f0, hs, p, cfg, sl, sp, rtol, atol, W, piv, cnt)
+        err = _step(scheme, t, y, f0, hs, p, data, sl, sp, rtol, atol, W, piv, cnt)
         steps += 1
         if steps > MAX_STEPS:
             status = 3
@@ -195,9 +206,9 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
                 status = 1
                 break
             continue
-        theta, which = locate(t, hs, y, f0, ynew, fnew, yint, m, p, cfg, sl, sp,
+        theta, which = locate(t, hs, y, f0, ynew, fnew, yint, m, p, data, sl, sp,
                               watch and zero_events < 8, gs, max(1e-13 / hs * max(1.0, abs(t)), coarse))
-        if which == 0 and sl > 0.0 and not contact_on(sl, sp, cfg) and _stays_crossed(gs, theta):
+        if which == 0 and sl > 0.0 and not contact_on(sl, sp, p) and _stays_crossed(gs, theta):
             which = -1                             # lambda < 0 after a clamped separation: no force
             sl = -1.0                              # on either side, so no restart is needed
             cnt[C_EVENTS] += 1
@@ -211,7 +222,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
             cnt[C_STEPS] += 1
             cnt[C_JAC] = 0
             zero_events = 0
-            if W[23, 0] > 0.9 * STIFF_BOUND[scheme]:
+            if W[ROW_HLAM, 0] > 0.9 * STIFF_BOUND[scheme]:
                 stiff += 1
                 if stiff >= STIFF_STEPS:
                     status = 4
@@ -223,27 +234,27 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
             if not last:
                 err_prev_beta = max(err, 1e-4) ** PI_BETA
             if first_in_mode and not last:         # (a step cut at the sample says nothing)
-                st[S_HMODE + int(contact_on(sl, sp, cfg))] = hs
+                st[S_HMODE + int(contact_on(sl, sp, p))] = hs
                 first_in_mode = False
             if not last or hs * fac > h:
                 h = hs * fac
             continue
         # a switch at theta: move to it, flip the mode, restart
-        was_on = contact_on(sl, sp, cfg)
+        was_on = contact_on(sl, sp, p)
         he = theta * hs
         if he > hmin:
             cnt[C_STEPS] += 1
-            th = _dense_event(scheme, t, y, f0, hs, theta, which, sl, sp, p, cfg, W, m, cnt)
+            th = _dense_event(scheme, t, y, f0, hs, theta, which, sl, sp, p, data, W, m, cnt)
             if th > 0.0:                           # the state at the event from the dense output
                 he = th * hs
                 t_new = t_end if (last and th >= 1.0) else t + he
-                interpolate(kind, th, hs, y, f0, ynew, fnew, W[24:31], yint, n)
+                interpolate(kind, th, hs, y, f0, ynew, fnew, W[ROW_DENSE:ROW_DENSE + N_DENSE], yint, n)
                 for i in range(n):
                     y[i] = yint[i]
             else:                                  # no dense output: step to the event, Newton on it
-                _step(scheme, t, y, f0, he, p, cfg, sl, sp, rtol, atol, W, piv, cnt)
+                _step(scheme, t, y, f0, he, p, data, sl, sp, rtol, atol, W, piv, cnt)
                 if which == 0:
-                    he = _newton_event(scheme, t, y, f0, he, hs, p, cfg, sl, sp, rtol, atol, W, piv, cnt)
+                    he = _newton_event(scheme, t, y, f0, he, hs, p, data, sl, sp, rtol, atol, W, piv, cnt)
                 t_new = t_end if (last and he >= hs) else t + he
                 for i in range(n):
                     y[i] = ynew[i]
@@ -254,17 +265,17 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
         if which == 0:
             sl = -sl
             if sl > 0.0:
-                _, phi, _ = switching(t, y, p, cfg)
+                _, phi, _ = switching(t, y, p, data)
                 sp = 1.0 if phi >= 0.0 else -1.0
         else:
             sp = -sp
         cnt[C_EVENTS] += 1
-        now_on = contact_on(sl, sp, cfg)
+        now_on = contact_on(sl, sp, p)
         if now_on != was_on:                       # first trial: the first step of the last visit
             if st[S_HMODE + int(now_on)] > 0.0:
                 h = st[S_HMODE + int(now_on)]
             first_in_mode = True
-        _start_derivative(t, y, p, cfg, sl, sp, f0, ytmp, cnt)
+        _start_derivative(t, y, p, data, sl, sp, f0, ytmp, cnt)
         cnt[C_JAC] = 0
     for i in range(n):
         if not math.isfinite(y[i]):
@@ -280,7 +291,7 @@ def drive(scheme, t, y, t_end, p, cfg, st, cnt, W, piv, gs):
 
 
 @njit
-def drive_many(scheme, k0, dt, y, Y, p, cfg, st, cnt, W, piv, gs):
+def drive_many(scheme, k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
     """n = len(Y) output intervals from t = k0 dt; Y[i] = state at (k0 + 1 + i) dt.
 
     Every interval is one ``drive`` to its sample (steps land on the samples, the step size and
@@ -288,7 +299,7 @@ def drive_many(scheme, k0, dt, y, Y, p, cfg, st, cnt, W, piv, gs):
     the node (one interval per tick) and ``simulate`` (blocks) agree exactly.
     Returns (status, intervals done)."""
     for i in range(Y.shape[0]):
-        status = drive(scheme, (k0 + i) * dt, y, (k0 + 1 + i) * dt, p, cfg, st, cnt, W, piv, gs)
+        status = drive(scheme, (k0 + i) * dt, y, (k0 + 1 + i) * dt, p, data, st, cnt, W, piv, gs)
         for j in range(y.shape[0]):
             Y[i, j] = y[j]
         if status != 0:
@@ -296,6 +307,6 @@ def drive_many(scheme, k0, dt, y, Y, p, cfg, st, cnt, W, piv, gs):
     return 0, Y.shape[0]
 
 
-def mode_is_contact(sl: float, sp: float, cfg) -> bool:
+def mode_is_contact(sl: float, sp: float, p) -> bool:
     """Python view of the held mode (diagnostics)."""
-    return bool(contact_on(sl, sp, cfg))
+    return bool(contact_on(sl, sp, p))

@@ -50,7 +50,7 @@ def interpolate(kind, theta, h, y0, f0, y1, f1, F, out, m):
 
 
 @njit
-def refine(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg):
+def refine(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data):
     """Sharpen an event found on the Hermite interpolant on the method's dense output F.
 
     lambda: Newton with dlambda/dt (eq. 2c); phi: Illinois in the bracket around theta. Returns the
@@ -60,7 +60,7 @@ def refine(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg):
         th = theta
         for _ in range(8):
             interpolate(kind, th, h, y0, f0, y1, f1, F, yint, m)
-            lam, _, rate = switching(t0 + th * h, yint, p, cfg)
+            lam, _, rate = switching(t0 + th * h, yint, p, data)
             if rate == 0.0:
                 return -1.0
             d = -lam / (rate * h)
@@ -72,22 +72,22 @@ def refine(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg):
         return -1.0
     a = max(theta - 1.0 / NS, 0.0)
     b = min(theta + 1.0 / NS, 1.0)
-    ga = _gk(kind, a, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg) if a > 0.0 else 0.0
-    gb = _gk(kind, b, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg)
+    ga = _gk(kind, a, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data) if a > 0.0 else 0.0
+    gb = _gk(kind, b, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data)
     if ga < 0.0 or gb >= 0.0:
         return -1.0
-    return _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg, tol)
+    return _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data, tol)
 
 
 @njit
-def _gk(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg):
+def _gk(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data):
     interpolate(kind, theta, h, y0, f0, y1, f1, F, yint, m)
-    lam, phi, _ = switching(t0 + theta * h, yint, p, cfg)
+    lam, phi, _ = switching(t0 + theta * h, yint, p, data)
     return sgn * (lam if which == 0 else phi)
 
 
 @njit
-def _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg, tol):
+def _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data, tol):
     """Root of g in [a, b] with g(a) >= 0 > g(b); returns a theta with g(theta) < 0 or = 0."""
     side = 0
     for _ in range(80):
@@ -96,7 +96,7 @@ def _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m,
         c = (a * gb - b * ga) / (gb - ga) if gb != ga else 0.5 * (a + b)
         if not (a < c < b):
             c = 0.5 * (a + b)
-        gc = _gk(kind, c, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, cfg)
+        gc = _gk(kind, c, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data)
         if gc < 0.0:
             b, gb = c, gc
             if side == -1:
@@ -111,12 +111,12 @@ def _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m,
 
 
 @njit
-def _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg):
+def _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data):
     """(theta, g) at the minimum of g on [a, b] (unimodal there), stopping early once g < 0."""
     x1 = a + _GOLD * (b - a)
     x2 = b - _GOLD * (b - a)
-    g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
-    g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
+    g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data)
+    g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data)
     for _ in range(40):
         if g1 < 0.0:
             return x1, g1
@@ -125,23 +125,23 @@ def _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, c
         if g1 < g2:
             b, x2, g2 = x2, x1, g1
             x1 = a + _GOLD * (b - a)
-            g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
+            g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data)
         else:
             a, x1, g1 = x1, x2, g2
             x2 = b - _GOLD * (b - a)
-            g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, cfg)
+            g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data)
         if b - a < 1e-9:
             break
     return (x1, g1) if g1 < g2 else (x2, g2)
 
 
 @njit
-def _first_root(gs, which, sgn, rate0, rate1, t0, h, y0, f0, y1, f1, yint, m, p, cfg, tol):
+def _first_root(gs, which, sgn, rate0, rate1, t0, h, y0, f0, y1, f1, yint, m, p, data, tol):
     """Earliest theta in (0, 1] where the signed function g = gs[which] turns negative, or 2.0."""
     for k in range(1, NS + 1):
         if gs[which, k] < 0.0:
             return _illinois(_HERM[0], (k - 1) / NS, max(gs[which, k - 1], 0.0), k / NS, gs[which, k],
-                             which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, cfg, tol)
+                             which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, data, tol)
     # no sign change at a sample: look for a dip between samples (grazing)
     for k in range(0, NS + 1):
         gk = gs[which, k]
@@ -160,12 +160,12 @@ def _first_root(gs, which, sgn, rate0, rate1, t0, h, y0, f0, y1, f1, yint, m, p,
         elif which == 0 and k == NS and rate1 > 0.0 and gk < rate1 * h / NS and gs[0, NS - 1] > gk:
             a, b = (NS - 1.0) / NS, 1.0
         if a >= 0.0:
-            tm, gm = _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, cfg)
+            tm, gm = _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, data)
             if gm < 0.0:
-                ga = _gk(_HERM[0], a, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, cfg) if a > 0.0 \
+                ga = _gk(_HERM[0], a, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, data) if a > 0.0 \
                     else 0.0
                 return _illinois(_HERM[0], a, max(ga, 0.0), tm, gm, which, sgn, t0, h, y0, f0, y1, f1, gs,
-                                 yint, m, p, cfg, tol)
+                                 yint, m, p, data, tol)
     return 2.0
 
 
@@ -213,7 +213,7 @@ def _single_crossing(g0, g1, d0, d1):
 
 
 @njit
-def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, tol):
+def locate(t0, h, y0, f0, y1, f1, yint, m, p, data, s_lam, s_phi, watch_phi, gs, tol):
     """(theta, which) of the first switching event in the step, theta in (0, 1]; which = -1: none.
 
     which 0: lambda crosses (contact onset or separation); 1: phi crosses (the normal force changes
@@ -227,8 +227,8 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, 
     if ends[NS] == 1.0:              # the caller vouches: y0 is where the last accepted step ended
         l0, p0, ld0, pd0 = ends[4], ends[5], ends[6], ends[7]
     else:
-        l0, p0, ld0, pd0 = rates(t0, y0, f0, p, cfg)
-    l1, p1, ld1, pd1 = rates(t0 + h, y1, f1, p, cfg)
+        l0, p0, ld0, pd0 = rates(t0, y0, f0, p, data)
+    l1, p1, ld1, pd1 = rates(t0 + h, y1, f1, p, data)
     ends[0], ends[1], ends[2], ends[3] = l0, p0, ld0, pd0
     ends[4], ends[5], ends[6], ends[7] = l1, p1, ld1, pd1
     ends[NS] = 0.0
@@ -238,7 +238,7 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, 
         return 2.0, -1
     # a plain crossing (no turning point of g in the step, the other function clear): no sampling.
     # Not with the force off inside lambda > 0, where the caller reads the lambda samples.
-    if s_lam < 0.0 or contact_on(s_lam, s_phi, cfg):
+    if s_lam < 0.0 or contact_on(s_lam, s_phi, p):
         one_l = _single_crossing(s_lam * l0, s_lam * l1, s_lam * h * ld0, s_lam * h * ld1)
         one_p = nf == 2 and _single_crossing(s_phi * p0, s_phi * p1, s_phi * h * pd0, s_phi * h * pd1)
         if (one_l or not near_l) and (one_p or not near_p):
@@ -246,11 +246,11 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, 
             which = -1
             if one_l:
                 best = _illinois(_HERM[0], 0.0, s_lam * l0, 1.0, s_lam * l1, 0, s_lam, t0, h, y0, f0,
-                                 y1, f1, gs, yint, m, p, cfg, tol)
+                                 y1, f1, gs, yint, m, p, data, tol)
                 which = 0
             if one_p:
                 th = _illinois(_HERM[0], 0.0, s_phi * p0, 1.0, s_phi * p1, 1, s_phi, t0, h, y0, f0,
-                               y1, f1, gs, yint, m, p, cfg, tol)
+                               y1, f1, gs, yint, m, p, data, tol)
                 if th < best:
                     best = th
                     which = 1
@@ -261,7 +261,7 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, 
     for k in range(1, NS):
         theta = k / NS
         hermite(theta, h, y0, f0, y1, f1, yint, m)
-        lam, phi, _ = switching(t0 + theta * h, yint, p, cfg)
+        lam, phi, _ = switching(t0 + theta * h, yint, p, data)
         gs[0, k] = s_lam * lam
         gs[1, k] = s_phi * phi
     gs[0, NS] = s_lam * l1
@@ -272,7 +272,7 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, cfg, s_lam, s_phi, watch_phi, gs, 
     for f in range(nf):
         sgn = s_lam if f == 0 else s_phi
         th = _first_root(gs, f, sgn, s_lam * rate0, s_lam * rate1, t0, h, y0, f0, y1, f1, yint, m,
-                         p, cfg, tol)
+                         p, data, tol)
         if th < best:
             best = th
             which = f

@@ -22,7 +22,7 @@ _A5, _B5, _C5, _E, _P5 = DOPRI5.A, DOPRI5.B, DOPRI5.C, DOPRI5.E, DOPRI5.P
 
 
 @njit
-def _stages(t, y, h, p, cfg, sl, sp, K, ytmp, A, C, s_count):
+def _stages(t, y, h, p, data, sl, sp, K, ytmp, A, C, s_count):
     """Stages 1..s_count-1 (K[0] = f0 given): axpy form, zero coefficients skipped."""
     n = y.shape[0]
     for s in range(1, s_count):
@@ -33,7 +33,7 @@ def _stages(t, y, h, p, cfg, sl, sp, K, ytmp, A, C, s_count):
             if a != 0.0:
                 for i in range(n):
                     ytmp[i] += a * K[j, i]
-        rhs_mode(t + C[s] * h, ytmp, p, cfg, sl, sp, K[s])
+        rhs_mode(t + C[s] * h, ytmp, p, data, sl, sp, K[s])
 
 
 @njit
@@ -68,22 +68,22 @@ def _stiffness(h, f1, fs, y1, ys):
 
 
 @njit
-def _advance(t, y, f0, h, p, cfg, sl, sp, K, ytmp, ynew, fnew, hlam, A, B, C, s_count):
+def _advance(t, y, f0, h, p, data, sl, sp, K, ytmp, ynew, fnew, hlam, A, B, C, s_count):
     """Stages, the new state, its derivative (stored as stage s_count: FSAL), stiffness estimate."""
     for i in range(y.shape[0]):
         K[0, i] = f0[i]
-    _stages(t, y, h, p, cfg, sl, sp, K, ytmp, A, C, s_count)
+    _stages(t, y, h, p, data, sl, sp, K, ytmp, A, C, s_count)
     _lincomb(K, B, s_count, ynew)
     for i in range(y.shape[0]):
         ynew[i] = y[i] + h * ynew[i]
-    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
+    rhs_mode(t + h, ynew, p, data, sl, sp, fnew)
     for i in range(y.shape[0]):
         K[s_count, i] = fnew[i]
     hlam[0] = _stiffness(h, fnew, K[s_count - 1], ynew, ytmp)
 
 
 @njit
-def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam):
+def dop853_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam):
     """One DOP853 step; error = SciPy's blend of the 5th and 3rd order estimates (Hairer's DOP853).
 
     Written out stage by stage as in Hairer's dop853.f (only the non-zero tableau entries, the
@@ -96,43 +96,43 @@ def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hl
     for i in range(n):
         k1[i] = f0[i]
         ytmp[i] = y[i] + h * A[1, 0] * k1[i]
-    rhs_mode(t + _C8[1] * h, ytmp, p, cfg, sl, sp, k2)
+    rhs_mode(t + _C8[1] * h, ytmp, p, data, sl, sp, k2)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[2, 0] * k1[i] + A[2, 1] * k2[i])
-    rhs_mode(t + _C8[2] * h, ytmp, p, cfg, sl, sp, k3)
+    rhs_mode(t + _C8[2] * h, ytmp, p, data, sl, sp, k3)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[3, 0] * k1[i] + A[3, 2] * k3[i])
-    rhs_mode(t + _C8[3] * h, ytmp, p, cfg, sl, sp, k4)
+    rhs_mode(t + _C8[3] * h, ytmp, p, data, sl, sp, k4)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[4, 0] * k1[i] + A[4, 2] * k3[i] + A[4, 3] * k4[i])
-    rhs_mode(t + _C8[4] * h, ytmp, p, cfg, sl, sp, k5)
+    rhs_mode(t + _C8[4] * h, ytmp, p, data, sl, sp, k5)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[5, 0] * k1[i] + A[5, 3] * k4[i] + A[5, 4] * k5[i])
-    rhs_mode(t + _C8[5] * h, ytmp, p, cfg, sl, sp, k6)
+    rhs_mode(t + _C8[5] * h, ytmp, p, data, sl, sp, k6)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[6, 0] * k1[i] + A[6, 3] * k4[i] + A[6, 4] * k5[i] + A[6, 5] * k6[i])
-    rhs_mode(t + _C8[6] * h, ytmp, p, cfg, sl, sp, k7)
+    rhs_mode(t + _C8[6] * h, ytmp, p, data, sl, sp, k7)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[7, 0] * k1[i] + A[7, 3] * k4[i] + A[7, 4] * k5[i] + A[7, 5] * k6[i]
                               + A[7, 6] * k7[i])
-    rhs_mode(t + _C8[7] * h, ytmp, p, cfg, sl, sp, k8)
+    rhs_mode(t + _C8[7] * h, ytmp, p, data, sl, sp, k8)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[8, 0] * k1[i] + A[8, 3] * k4[i] + A[8, 4] * k5[i] + A[8, 5] * k6[i]
                               + A[8, 6] * k7[i] + A[8, 7] * k8[i])
-    rhs_mode(t + _C8[8] * h, ytmp, p, cfg, sl, sp, k9)
+    rhs_mode(t + _C8[8] * h, ytmp, p, data, sl, sp, k9)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[9, 0] * k1[i] + A[9, 3] * k4[i] + A[9, 4] * k5[i] + A[9, 5] * k6[i]
                               + A[9, 6] * k7[i] + A[9, 7] * k8[i] + A[9, 8] * k9[i])
-    rhs_mode(t + _C8[9] * h, ytmp, p, cfg, sl, sp, k10)
+    rhs_mode(t + _C8[9] * h, ytmp, p, data, sl, sp, k10)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[10, 0] * k1[i] + A[10, 3] * k4[i] + A[10, 4] * k5[i] + A[10, 5] * k6[i]
                               + A[10, 6] * k7[i] + A[10, 7] * k8[i] + A[10, 8] * k9[i] + A[10, 9] * k10[i])
-    rhs_mode(t + _C8[10] * h, ytmp, p, cfg, sl, sp, k11)
+    rhs_mode(t + _C8[10] * h, ytmp, p, data, sl, sp, k11)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[11, 0] * k1[i] + A[11, 3] * k4[i] + A[11, 4] * k5[i] + A[11, 5] * k6[i]
                               + A[11, 6] * k7[i] + A[11, 7] * k8[i] + A[11, 8] * k9[i] + A[11, 9] * k10[i]
                               + A[11, 10] * k11[i])
-    rhs_mode(t + h, ytmp, p, cfg, sl, sp, k12)
+    rhs_mode(t + h, ytmp, p, data, sl, sp, k12)
     B, E5, E3 = _B8, _E5, _E3
     e5 = 0.0
     e3 = 0.0
@@ -146,7 +146,7 @@ def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hl
         w = 1.0 / (atol + rtol * max(abs(y[i]), abs(ynew[i])))
         e5 += (d5 * w) ** 2
         e3 += (d3 * w) ** 2
-    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
+    rhs_mode(t + h, ynew, p, data, sl, sp, fnew)
     for i in range(n):
         K[12, i] = fnew[i]
     hlam[0] = _stiffness(h, fnew, k12, ynew, ytmp)
@@ -156,15 +156,15 @@ def dop853_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hl
 
 
 @njit
-def dopri5_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam):
+def dopri5_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam):
     """One Dormand-Prince 5(4) step (local extrapolation, FSAL)."""
-    _advance(t, y, f0, h, p, cfg, sl, sp, K, ytmp, ynew, fnew, hlam, _A5, _B5, _C5, 6)
+    _advance(t, y, f0, h, p, data, sl, sp, K, ytmp, ynew, fnew, hlam, _A5, _B5, _C5, 6)
     _lincomb(K, _E, 7, K[7])
     return abs(h) * math.sqrt(_scaled_square(K[7], y, ynew, rtol, atol) / y.shape[0])
 
 
 @njit
-def dop853_dense_prepare(t, y, h, p, cfg, sl, sp, K, ytmp, ynew, F):
+def dop853_dense_prepare(t, y, h, p, data, sl, sp, K, ytmp, ynew, F):
     """Order-7 continuous extension of the last DOP853 step (3 more stages, K[13:16]): F (7, n)."""
     n = y.shape[0]
     A, D = _A8X, _D8
@@ -174,15 +174,15 @@ def dop853_dense_prepare(t, y, h, p, cfg, sl, sp, K, ytmp, ynew, F):
     for i in range(n):
         ytmp[i] = y[i] + h * (A[0, 0] * k1[i] + A[0, 6] * k7[i] + A[0, 7] * k8[i] + A[0, 8] * k9[i]
                               + A[0, 9] * k10[i] + A[0, 10] * k11[i] + A[0, 11] * k12[i] + A[0, 12] * k13[i])
-    rhs_mode(t + _C8X[0] * h, ytmp, p, cfg, sl, sp, k14)
+    rhs_mode(t + _C8X[0] * h, ytmp, p, data, sl, sp, k14)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[1, 0] * k1[i] + A[1, 5] * k6[i] + A[1, 6] * k7[i] + A[1, 7] * k8[i]
                               + A[1, 10] * k11[i] + A[1, 11] * k12[i] + A[1, 12] * k13[i] + A[1, 13] * k14[i])
-    rhs_mode(t + _C8X[1] * h, ytmp, p, cfg, sl, sp, k15)
+    rhs_mode(t + _C8X[1] * h, ytmp, p, data, sl, sp, k15)
     for i in range(n):
         ytmp[i] = y[i] + h * (A[2, 0] * k1[i] + A[2, 5] * k6[i] + A[2, 6] * k7[i] + A[2, 7] * k8[i]
                               + A[2, 8] * k9[i] + A[2, 12] * k13[i] + A[2, 13] * k14[i] + A[2, 14] * k15[i])
-    rhs_mode(t + _C8X[2] * h, ytmp, p, cfg, sl, sp, k16)
+    rhs_mode(t + _C8X[2] * h, ytmp, p, data, sl, sp, k16)
     for i in range(n):
         dy = ynew[i] - y[i]
         F[0, i] = dy

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..core.jit import njit
 from ..physics import truss_cell as tc
-from .base import IntegrationError, Method, register
+from .base import C_EVALS, C_STEPS, IntegrationError, Method, register
 
 MAX_GROWTH = 1.01       # amplitude factor per half period above which a step is refused
 
@@ -48,27 +48,27 @@ def growth_per_half_period(h, m, k, c):
 
 
 @njit
-def euler_advance(t, y, t_end, h, p, cfg, f):
+def euler_advance(t, y, t_end, h, p, data, f):
     """Fixed steps of size h from t to t_end (eq. 24); returns the number of steps."""
     n = int(math.ceil((t_end - t) / h * (1.0 - 1e-12)))
     if n < 1:
         n = 1
-    tc.set_phase_reference(t, p)
+    tc.set_phase_reference(t, data)
     for k in range(n):
         tk = t + k * h
         hk = h if k < n - 1 else t_end - tk
-        tc.rhs(tk, y, p, cfg, f)
+        tc.rhs(tk, y, p, data, f)
         for i in range(y.shape[0]):
             y[i] += hk * f[i]
     return n
 
 
 @njit
-def euler_many(k0, dt, y, Y, h, p, cfg, f):
+def euler_many(k0, dt, y, Y, h, p, data, f):
     """Y[i] = state at (k0 + 1 + i) dt; returns the number of steps."""
     n = 0
     for i in range(Y.shape[0]):
-        n += euler_advance((k0 + i) * dt, y, (k0 + 1 + i) * dt, h, p, cfg, f)
+        n += euler_advance((k0 + i) * dt, y, (k0 + 1 + i) * dt, h, p, data, f)
         for j in range(y.shape[0]):
             Y[i, j] = y[j]
     return n
@@ -80,8 +80,9 @@ class PaperEuler(Method):
     order = 1
     description = "eq. 24, forward Euler with frozen coefficient matrices, fixed step solver.time_step"
 
-    def configure(self, scene):
-        self.h = scene["solver.time_step"]
+    def configure(self, options):
+        super().configure(options)
+        self.h = options.time_step
         self._f = np.empty(self.model.n_states)
         self.oscillators = self._oscillators()
         self.largest_stable_step = min(stable_step(*o[1:]) for o in self.oscillators)
@@ -109,29 +110,30 @@ class PaperEuler(Method):
                     f"{self.largest_stable_step:.3g} s; reduce solver.time_step or use solver.method: dop853")
         return ""
 
-    def diagnose(self):
+    def diagnose(self, data=None):
         p = self.model.p
         w = math.sqrt((p[tc.P_KP] + p[tc.P_KS]) / p[tc.P_M])
         return (f"solver.time_step = {self.h:.3g} s; contact frequency sqrt((Kp+Ks)/m) = {w:.4g} rad/s, "
                 f"so steps well below 1/w = {1 / w:.3g} s are needed, or choose another solver.method")
 
-    def advance_many(self, k0, dt, y, n):
+    def advance_many(self, k0, dt, y, n, data):
         if self._unstable:
             raise IntegrationError(self._unstable)
         Y = np.empty((n, y.size))
-        steps = euler_many(int(k0), float(dt), y, Y, self.h, self.model.p, self.model.cfg, self._f)
-        self.steps += steps
-        self.rhs_evals += steps
+        steps = euler_many(int(k0), float(dt), y, Y, self.h, self.model.p, data, self._f)
+        self.counters[C_STEPS] += steps
+        self.counters[C_EVALS] += steps
         if not np.all(np.isfinite(Y)):
             raise IntegrationError(f"solver.method = 'paper_euler': the state became non-finite after "
                                    f"t = {k0 * dt:.9g} s ({self.diagnose()})")
         return Y
 
-    def _advance_impl(self, t, y, t_end):
+    def _advance_impl(self, t, y, t_end, data):
         if self._unstable:
             raise IntegrationError(self._unstable)
-        n = euler_advance(t, y, t_end, self.h, self.model.p, self.model.cfg, self._f)
+        n = euler_advance(t, y, t_end, self.h, self.model.p, data, self._f)
+        self.counters[C_STEPS] += n
+        self.counters[C_EVALS] += n
         if not np.all(np.isfinite(y)):
             raise IntegrationError(f"solver.method = 'paper_euler': the state became non-finite between "
                                    f"t = {t:.9g} s and {t_end:.9g} s ({self.diagnose()})")
-        return n, n, 0

@@ -11,6 +11,7 @@ import math
 from ..core.jit import njit
 from ..physics import truss_cell as tc
 from .switched import contact_on, rhs_mode, switching
+from .base import C_EVALS
 from .tableaus import RODAS4
 
 _A, _G, _B, _E, _C, _D = RODAS4.A, RODAS4.G, RODAS4.B, RODAS4.E, RODAS4.C, RODAS4.D
@@ -18,7 +19,7 @@ _GAMMA = RODAS4.gamma
 
 
 @njit
-def jacobian(t, y, f0, p, cfg, sl, sp, J, ft, ytmp, ftmp):
+def jacobian(t, y, f0, p, data, sl, sp, J, ft, ytmp, ftmp):
     """Forward-difference df/dy (columns) and df/dt; returns the number of evaluations."""
     n = y.shape[0]
     for j in range(n):
@@ -26,30 +27,30 @@ def jacobian(t, y, f0, p, cfg, sl, sp, J, ft, ytmp, ftmp):
     for j in range(n):
         d = 1.5e-8 * max(abs(y[j]), 1e-3)
         ytmp[j] = y[j] + d
-        rhs_mode(t, ytmp, p, cfg, sl, sp, ftmp)
+        rhs_mode(t, ytmp, p, data, sl, sp, ftmp)
         ytmp[j] = y[j]
         for i in range(n):
             J[i, j] = (ftmp[i] - f0[i]) / d
-    lam, _, _ = switching(t, y, p, cfg)
+    lam, _, _ = switching(t, y, p, data)
     centre = lam + p[tc.P_DELTA] < 1e-9
     if centre:
-        _linear_position_columns(p, cfg, contact_on(sl, sp, cfg), J)
+        _linear_position_columns(p, data, contact_on(sl, sp, p), J)
     dt = 1.5e-8 * max(abs(t), 1e-3)
-    rhs_mode(t + dt, y, p, cfg, sl, sp, ftmp)
+    rhs_mode(t + dt, y, p, data, sl, sp, ftmp)
     for i in range(n):
         ft[i] = 0.0 if centre else (ftmp[i] - f0[i]) / dt
     return n + 1
 
 
 @njit
-def _linear_position_columns(p, cfg, on, J):
+def _linear_position_columns(p, data, on, J):
     """At the socket centre (|d| < 1 nm, zero clearance) n = d/|d| is not differentiable and the
     difference quotients blow up; the position columns are replaced by the springs' linear part
     (Ks, K1, and Kp when in contact) and f_t by 0, which keeps the method stable (a W-method step
     there, lower order for that one step)."""
-    nd = cfg[tc.C_ND]
+    nd = int(p[tc.P_ND])
     kp = p[tc.P_KP] if on else 0.0
-    cols = 2 if cfg[tc.C_DYN] else 1
+    cols = 2 if (p[tc.P_DYN] != 0.0) else 1
     for b in range(cols):
         for i in range(nd):
             j = 2 * nd * b + i
@@ -107,11 +108,11 @@ def lu_solve(M, piv, b):
 
 
 @njit
-def rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, J, M, piv, ft, jac_ok, cnt):
+def rodas4_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew, J, M, piv, ft, jac_ok, cnt):
     """One RODAS4 step; returns the error norm (inf when I/(gamma h) - J is singular)."""
     n = y.shape[0]
     if jac_ok[0] == 0:
-        cnt[1] += jacobian(t, y, f0, p, cfg, sl, sp, J, ft, ytmp, fnew)
+        cnt[C_EVALS] += jacobian(t, y, f0, p, data, sl, sp, J, ft, ytmp, fnew)
         jac_ok[0] = 1
     fac = 1.0 / (_GAMMA * h)
     for i in range(n):
@@ -130,7 +131,7 @@ def rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, J,
                 for j in range(s):
                     acc += _A[s, j] * K[j, i]
                 ytmp[i] = y[i] + acc
-            rhs_mode(t + _C[s] * h, ytmp, p, cfg, sl, sp, fnew)
+            rhs_mode(t + _C[s] * h, ytmp, p, data, sl, sp, fnew)
         for i in range(n):
             acc = 0.0
             for j in range(s):
@@ -145,6 +146,6 @@ def rodas4_step(t, y, f0, h, p, cfg, sl, sp, rtol, atol, K, ytmp, ynew, fnew, J,
         ynew[i] = y[i] + acc
         sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
         err += (K[5, i] / sc) ** 2
-    rhs_mode(t + h, ynew, p, cfg, sl, sp, fnew)
-    cnt[1] += 6
+    rhs_mode(t + h, ynew, p, data, sl, sp, fnew)
+    cnt[C_EVALS] += 6
     return math.sqrt(err / n)

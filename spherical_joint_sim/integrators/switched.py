@@ -26,22 +26,6 @@ from ..physics import truss_cell as tc
 
 
 @njit(inline="always")
-def _relative(t, y, p, cfg):
-    """d = r2 - r1, dv = v2 - v1 and the socket/base kinematics (eq. 2a)."""
-    nd = cfg[tc.C_ND]
-    r2x, r2y, r2z = tc._load3(y, 0, nd)
-    v2x, v2y, v2z = tc._load3(y, nd, nd)
-    bx, by, bz, bdx, bdy, bdz = tc.excitation(t, p)
-    if cfg[tc.C_DYN]:
-        r1x, r1y, r1z = tc._load3(y, 2 * nd, nd)
-        v1x, v1y, v1z = tc._load3(y, 3 * nd, nd)
-    else:
-        r1x, r1y, r1z, v1x, v1y, v1z = bx, by, bz, bdx, bdy, bdz
-    return (r2x - r1x, r2y - r1y, r2z - r1z, v2x - v1x, v2y - v1y, v2z - v1z,
-            r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz)
-
-
-@njit(inline="always")
 def raw_normal_force(law, lam, lam_dot, kp, cp, exponent, alpha):
     """F_n of eq. 1 without the clamp, extended smoothly to lambda < 0 (where it pulls)."""
     if law == contact.HUNT_CROSSLEY:
@@ -51,112 +35,92 @@ def raw_normal_force(law, lam, lam_dot, kp, cp, exponent, alpha):
 
 
 @njit
-def switching(t, y, p, cfg):
+def switching(t, y, p, data):
     """(lambda, phi, dlambda/dt): penetration (eq. 5), the normal-force sign function, the rate (eq. 2c).
 
     Reads the translational states (r, v) only."""
-    j = _relative(t, y, p, cfg)
-    dx, dy, dz, dvx, dvy, dvz = j[0], j[1], j[2], j[3], j[4], j[5]
+    j = tc.relative_motion(t, y, p, data)
+    dx, dy, dz, dvx, dvy, dvz = j.dx, j.dy, j.dz, j.dvx, j.dvy, j.dvz
     U = math.sqrt(dx * dx + dy * dy + dz * dz)
     lam = U - p[tc.P_DELTA]
     u_dot = (dx * dvx + dy * dvy + dz * dvz) / U if U > 0.0 else 0.0
-    if cfg[tc.C_CONTACT] == contact.HUNT_CROSSLEY:
+    if p[tc.P_CONTACT] == contact.HUNT_CROSSLEY:
         return lam, 1.0 + p[tc.P_ALPHA] * u_dot, u_dot
     return lam, p[tc.P_CP] * u_dot + p[tc.P_KP] * lam, u_dot
 
 
 @njit
-def rates(t, y, f, p, cfg):
+def rates(t, y, f, p, data):
     """(lambda, phi, dlambda/dt, dphi/dt) from a state and its derivative f (for the cubic pre-test).
 
     d^2U/dt^2 = (|dv|^2 - (dU/dt)^2) / U + n . (a2 - a1), a1 the socket acceleration (prescribed:
     the excitation's, -w^2 a sin(w t))."""
-    nd = cfg[tc.C_ND]
-    j = _relative(t, y, p, cfg)
-    dx, dy, dz, dvx, dvy, dvz = j[0], j[1], j[2], j[3], j[4], j[5]
+    nd = int(p[tc.P_ND])
+    j = tc.relative_motion(t, y, p, data)
+    dx, dy, dz, dvx, dvy, dvz = j.dx, j.dy, j.dz, j.dvx, j.dvy, j.dvz
     U = math.sqrt(dx * dx + dy * dy + dz * dz)
     lam = U - p[tc.P_DELTA]
     if U == 0.0:                      # as ``switching`` there (its first three values, always)
-        phi0 = 1.0 if cfg[tc.C_CONTACT] == contact.HUNT_CROSSLEY else p[tc.P_KP] * lam
+        phi0 = 1.0 if p[tc.P_CONTACT] == contact.HUNT_CROSSLEY else p[tc.P_KP] * lam
         return lam, phi0, 0.0, 0.0
     ax, ay, az = tc._load3(f, nd, nd)
-    if cfg[tc.C_DYN]:
+    if (p[tc.P_DYN] != 0.0):
         a1x, a1y, a1z = tc._load3(f, 3 * nd, nd)
     else:                             # prescribed: a1 = -w^2 a sin(w t) = -w^2 (b - c - v (t - t0)),
-        w2 = -p[tc.P_EXW] ** 2        # b = j[12:15] as _relative evaluated it (no second sin)
-        tau = t - p[tc.P_EXT0]
-        a1x = w2 * (j[12] - p[tc.P_EXC] - p[tc.P_EXV] * tau)
-        a1y = w2 * (j[13] - p[tc.P_EXC + 1] - p[tc.P_EXV + 1] * tau)
-        a1z = w2 * (j[14] - p[tc.P_EXC + 2] - p[tc.P_EXV + 2] * tau)
+        w2 = -data[tc.D_EXW] ** 2        # b as relative_motion evaluated it (no second sin)
+        tau = t - data[tc.D_EXT0]
+        a1x = w2 * (j.bx - data[tc.D_EXC] - data[tc.D_EXV] * tau)
+        a1y = w2 * (j.by - data[tc.D_EXC + 1] - data[tc.D_EXV + 1] * tau)
+        a1z = w2 * (j.bz - data[tc.D_EXC + 2] - data[tc.D_EXV + 2] * tau)
     u_dot = (dx * dvx + dy * dvy + dz * dvz) / U
     u_ddot = ((dvx * dvx + dvy * dvy + dvz * dvz - u_dot * u_dot)
               + dx * (ax - a1x) + dy * (ay - a1y) + dz * (az - a1z)) / U
-    if cfg[tc.C_CONTACT] == contact.HUNT_CROSSLEY:
+    if p[tc.P_CONTACT] == contact.HUNT_CROSSLEY:
         return lam, 1.0 + p[tc.P_ALPHA] * u_dot, u_dot, p[tc.P_ALPHA] * u_ddot
     return lam, p[tc.P_CP] * u_dot + p[tc.P_KP] * lam, u_dot, p[tc.P_CP] * u_ddot + p[tc.P_KP] * u_dot
 
 
 @njit
-def monitors_phi(p, cfg):
+def monitors_phi(p, data):
     """Whether phi changes the dynamics (a clamp, or the kink of mu |F_c| with the printed law)."""
-    law = cfg[tc.C_CONTACT]
+    law = p[tc.P_CONTACT]
     if law == contact.KELVIN_VOIGT_CLAMPED:
         return True
     if law == contact.HUNT_CROSSLEY:
         return p[tc.P_ALPHA] != 0.0
-    return cfg[tc.C_ROT] != 0 and cfg[tc.C_FRICTION] != friction.NONE
+    return p[tc.P_ROT] != 0.0 and p[tc.P_FRICTION] != friction.NONE
 
 
 @njit(inline="always")
-def contact_on(s_lam, s_phi, cfg):
+def contact_on(s_lam, s_phi, p):
     """Mode from the signs: force active in contact unless the law clamps a negative phi."""
     if s_lam < 0.0:
         return False
-    return s_phi > 0.0 or cfg[tc.C_CONTACT] == contact.KELVIN_VOIGT
+    return s_phi > 0.0 or p[tc.P_CONTACT] == contact.KELVIN_VOIGT
 
 
 @njit
-def signs_of(t, y, p, cfg):
+def signs_of(t, y, p, data):
     """(s_lambda, s_phi) that the state implies: S(lambda) of eq. 4 and the force sign."""
-    lam, phi, _ = switching(t, y, p, cfg)
+    lam, phi, _ = switching(t, y, p, data)
     return (1.0 if lam >= 0.0 else -1.0), (1.0 if phi >= 0.0 else -1.0)
 
 
 @njit
-def rhs_mode(t, y, p, cfg, s_lam, s_phi, out):
+def rhs_mode(t, y, p, data, s_lam, s_phi, out):
     """dy/dt of eq. 19/23 (reduced state, as ``truss_cell.rhs``) with the contact mode held."""
-    nd = cfg[tc.C_ND]
-    (dx, dy, dz, dvx, dvy, dvz, r1x, r1y, r1z, v1x, v1y, v1z,
-     bx, by, bz, bdx, bdy, bdz) = _relative(t, y, p, cfg)
+    j = tc.relative_motion(t, y, p, data)
     fx = fy = fz = tx = ty = tz = 0.0
-    U = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if contact_on(s_lam, s_phi, cfg) and U > 0.0:
+    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
+    if contact_on(s_lam, s_phi, p) and U > 0.0:
         inv_u = 1.0 / U
-        nx = dx * inv_u
-        ny = dy * inv_u
-        nz = dz * inv_u
-        u_dot = dvx * nx + dvy * ny + dvz * nz
-        fn = raw_normal_force(cfg[tc.C_CONTACT], U - p[tc.P_DELTA], u_dot, p[tc.P_KP], p[tc.P_CP],
+        nx = j.dx * inv_u
+        ny = j.dy * inv_u
+        nz = j.dz * inv_u
+        u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz
+        fn = raw_normal_force(p[tc.P_CONTACT], U - p[tc.P_DELTA], u_dot, p[tc.P_KP], p[tc.P_CP],
                               p[tc.P_EXP], p[tc.P_ALPHA])
-        fx = -fn * nx
-        fy = -fn * ny
-        fz = -fn * nz
-        if cfg[tc.C_ROT] and p[tc.P_MU] != 0.0:
-            k = (4 if cfg[tc.C_DYN] else 2) * nd
-            if nd == 3:
-                w2x, w2y, w2z = y[k], y[k + 1], y[k + 2]
-            else:
-                w2x, w2y, w2z = 0.0, 0.0, y[k]
-            ffx, ffy, ffz = friction.friction_force(
-                cfg[tc.C_FRICTION], p[tc.P_MU] * s_phi * fn, p[tc.P_R2], U, nx, ny, nz, dvx, dvy, dvz,
-                w2x, w2y, w2z, p[tc.P_W1], p[tc.P_W1 + 1], p[tc.P_W1 + 2], p[tc.P_VREG])
-            if nd == 2:
-                ffz = 0.0
-            fx += ffx
-            fy += ffy
-            fz += ffz
-            r = p[tc.P_R2]
-            tx, ty, tz = friction.cross(r * nx, r * ny, r * nz, ffx, ffy, ffz)
-    tc.assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
+        fx, fy, fz, tx, ty, tz = tc.joint_wrench(fn, data[tc.D_MU] * s_phi * fn, U, nx, ny, nz,
+                                                 j.dvx, j.dvy, j.dvz, y, p)
+    tc.assemble(y, p, j.r1x, j.r1y, j.r1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz, j.v1x, j.v1y, j.v1z,
                 fx, fy, fz, tx, ty, tz, out)
-

@@ -1,9 +1,10 @@
-"""``TrussCellModel``: a scene turned into the numbers the kernels read (built once, then constant).
+"""``TrussCellModel``: a scene compiled into the numbers the kernels read (built once, then constant).
 
-The model keeps the scene's constants in ``p`` (float64) and its structure in ``cfg`` (int64); the
-mutable state lives in a state array owned by the caller (MuJoCo's model/data split). The only fields
-of ``p`` that change during a run are the excitation segment (sampled sources) and mu (random friction),
-both set by the run loop through the methods below.
+The model keeps the scene's constants and its structure (dimension, rotation, socket mode, law
+codes) in ``p`` (float64, ``truss_cell.P_*``) and the state layout; it keeps no scene. What changes during a run lives elsewhere, as
+MuJoCo splits mjModel from mjData: the state array and the per-run data (``truss_cell.D_*``:
+excitation segment, phase reference, friction coefficient in effect), both owned by the
+``Simulation`` and passed to every kernel call.
 """
 from __future__ import annotations
 
@@ -20,23 +21,20 @@ class TrussCellModel:
     def __init__(self, scene: Scene, reduce: bool = True):
         """``reduce=False`` keeps the full spatial state with rotation even where the scene needs
         less (to check that the reduced model gives the same answer)."""
-        self.scene = scene
         nd = 2 if (scene.planar and reduce) else 3
         rotation = scene.has_friction or not reduce
         self.layout = tc.Layout(nd=nd, rotation=rotation, dynamic=scene.dynamic_socket)
-        self.cfg = np.zeros(tc.N_CFG, dtype=np.int64)
-        self.cfg[tc.C_ND] = nd
-        self.cfg[tc.C_ROT] = int(self.layout.rotation)
-        self.cfg[tc.C_DYN] = int(self.layout.dynamic)
-        self.cfg[tc.C_CONTACT] = contact.LAW_CODES[scene["model.contact_law"]]
-        self.cfg[tc.C_FRICTION] = friction.LAW_CODES[scene["model.friction"]]
         self.p = np.zeros(tc.N_PARAMS)
+        self.p[tc.P_ND] = nd
+        self.p[tc.P_ROT] = float(self.layout.rotation)
+        self.p[tc.P_DYN] = float(self.layout.dynamic)
+        self.p[tc.P_FRICTION] = friction.LAW_CODES[scene["model.friction"]]
         self.set_constants(scene)
-        self.set_excitation_harmonic(scene)
+        self._y0 = self._initial_state(scene)
 
     # ---- parameters ------------------------------------------------------------------------
     def set_constants(self, scene: Scene) -> None:
-        """Copy the scene's constants into p (also used for run-time parameter changes)."""
+        """Copy the scene's constants into p (again on run-time parameter changes)."""
         p = self.p
         p[tc.P_M] = scene["ball.mass"]
         p[tc.P_I] = scene["ball.inertia"]
@@ -55,62 +53,49 @@ class TrussCellModel:
         p[tc.P_VREG] = scene["joint.friction_regularization"]
         p[tc.P_W1:tc.P_W1 + 3] = scene["socket.angular_velocity"]
         p[tc.P_W2:tc.P_W2 + 3] = scene["ball.initial_angular_velocity"]
-        self.cfg[tc.C_CONTACT] = contact.LAW_CODES[scene["model.contact_law"]]
+        p[tc.P_CONTACT] = contact.LAW_CODES[scene["model.contact_law"]]
 
-    def set_excitation_harmonic(self, scene: Scene) -> None:
-        """x(t) = A sin(w t) dir for ``excitation.source: harmonic``; zero otherwise."""
-        p = self.p
-        p[tc.P_EXC:tc.P_EXC + 3] = 0.0
-        p[tc.P_EXV:tc.P_EXV + 3] = 0.0
-        p[tc.P_EXT0] = 0.0
-        if scene["excitation.source"] == "harmonic":
-            p[tc.P_EXA:tc.P_EXA + 3] = scene["excitation.amplitude"] * np.asarray(scene["excitation.direction"])
-            p[tc.P_EXW] = scene["excitation.frequency"]
-        else:
-            p[tc.P_EXA:tc.P_EXA + 3] = 0.0
-            p[tc.P_EXW] = 0.0
-        p[tc.P_PHT], p[tc.P_PHS], p[tc.P_PHC] = 0.0, 0.0, 1.0   # phase reference t_r = 0 for this w
+    @property
+    def friction_coefficient(self) -> float:
+        """mu_c, the nominal friction coefficient (eq. 26)."""
+        return float(self.p[tc.P_MU])
 
-    def set_excitation_segment(self, t0: float, x0, x1, duration: float) -> None:
-        """Sampled excitation: straight from x0 at t0 to x1 at t0 + duration (x1 = x0: held)."""
-        p = self.p
-        x0 = np.asarray(x0, dtype=float)
-        p[tc.P_EXC:tc.P_EXC + 3] = x0
-        p[tc.P_EXV:tc.P_EXV + 3] = (np.asarray(x1, dtype=float) - x0) / duration
-        p[tc.P_EXT0] = t0
-
-    def set_friction_coefficient(self, mu: float) -> None:
-        self.p[tc.P_MU] = mu
+    def new_data(self) -> np.ndarray:
+        """Per-run data at rest for this model: no excitation, friction coefficient mu_c."""
+        return tc.new_data(self.friction_coefficient)
 
     # ---- state -----------------------------------------------------------------------------
     @property
     def n_states(self) -> int:
         return self.layout.size
 
-    def initial_state(self) -> np.ndarray:
-        """Ball at its initial position/velocity/spin; a dynamic socket at rest at the origin."""
-        s, L = self.scene, self.layout
+    def _initial_state(self, scene: Scene) -> np.ndarray:
+        L = self.layout
         y = np.zeros(L.size)
         nd = L.nd
-        y[L.r2] = s["ball.initial_position"][:nd]
-        y[L.v2] = s["ball.initial_velocity"][:nd]
+        y[L.r2] = scene["ball.initial_position"][:nd]
+        y[L.v2] = scene["ball.initial_velocity"][:nd]
         if L.rotation:
-            w = s["ball.initial_angular_velocity"]
+            w = scene["ball.initial_angular_velocity"]
             y[L.w2] = [w[2]] if nd == 2 else w
             y[L.orientation] = [0.0] if nd == 2 else [0.0, 0.0, 0.0, 1.0]
         return y
 
-    def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+    def initial_state(self) -> np.ndarray:
+        """Ball at its initial position/velocity/spin; a dynamic socket at rest at the origin (a copy)."""
+        return self._y0.copy()
+
+    def rhs(self, t: float, y: np.ndarray, data: np.ndarray) -> np.ndarray:
         """dy/dt (allocating; for tests and SciPy)."""
         out = np.empty_like(y)
-        tc.rhs(t, y, self.p, self.cfg, out)
+        tc.rhs(t, y, self.p, data, out)
         return out
 
-    def gap(self, t: float, y: np.ndarray) -> float:
-        return tc.gap(t, y, self.p, self.cfg)
+    def gap(self, t: float, y: np.ndarray, data: np.ndarray) -> float:
+        return tc.gap(t, y, self.p, data)
 
-    def energy(self, t: float, y: np.ndarray) -> float:
-        return tc.energy(t, y, self.p, self.cfg)
+    def energy(self, t: float, y: np.ndarray, data: np.ndarray) -> float:
+        return tc.energy(t, y, self.p, data)
 
     # ---- views of a state ------------------------------------------------------------------
     def full_vectors(self, Y: np.ndarray, block: slice) -> np.ndarray:

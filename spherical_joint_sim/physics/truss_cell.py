@@ -17,11 +17,14 @@ the ball's spin stays at its initial value and its orientation is known in close
 
 The excitation (socket displacement, or base displacement for a dynamic socket) is
 ``c + v (t - t0) + a sin(w t)`` with vectors c, v, a: harmonic (a = A dir) and piecewise linear
-sampled sources (ARMA, topic) share one kernel; the run loop updates c, v per output interval.
+sampled sources (ARMA, topic) share one kernel. These and the friction coefficient in effect are
+per-run data (``data``, the ``D_*`` fields), written by the excitation source and the run loop; the
+scene's constants are the model's ``p`` (``P_*``), never written during a run (MuJoCo's mjData / mjModel).
 """
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,22 +32,32 @@ import numpy as np
 from ..core.jit import njit
 from . import contact, friction
 
-# ---- parameter vector p -----------------------------------------------------------------------
+# ---- model constants p (float64; ``TrussCellModel`` writes them from the scene) -------------
 P_M, P_I, P_KS, P_CS, P_M1, P_K1, P_C1 = 0, 1, 2, 3, 4, 5, 6
-P_DELTA, P_R2, P_KP, P_CP, P_EXP, P_ALPHA, P_MU, P_VREG = 7, 8, 9, 10, 11, 12, 13, 14
+P_DELTA, P_R2, P_KP, P_CP, P_EXP, P_ALPHA, P_MU, P_VREG = 7, 8, 9, 10, 11, 12, 13, 14   # P_MU: mu_c
 P_W1 = 15        # 3: socket spin
 P_W2 = 18        # 3: ball spin (frictionless scenes: constant)
-P_EXC = 21       # 3: c
-P_EXV = 24       # 3: v
-P_EXA = 27       # 3: a
-P_EXW = 30       # w
-P_EXT0 = 31      # t0
-P_PHT, P_PHS, P_PHC = 32, 33, 34   # phase reference t_r and sin, cos(w t_r) (``set_phase_reference``)
-N_PARAMS = 35
+# the model's structure, kept with its constants (one array argument fewer per kernel call, ~3 % of
+# a run): nd = 2 or 3, rotation states (0/1), dynamic socket (0/1), contact and friction law codes
+P_ND, P_ROT, P_DYN, P_CONTACT, P_FRICTION = 21, 22, 23, 24, 25
+N_PARAMS = 26
 
-# ---- configuration vector cfg (int64) -------------------------------------------------------
-C_ND, C_ROT, C_DYN, C_CONTACT, C_FRICTION = 0, 1, 2, 3, 4
-N_CFG = 5
+# ---- per-run data (float64; written by the excitation source and the run loop, read by the kernels)
+D_EXC = 0        # 3: c     excitation c + v (t - t0) + a sin(w t)
+D_EXV = 3        # 3: v
+D_EXA = 6        # 3: a
+D_EXW = 9        # w
+D_EXT0 = 10      # t0
+D_PHT, D_PHS, D_PHC = 11, 12, 13   # phase reference t_r and sin, cos(w t_r) (``set_phase_reference``)
+D_MU = 14        # friction coefficient in effect (eq. 26: mu_c + D R(u), drawn per output interval)
+N_DATA = 15
+
+def new_data(mu: float) -> np.ndarray:
+    """Per-run data at rest: no excitation, phase reference t_r = 0, friction coefficient ``mu``."""
+    data = np.zeros(N_DATA)
+    data[D_PHC] = 1.0
+    data[D_MU] = mu
+    return data
 
 
 @dataclass(frozen=True)
@@ -110,24 +123,24 @@ _C4, _C6, _C8, _C10, _C12, _C14, _C16, _C18 = (1.0 / math.factorial(k) for k in 
 
 
 @njit
-def set_phase_reference(t, p):
+def set_phase_reference(t, data):
     """Make t the phase reference of ``harmonic``: the integrators call it where an interval starts."""
-    p[P_PHT] = t
-    p[P_PHS] = math.sin(p[P_EXW] * t)
-    p[P_PHC] = math.cos(p[P_EXW] * t)
+    data[D_PHT] = t
+    data[D_PHS] = math.sin(data[D_EXW] * t)
+    data[D_PHC] = math.cos(data[D_EXW] * t)
 
 
 @njit(inline="always")
-def harmonic(t, p):
+def harmonic(t, data):
     """(sin w t, cos w t) of the excitation.
 
     Within PHASE_SPAN of the reference t_r, by angle addition from the stored sin, cos(w t_r) and
     Taylor polynomials of d = w (t - t_r) (truncation < 1e-17 for |d| <= 1 rad): about half the cost
     of the libm call, which every right-hand side and switching function pays otherwise. Farther away,
-    libm. Invariant: p[P_PHS], p[P_PHC] = sin, cos(w t_r) for the current w (model and
-    ``set_phase_reference`` keep it)."""
-    w = p[P_EXW]
-    d = w * (t - p[P_PHT])
+    libm. Invariant: data[D_PHS], data[D_PHC] = sin, cos(w t_r) for the current w (the excitation
+    source and ``set_phase_reference`` keep it)."""
+    w = data[D_EXW]
+    d = w * (t - data[D_PHT])
     if abs(d) > PHASE_SPAN:
         return math.sin(w * t), math.cos(w * t)
     d2 = d * d                                     # Estrin's scheme: short dependency chains
@@ -137,21 +150,21 @@ def harmonic(t, p):
               + d8 * ((_S9 - d2 * _S11) + d4 * (_S13 - d2 * _S15) + d8 * _S17))
     cd = ((1.0 - 0.5 * d2) + d4 * (_C4 - d2 * _C6)
           + d8 * ((_C8 - d2 * _C10) + d4 * (_C12 - d2 * _C14) + d8 * (_C16 - d2 * _C18)))
-    s0 = p[P_PHS]
-    c0 = p[P_PHC]
+    s0 = data[D_PHS]
+    c0 = data[D_PHC]
     return s0 * cd + c0 * sd, c0 * cd - s0 * sd
 
 
 @njit(inline="always")
-def excitation(t, p):
+def excitation(t, data):
     """Excitation displacement and velocity at time t (socket or base)."""
-    s, c = harmonic(t, p)
-    c *= p[P_EXW]
-    dt = t - p[P_EXT0]
-    return (p[P_EXC] + p[P_EXV] * dt + p[P_EXA] * s,
-            p[P_EXC + 1] + p[P_EXV + 1] * dt + p[P_EXA + 1] * s,
-            p[P_EXC + 2] + p[P_EXV + 2] * dt + p[P_EXA + 2] * s,
-            p[P_EXV] + p[P_EXA] * c, p[P_EXV + 1] + p[P_EXA + 1] * c, p[P_EXV + 2] + p[P_EXA + 2] * c)
+    s, c = harmonic(t, data)
+    c *= data[D_EXW]
+    dt = t - data[D_EXT0]
+    return (data[D_EXC] + data[D_EXV] * dt + data[D_EXA] * s,
+            data[D_EXC + 1] + data[D_EXV + 1] * dt + data[D_EXA + 1] * s,
+            data[D_EXC + 2] + data[D_EXV + 2] * dt + data[D_EXA + 2] * s,
+            data[D_EXV] + data[D_EXA] * c, data[D_EXV + 1] + data[D_EXA + 1] * c, data[D_EXV + 2] + data[D_EXA + 2] * c)
 
 
 @njit(inline="always")
@@ -162,71 +175,92 @@ def _load3(y, start, nd):
 
 
 @njit(inline="always")
-def _spins(y, p, cfg):
-    nd = cfg[C_ND]
-    if cfg[C_ROT] == 0:
+def _spins(y, p):
+    """Ball spin w2: from the state, or the constant initial spin of a frictionless scene."""
+    nd = int(p[P_ND])
+    if (p[P_ROT] != 0.0) == 0:
         return p[P_W2], p[P_W2 + 1], p[P_W2 + 2]
-    k = (4 if cfg[C_DYN] else 2) * nd
+    k = (4 if (p[P_DYN] != 0.0) else 2) * nd
     if nd == 3:
         return y[k], y[k + 1], y[k + 2]
     return 0.0, 0.0, y[k]
 
 
-@njit
-def joint_state(t, y, p, cfg):
-    """Kinematics and joint forces: everything the derivatives and the outputs need.
+#: Relative kinematics of the joint (eq. 2a): d = r2 - r1, dv = v2 - v1, the socket r1, v1 and the
+#: excitation b, db/dt (the base of a dynamic socket; the socket itself when prescribed).
+Relative = namedtuple("Relative", "dx dy dz dvx dvy dvz r1x r1y r1z v1x v1y v1z bx by bz bdx bdy bdz")
 
-    Returns (r1 x3, v1 x3, b x3, bd x3, lam, Fx, Fy, Fz, Tx, Ty, Tz): socket position/velocity,
-    base position/velocity (= socket for a prescribed socket), penetration (eq. 5), contact +
-    friction force on the ball (eq. 1, 11) and its torque (eq. 13).
-    """
-    nd = cfg[C_ND]
+#: Everything the derivatives and the outputs need: ``Relative``'s socket and excitation, the
+#: penetration lambda (eq. 5) and the contact + friction force on the ball (eq. 1, 11) and its torque
+#: about the ball centre (eq. 13).
+JointState = namedtuple("JointState", "r1x r1y r1z v1x v1y v1z bx by bz bdx bdy bdz lam fx fy fz tx ty tz")
+
+
+@njit(inline="always")
+def relative_motion(t, y, p, data):
+    """``Relative`` at (t, y) (eq. 2a)."""
+    nd = int(p[P_ND])
     r2x, r2y, r2z = _load3(y, 0, nd)
     v2x, v2y, v2z = _load3(y, nd, nd)
-    bx, by, bz, bdx, bdy, bdz = excitation(t, p)
-    if cfg[C_DYN]:
+    bx, by, bz, bdx, bdy, bdz = excitation(t, data)
+    if (p[P_DYN] != 0.0):
         r1x, r1y, r1z = _load3(y, 2 * nd, nd)
         v1x, v1y, v1z = _load3(y, 3 * nd, nd)
     else:
         r1x, r1y, r1z, v1x, v1y, v1z = bx, by, bz, bdx, bdy, bdz
-    dx = r2x - r1x
-    dy = r2y - r1y
-    dz = r2z - r1z
-    U = math.sqrt(dx * dx + dy * dy + dz * dz)           # eq. 2b
-    lam = U - p[P_DELTA]                                 # eq. 5
-    fx = fy = fz = tx = ty = tz = 0.0
-    if lam >= 0.0 and U > 0.0:                           # S(lambda), eq. 4
-        nx = dx / U
-        ny = dy / U
-        nz = dz / U                                      # eq. 3
-        dvx = v2x - v1x
-        dvy = v2y - v1y
-        dvz = v2z - v1z
-        u_dot = dvx * nx + dvy * ny + dvz * nz           # eq. 2c
-        fn = contact.normal_force(cfg[C_CONTACT], lam, u_dot, p[P_KP], p[P_CP], p[P_EXP], p[P_ALPHA])
-        fx = -fn * nx
-        fy = -fn * ny
-        fz = -fn * nz                                    # eq. 1
-        if cfg[C_ROT] and p[P_MU] != 0.0:
-            w2x, w2y, w2z = _spins(y, p, cfg)
-            ffx, ffy, ffz = friction.friction_force(
-                cfg[C_FRICTION], p[P_MU] * abs(fn), p[P_R2], U, nx, ny, nz, dvx, dvy, dvz,
-                w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2], p[P_VREG])
-            if nd == 2:
-                ffz = 0.0
-            fx += ffx
-            fy += ffy
-            fz += ffz
-            r = p[P_R2]
-            tx, ty, tz = friction.cross(r * nx, r * ny, r * nz, ffx, ffy, ffz)   # eq. 13
-    return (r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz, lam, fx, fy, fz, tx, ty, tz)
+    return Relative(r2x - r1x, r2y - r1y, r2z - r1z, v2x - v1x, v2y - v1y, v2z - v1z,
+                    r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz)
 
 
 @njit(inline="always")
-def assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
+def joint_wrench(fn, mu_fn, U, nx, ny, nz, dvx, dvy, dvz, y, p):
+    """The joint force law: force and torque on the ball from a normal force F_n along -n (eq. 1)
+    and a friction magnitude ``mu_fn`` (eq. 11) by the scene's friction law (eq. 8-12 or the
+    dissipative default), torque R2 n x F_f (eq. 13). The one place both ``rhs`` (state-decided
+    contact) and the event-driven integrators (mode-held contact) take the force from."""
+    fx = -fn * nx
+    fy = -fn * ny
+    fz = -fn * nz                                        # eq. 1
+    tx = ty = tz = 0.0
+    if (p[P_ROT] != 0.0) and mu_fn != 0.0:
+        w2x, w2y, w2z = _spins(y, p)
+        ffx, ffy, ffz = friction.friction_force(
+            p[P_FRICTION], mu_fn, p[P_R2], U, nx, ny, nz, dvx, dvy, dvz,
+            w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2], p[P_VREG])
+        if int(p[P_ND]) == 2:
+            ffz = 0.0
+        fx += ffx
+        fy += ffy
+        fz += ffz
+        r = p[P_R2]
+        tx, ty, tz = friction.cross(r * nx, r * ny, r * nz, ffx, ffy, ffz)   # eq. 13
+    return fx, fy, fz, tx, ty, tz
+
+
+@njit
+def joint_state(t, y, p, data):
+    """``JointState`` at (t, y): contact decided by the state itself, S(lambda) of eq. 4."""
+    j = relative_motion(t, y, p, data)
+    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)   # eq. 2b
+    lam = U - p[P_DELTA]                                     # eq. 5
+    fx = fy = fz = tx = ty = tz = 0.0
+    if lam >= 0.0 and U > 0.0:                               # S(lambda), eq. 4
+        nx = j.dx / U
+        ny = j.dy / U
+        nz = j.dz / U                                        # eq. 3
+        u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz         # eq. 2c
+        fn = contact.normal_force(p[P_CONTACT], lam, u_dot, p[P_KP], p[P_CP], p[P_EXP], p[P_ALPHA])
+        fx, fy, fz, tx, ty, tz = joint_wrench(fn, data[D_MU] * abs(fn), U, nx, ny, nz,
+                                              j.dvx, j.dvy, j.dvz, y, p)
+    return JointState(j.r1x, j.r1y, j.r1z, j.v1x, j.v1y, j.v1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz,
+                      lam, fx, fy, fz, tx, ty, tz)
+
+
+@njit(inline="always")
+def assemble(y, p, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
              fx, fy, fz, tx, ty, tz, out):
     """Derivatives from the joint force/torque on the ball (eq. 13, 19; dq/dt = 1/2 (0, w) q)."""
-    nd = cfg[C_ND]
+    nd = int(p[P_ND])
     inv_m = 1.0 / p[P_M]
     for i in range(nd):
         out[i] = y[nd + i]
@@ -235,7 +269,7 @@ def assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
     if nd == 3:
         out[5] = (fz - p[P_KS] * y[2] - p[P_CS] * y[5]) * inv_m
     k = 2 * nd
-    if cfg[C_DYN]:
+    if (p[P_DYN] != 0.0):
         m1 = p[P_M1]
         k1 = p[P_K1]
         c1 = p[P_C1]
@@ -246,7 +280,7 @@ def assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
         if nd == 3:
             out[k + nd + 2] = (-fz - k1 * (r1z - bz) - c1 * (v1z - bdz)) / m1
         k += 2 * nd
-    if cfg[C_ROT]:
+    if (p[P_ROT] != 0.0):
         inv_i = 1.0 / p[P_I]
         if nd == 2:
             out[k] = tz * inv_i
@@ -264,60 +298,62 @@ def assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
 
 
 @njit
-def rhs(t, y, p, cfg, out):
+def rhs(t, y, p, data, out):
     """dy/dt of the reduced truss-cell state into ``out`` (eq. 19, 23)."""
-    (r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz,
-     lam, fx, fy, fz, tx, ty, tz) = joint_state(t, y, p, cfg)
-    assemble(y, p, cfg, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
-             fx, fy, fz, tx, ty, tz, out)
+    j = joint_state(t, y, p, data)
+    assemble(y, p, j.r1x, j.r1y, j.r1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz, j.v1x, j.v1y, j.v1z,
+             j.fx, j.fy, j.fz, j.tx, j.ty, j.tz, out)
 
 
 @njit
-def gap(t, y, p, cfg):
+def gap(t, y, p, data):
     """lambda(t, y) = |r2 - r1| - delta: contact starts/ends at its zeros (eq. 5)."""
-    return joint_state(t, y, p, cfg)[12]
+    return joint_state(t, y, p, data).lam
 
 
 @njit
-def energy(t, y, p, cfg):
+def energy(t, y, p, data):
     """Mechanical energy: kinetic + link springs + contact spring (potential of the clearance law)."""
-    return _energy(y, p, cfg, joint_state(t, y, p, cfg))
+    return _energy(y, p, joint_state(t, y, p, data))
 
 
 @njit(inline="always")
-def _energy(y, p, cfg, j):
-    """``energy`` from the state and its ``joint_state`` j (base position j[6:9], lambda j[12])."""
-    nd = cfg[C_ND]
+def _energy(y, p, j):
+    """``energy`` from the state and its ``JointState`` j."""
+    nd = int(p[P_ND])
     e = 0.0
     for i in range(nd):
         e += 0.5 * p[P_M] * y[nd + i] ** 2 + 0.5 * p[P_KS] * y[i] ** 2
-    if cfg[C_DYN]:
+    if (p[P_DYN] != 0.0):
         k = 2 * nd
-        base = (j[6], j[7], j[8])
+        base = (j.bx, j.by, j.bz)
         for i in range(nd):
             e += 0.5 * p[P_M1] * y[k + nd + i] ** 2 + 0.5 * p[P_K1] * (y[k + i] - base[i]) ** 2
-    w2x, w2y, w2z = _spins(y, p, cfg)
+    w2x, w2y, w2z = _spins(y, p)
     e += 0.5 * p[P_I] * (w2x * w2x + w2y * w2y + w2z * w2z)
-    e += contact.contact_potential(cfg[C_CONTACT], j[12], p[P_KP], p[P_EXP])
+    e += contact.contact_potential(p[P_CONTACT], j.lam, p[P_KP], p[P_EXP])
     return e
 
 
+# ---- output columns of ``outputs`` ----------------------------------------------------------
+O_SOCKET, O_FORCE, O_TORQUE, O_EXCITATION = 0, 3, 6, 9   # 3 columns each
+O_LAMBDA, O_ENERGY = 12, 13
+N_OUT = 14
+
+
 @njit
-def outputs(ts, Y, p, cfg, out):
-    """Per sample: socket position (3), force (3), torque (3), excitation (3), lambda, energy -> out (N, 14).
+def outputs(ts, Y, p, data, out):
+    """Per sample: socket position, force, torque, excitation, lambda, energy -> out (N, N_OUT).
 
     Each sample is its own phase reference, so an output does not depend on where the last
     integration interval started (the node's per-sample and ``simulate``'s block outputs agree)."""
     for i in range(ts.shape[0]):
-        set_phase_reference(ts[i], p)
-        j = joint_state(ts[i], Y[i], p, cfg)
-        out[i, 0] = j[0]
-        out[i, 1] = j[1]
-        out[i, 2] = j[2]
-        for c in range(6):
-            out[i, 3 + c] = j[13 + c]
-        out[i, 9] = j[6]
-        out[i, 10] = j[7]
-        out[i, 11] = j[8]
-        out[i, 12] = j[12]
-        out[i, 13] = _energy(Y[i], p, cfg, j)
+        set_phase_reference(ts[i], data)
+        j = joint_state(ts[i], Y[i], p, data)
+        o = out[i]
+        o[O_SOCKET], o[O_SOCKET + 1], o[O_SOCKET + 2] = j.r1x, j.r1y, j.r1z
+        o[O_FORCE], o[O_FORCE + 1], o[O_FORCE + 2] = j.fx, j.fy, j.fz
+        o[O_TORQUE], o[O_TORQUE + 1], o[O_TORQUE + 2] = j.tx, j.ty, j.tz
+        o[O_EXCITATION], o[O_EXCITATION + 1], o[O_EXCITATION + 2] = j.bx, j.by, j.bz
+        o[O_LAMBDA] = j.lam
+        o[O_ENERGY] = _energy(Y[i], p, j)

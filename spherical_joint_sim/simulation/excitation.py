@@ -6,34 +6,74 @@
 * ``topic``: the last received vector, held (the node sets it); see :class:`HeldInput`.
 * ``none``: no motion.
 
-A source is made anew for every run (``Simulation.reset``). It gives, for output interval k (t_k to t_k+1), the straight segment the kernels follow, or
-``None`` when the motion is in closed form.
+The source is chosen in one place (:func:`make_source`) and made anew for every run
+(``Simulation.reset``). Each source writes its own kernel inputs into the run's data array
+(``physics.truss_cell.D_EX*``, the excitation ``c + v (t - t0) + a sin(w t)``): ``start`` at the
+beginning of a run and after a run-time parameter change, ``write_interval`` before each output
+interval of a sampled source.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..core.scene import Scene
+from ..physics import truss_cell as tc
 
 
-class Harmonic:
+def _write(data: np.ndarray, c=0.0, v=0.0, t0: float = 0.0, a=0.0, w: float = 0.0) -> None:
+    data[tc.D_EXC:tc.D_EXC + 3] = c
+    data[tc.D_EXV:tc.D_EXV + 3] = v
+    data[tc.D_EXT0] = t0
+    data[tc.D_EXA:tc.D_EXA + 3] = a
+    data[tc.D_EXW] = w
+    data[tc.D_PHT], data[tc.D_PHS], data[tc.D_PHC] = 0.0, 0.0, 1.0   # phase reference t_r = 0 for this w
+
+
+class Source:
+    """No motion (``excitation.source: none``); the base of the sampled and closed-form sources."""
+
+    #: True when the source writes a new segment before every output interval
     sampled = False
 
+    def configure(self, scene: Scene) -> None:
+        """Take run-time parameter changes (the runtime ``excitation.*`` parameters)."""
+
+    def start(self, data: np.ndarray) -> None:
+        _write(data)
+
+    def write_interval(self, k: int, dt: float, data: np.ndarray) -> None:
+        """Kernel inputs for output interval k (t_k = k dt to t_k+1)."""
+
+
+class Harmonic(Source):
+    """A sin(w t) dir, in closed form."""
+
     def __init__(self, scene: Scene):
-        self.scene = scene
+        self.configure(scene)
 
-    def segment(self, k: int):
-        return None
+    def configure(self, scene: Scene) -> None:
+        self.amplitude = scene["excitation.amplitude"] * np.asarray(scene["excitation.direction"], dtype=float)
+        self.frequency = scene["excitation.frequency"]
+
+    def start(self, data: np.ndarray) -> None:
+        _write(data, a=self.amplitude, w=self.frequency)
 
 
-class NoExcitation(Harmonic):
-    """The kernels' excitation terms are zero (the model sets them so for every non-harmonic source)."""
-
-
-class ArmaSeries:
-    """Displacement x_k dir from the ARMA generator, streamed (memory does not grow with the run)."""
+class _Segments(Source):
+    """A sampled source: straight from x_k at t_k to x_k+1 at t_k+1."""
 
     sampled = True
+
+    def write_interval(self, k: int, dt: float, data: np.ndarray) -> None:
+        x0, x1 = self.segment(k)
+        _write(data, c=x0, v=(np.asarray(x1, dtype=float) - x0) / dt, t0=k * dt)
+
+    def segment(self, k: int):
+        raise NotImplementedError
+
+
+class ArmaSeries(_Segments):
+    """Displacement x_k dir from the ARMA generator, streamed (memory does not grow with the run)."""
 
     def __init__(self, scene: Scene, rng: np.random.Generator):
         from ..core.arma import ArmaProcess
@@ -57,12 +97,10 @@ class ArmaSeries:
         return self.value(k), self.value(k + 1)
 
 
-class HeldInput:
+class HeldInput(_Segments):
     """Topic input: the last value, held; zero until the first message."""
 
-    sampled = True
-
-    def __init__(self, scene: Scene):
+    def __init__(self):
         self.value = np.zeros(3)
 
     def set(self, value) -> None:
@@ -76,12 +114,13 @@ class HeldInput:
         return self.value, self.value
 
 
-def make_source(scene: Scene, rng: np.random.Generator):
+def make_source(scene: Scene, rng: np.random.Generator) -> Source:
+    """The source ``excitation.source`` names: the one place it is decided."""
     source = scene["excitation.source"]
     if source == "harmonic":
         return Harmonic(scene)
     if source == "arma":
         return ArmaSeries(scene, rng)
     if source == "topic":
-        return HeldInput(scene)
-    return NoExcitation(scene)
+        return HeldInput()
+    return Source()

@@ -1,8 +1,9 @@
 """The run loop: a scene advanced to fixed output times t_k = k / node.rate, yielding ``Samples``.
 
-Per output interval the loop sets the excitation segment (sampled sources) and draws the random
-friction coefficient mu = mu_c + D R(u) (eq. 26; once per output interval, R standard normal,
-mu clipped at 0), then the integration method advances the state exactly to the next sample.
+Per output interval the excitation source writes its segment (sampled sources) and the loop draws
+the random friction coefficient mu = mu_c + D R(u) (eq. 26; once per output interval, R standard
+normal, mu clipped at 0) into the run's data, then the integration method advances the state
+exactly to the next sample.
 The first sample is the initial state at t = 0. The node and ``simulate`` share this loop, so the
 same parameters give the same samples.
 """
@@ -14,20 +15,24 @@ import numpy as np
 
 from ..core.arma import rng_streams
 from .excitation import HeldInput, make_source
-from ..integrators import get_method
+from ..integrators import SolverOptions, get_method
 from ..physics import TrussCellModel
 from ..physics import truss_cell as tc
 from ..core.samples import Samples
-from ..core.scene import PARAMETERS, ParameterError, Scene
+from ..core.parameters import PARAMETERS, ParameterError
+from ..core.scene import Scene
 
 
 class Simulation:
-    """Mutable run state for one scene (model + method + excitation + time)."""
+    """One run of a scene: the one owner of the scene, the state, the per-run data and the time.
+
+    The model (constants compiled from the scene) and the method (with its ``SolverOptions``) are
+    built here and told about run-time parameter changes by ``update``; neither keeps a scene."""
 
     def __init__(self, scene: Scene, method=None, reduce: bool = True):
         self.scene = scene
         self.model = TrussCellModel(scene, reduce=reduce)
-        self.method = get_method(method or scene["solver.method"])(self.model, scene)
+        self.method = get_method(method or scene["solver.method"])(self.model, SolverOptions.from_scene(scene))
         self.dt = scene.sample_interval
         self.reset()
 
@@ -37,8 +42,8 @@ class Simulation:
         self.method.reset()
         ex_rng, self._friction_rng = rng_streams(self.scene["excitation.seed"])
         self.source = make_source(self.scene, ex_rng)
-        self.model.set_excitation_harmonic(self.scene)
-        self.model.set_friction_coefficient(self.scene["joint.friction_coefficient"])
+        self.data = self.model.new_data()           # per-run kernel inputs (truss_cell.D_*)
+        self.source.start(self.data)
         self.k = 0
         self.y = self.model.initial_state()
 
@@ -88,24 +93,22 @@ class Simulation:
         """Run-time parameter changes (only those marked runtime); effective from the next interval."""
         scene = self.check_update(changes)
         self.scene = scene
-        self.model.scene = scene
         self.model.set_constants(scene)
-        if scene["excitation.source"] == "harmonic":
-            self.model.set_excitation_harmonic(scene)
-        self.method.configure(scene)
+        self.method.configure(SolverOptions.from_scene(scene))
+        self.source.configure(scene)
+        self.source.start(self.data)
+        self.data[tc.D_MU] = self.model.friction_coefficient
         return scene
 
     # ---- stepping ------------------------------------------------------------------------------
     def _advance_interval(self) -> None:
         k = self.k
-        seg = self.source.segment(k)
-        if seg is not None:
-            self.model.set_excitation_segment(k * self.dt, seg[0], seg[1], self.dt)
-        if self._random_friction:
-            mu = self.scene["joint.friction_coefficient"] + \
+        self.source.write_interval(k, self.dt, self.data)
+        if self._random_friction:        # eq. 26, drawn once per output interval, clipped at 0
+            mu = self.model.friction_coefficient + \
                 self.scene["joint.friction_variation"] * self._friction_rng.standard_normal()
-            self.model.set_friction_coefficient(max(mu, 0.0))
-        self.method.advance(k * self.dt, self.y, (k + 1) * self.dt)
+            self.data[tc.D_MU] = max(mu, 0.0)
+        self.method.advance(k * self.dt, self.y, (k + 1) * self.dt, self.data)
         self.k = k + 1
 
     def current_sample(self) -> Samples:
@@ -118,13 +121,13 @@ class Simulation:
         ts = (self.k + 1 + np.arange(n)) * self.dt
         if self.varies_per_interval:   # excitation segment or mu change per interval: outputs per sample
             Y = np.empty((n, self.y.size))
-            out = np.empty((n, 14))
+            out = np.empty((n, tc.N_OUT))
             for i in range(n):
                 self._advance_interval()
                 Y[i] = self.y
-                tc.outputs(ts[i:i + 1], Y[i:i + 1], self.model.p, self.model.cfg, out[i:i + 1])
+                tc.outputs(ts[i:i + 1], Y[i:i + 1], self.model.p, self.data, out[i:i + 1])
         else:   # nothing changes per interval: the method runs the whole block (compiled fast path)
-            Y = self.method.advance_many(self.k, self.dt, self.y, n)
+            Y = self.method.advance_many(self.k, self.dt, self.y, n, self.data)
             self.k += n
             out = self._outputs(ts, Y)
         return self._samples(ts, Y, out)
@@ -149,8 +152,8 @@ class Simulation:
 
     # ---- outputs -------------------------------------------------------------------------------
     def _outputs(self, ts, Y) -> np.ndarray:
-        out = np.empty((ts.shape[0], 14))
-        tc.outputs(ts, np.ascontiguousarray(Y), self.model.p, self.model.cfg, out)
+        out = np.empty((ts.shape[0], tc.N_OUT))
+        tc.outputs(ts, np.ascontiguousarray(Y), self.model.p, self.data, out)
         return out
 
     def _samples(self, ts, Y, out) -> Samples:
@@ -161,13 +164,13 @@ class Simulation:
             ball_orientation=m.ball_orientation(ts, Y),
             ball_velocity=m.full_vectors(Y, L.v2),
             ball_angular_velocity=m.ball_angular_velocity(Y),
-            socket_position=out[:, 0:3].copy(),
+            socket_position=out[:, tc.O_SOCKET:tc.O_SOCKET + 3].copy(),
             socket_orientation=m.socket_orientation(ts),
-            force=out[:, 3:6].copy(),
-            torque=out[:, 6:9].copy(),
-            excitation=out[:, 9:12].copy(),
-            penetration=out[:, 12].copy(),
-            energy=out[:, 13].copy(),
+            force=out[:, tc.O_FORCE:tc.O_FORCE + 3].copy(),
+            torque=out[:, tc.O_TORQUE:tc.O_TORQUE + 3].copy(),
+            excitation=out[:, tc.O_EXCITATION:tc.O_EXCITATION + 3].copy(),
+            penetration=out[:, tc.O_LAMBDA].copy(),
+            energy=out[:, tc.O_ENERGY].copy(),
         )
 
 
