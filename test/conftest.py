@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,12 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 200))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
+
+# The tests' kernel cache: in the temporary directory, never the user's (~/.cache). Shared by the
+# test runs of the same sources on this machine (the cache is keyed on them), so the inner loop does
+# not compile every time; child processes inherit it.
+os.environ["SPHERICAL_JOINT_SIM_CACHE_DIR"] = os.environ.get(
+    "SPHERICAL_JOINT_SIM_TEST_CACHE_DIR", os.path.join(tempfile.gettempdir(), "spherical_joint_sim-tests"))
 
 
 @pytest.fixture(scope="session")

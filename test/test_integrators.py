@@ -344,3 +344,14 @@ def test_runtime_update_reaches_model_and_data_and_survives_reset(base):
     np.testing.assert_array_equal(sim.data, fresh.data)
     assert sim.method.options == fresh.method.options
     np.testing.assert_array_equal(sim.step(5).force, fresh.step(5).force)
+
+
+def test_tableau_literals_are_scipys():
+    """The DOP853/DOPRI5 literals (kept so that start-up needs no scipy.integrate) equal SciPy's arrays."""
+    from scipy.integrate import RK45
+    from scipy.integrate._ivp import dop853_coefficients as d8
+    from spherical_joint_sim.integrators import tableau_data as t
+    for ours, scipys in [(t.DOP853_A, d8.A), (t.DOP853_B, d8.B), (t.DOP853_C, d8.C), (t.DOP853_E3, d8.E3),
+                         (t.DOP853_E5, d8.E5), (t.DOP853_D, d8.D), (t.DOPRI5_A, RK45.A), (t.DOPRI5_B, RK45.B),
+                         (t.DOPRI5_C, RK45.C), (t.DOPRI5_E, RK45.E), (t.DOPRI5_P, RK45.P)]:
+        np.testing.assert_array_equal(ours, np.asarray(scipys, dtype=float))

@@ -41,3 +41,49 @@ def test_stale_caches_of_other_sources_are_pruned(tmp_path):
     os.utime(current, (old, old))           # the current one is never removed, however old
     assert _jit.prune_stale_caches(current) == [stale]
     assert current.exists() and recent.exists() and other.exists() and not stale.exists()
+
+
+PROBE = '''
+from spherical_joint_sim.core.jit import njit
+
+
+@njit
+def twice(x):
+    return 2.0 * x
+'''
+
+RUN_PROBE = '''
+import sys
+sys.path.insert(0, sys.argv[1])
+import spherical_joint_sim
+assert spherical_joint_sim.__file__.startswith(sys.argv[1]), spherical_joint_sim.__file__
+from spherical_joint_sim.physics._cache_probe import twice
+from spherical_joint_sim.core import jit
+assert twice(2.0) == 4.0
+print(sum(twice.stats.cache_hits.values()), sum(twice.stats.cache_misses.values()))
+'''
+
+
+def test_two_installs_of_the_same_sources_share_one_cache(tmp_path):
+    """A second install location (a colcon workspace after the venv) loads the first one's kernels
+    instead of compiling: the cache is keyed by the sources' content, not by their path."""
+    import subprocess
+    import sys
+    src = _jit.Path(_jit.__file__).parents[1]
+    installs = []
+    for name in ("venv", "colcon"):
+        pkg = tmp_path / name / "spherical_joint_sim"
+        shutil.copytree(src, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+        (pkg / "physics" / "_cache_probe.py").write_text(PROBE)
+        installs.append(pkg.parent)
+    env = {k: v for k, v in _jit.os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
+    env["SPHERICAL_JOINT_SIM_CACHE_DIR"] = str(tmp_path / "cache")
+    runs = [subprocess.run([sys.executable, "-c", RUN_PROBE, str(root)], capture_output=True, text=True,
+                           env=env, cwd=tmp_path, timeout=120) for root in installs]
+    for r in runs:
+        assert r.returncode == 0, r.stderr
+    (hits1, misses1), (hits2, misses2) = (map(int, r.stdout.split()) for r in runs)
+    assert (hits1, misses1) == (0, 1)                                 # the first install compiled
+    assert (hits2, misses2) == (1, 0)                                 # the second loaded its kernel
+    caches = list((tmp_path / "cache" / "spherical_joint_sim").glob("numba-*"))
+    assert len(caches) == 1, caches                                   # one cache directory for both

@@ -13,3 +13,6 @@ if [ ! -f "$stamp" ]; then
   .venv/bin/python -m pip install -q -e '.[test]'
   touch "$stamp"
 fi
+# Compile the integration kernels now (~30 s once per installed version and machine), so that the
+# first simulate or node start loads them from the cache instead of compiling.
+.venv/bin/python -m spherical_joint_sim warmup

@@ -138,7 +138,7 @@ def cold_compile_seconds() -> dict:
             "print(json.dumps(out))")
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache,
-                   PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1])] +
+                   PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[2])] +
                                               [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
         proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
     if proc.returncode != 0:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
 SUBCOMMANDS = {
@@ -13,6 +14,7 @@ SUBCOMMANDS = {
     "analyze": ("spherical_joint_sim.cli.analyze", "ARMA eigenvalue analysis of a recording"),
     "sweep": ("spherical_joint_sim.cli.sweep", "stochastic parametric study (Monte Carlo runs per point)"),
     "bench": ("spherical_joint_sim.cli.bench", "speed against error of every method, beside peers"),
+    "warmup": ("spherical_joint_sim.cli.warmup", "compile the kernels into this machine's cache now"),
 }
 
 
@@ -31,8 +33,20 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _log_to_stderr() -> None:
+    """The package's log (e.g. the compile notice) as plain lines on stderr."""
+    log = logging.getLogger("spherical_joint_sim")
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("spherical-joint-sim: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    _log_to_stderr()
     chosen = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(chosen if chosen in SUBCOMMANDS else None)
     args = parser.parse_args(argv)

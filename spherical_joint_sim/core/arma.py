@@ -14,7 +14,6 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
-from scipy import linalg, signal
 
 __all__ = ["ArmaProcess", "rng_streams", "characteristic_roots", "check_arma_coefficients"]
 
@@ -117,7 +116,8 @@ class ArmaProcess:
         a_mat = np.eye(n, k=1)
         a_mat[:, 0] += phi
         b_vec = phi + theta
-        cov = linalg.solve_discrete_lyapunov(a_mat, self.sigma ** 2 * np.outer(b_vec, b_vec))
+        from scipy.linalg import solve_discrete_lyapunov   # here: scipy's import is ~0.5 s
+        cov = solve_discrete_lyapunov(a_mat, self.sigma ** 2 * np.outer(b_vec, b_vec))
         w, v = np.linalg.eigh(0.5 * (cov + cov.T))
         root = v * np.sqrt(np.clip(w, 0.0, None))
         return root @ self._rng.standard_normal(n)
@@ -132,7 +132,8 @@ class ArmaProcess:
             return e
         if n == 0:
             return e
-        x, self._zi = signal.lfilter(self._b, self._a, e, zi=self._zi)
+        from scipy.signal import lfilter
+        x, self._zi = lfilter(self._b, self._a, e, zi=self._zi)
         return x
 
     # -- theory --------------------------------------------------------------------------------

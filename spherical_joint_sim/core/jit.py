@@ -2,28 +2,38 @@
 
 Set ``SPHERICAL_JOINT_SIM_NO_JIT=1`` to run every kernel as plain Python (debugging, coverage).
 
-numba invalidates a cached function only when *its own* file changes, not when a kernel it calls
-(in another module) does: an integrator cached before a change of ``physics/`` would keep running
-the old physics. So the cache lives in a directory keyed on a hash of the compiled sources (this file,
-``physics/`` and ``integrators/``: ``<user cache>/spherical_joint_sim/numba-<hash>``); any change of
-them starts a fresh cache. A
-``NUMBA_CACHE_DIR`` set by the user is respected as the parent directory.
+The cache is one per machine, not one per install. numba files a cached function under a
+directory derived from its source file's *path*, so every install of the same sources (a venv, a
+colcon workspace, a test's temporary install) compiled again and kept its own copy. Our own cache
+locator (:class:`ContentCacheLocator`) files the package's kernels under
+
+    <cache root>/spherical_joint_sim/numba-<key>/<module path>/
+
+with ``key`` a hash of the compiled sources' content (this file, ``physics/``, ``integrators/``),
+the numba and Python versions: the same sources share one cache wherever they are installed, and
+any change of them starts a fresh one (numba itself would not notice a change in another module
+that a cached kernel inlines). numba's index adds the CPU name and features to each entry. The
+cache root is ``SPHERICAL_JOINT_SIM_CACHE_DIR``, else ``NUMBA_CACHE_DIR``, else the user cache
+(``XDG_CACHE_HOME`` or ``~/.cache``); the system temporary directory when none is writable. Other
+code's numba caches are left to numba's own locators.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
+import sys
 import tempfile
 from pathlib import Path
 
 JIT_ENABLED = os.environ.get("SPHERICAL_JOINT_SIM_NO_JIT", "") in ("", "0")
 
-
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 KERNEL_SOURCES = ("core/jit.py", "physics", "integrators")
 
 
 def source_hash() -> str:
-    """Hash of the sources numba compiles (path and content)."""
+    """Hash of the sources numba compiles (relative path and content)."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha1()
     files = [root / KERNEL_SOURCES[0]] + [p for d in KERNEL_SOURCES[1:] for p in (root / d).rglob("*.py")]
@@ -33,18 +43,40 @@ def source_hash() -> str:
     return h.hexdigest()[:16]
 
 
+@functools.lru_cache(maxsize=None)
+def cache_key() -> str:
+    """The cache directory's key: the kernel sources, numba's and Python's versions."""
+    try:
+        import numba
+        numba_version = numba.__version__
+    except ImportError:          # pragma: no cover - numba is a dependency
+        numba_version = "none"
+    h = hashlib.sha1(f"{source_hash()} numba {numba_version} py {sys.version_info[:2]}".encode())
+    return h.hexdigest()[:16]
+
+
 STALE_DAYS = 30   # caches of other kernel sources unused this long are removed
 
 
+def cache_root() -> Path:
+    """Where the caches live (see the module docstring)."""
+    base = (os.environ.get("SPHERICAL_JOINT_SIM_CACHE_DIR") or os.environ.get("NUMBA_CACHE_DIR")
+            or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return Path(base)
+
+
 def cache_dir() -> Path:
-    """The cache directory; the system temporary directory when the user cache is not writable.
+    """The cache directory; the system temporary directory when the cache root is not writable.
 
     Marks it as used (its mtime) and removes sibling caches of other kernel sources (older versions,
-    other checkouts) that nobody has used for ``STALE_DAYS`` days: each is ~10 MB."""
-    base = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    name = Path("spherical_joint_sim") / f"numba-{source_hash()}"
-    for parent in (Path(base), Path(tempfile.gettempdir())):
-        path = parent / name
+    other checkouts) that nobody has used for ``STALE_DAYS`` days: each is ~10 MB. Once per process
+    and cache root."""
+    return _cache_dir_at(str(cache_root()))
+
+
+@functools.lru_cache(maxsize=None)
+def _cache_dir_at(root: str) -> Path:
+    for path in (Path(root) / "spherical_joint_sim" / f"numba-{cache_key()}", _temp_cache()):
         try:
             path.mkdir(parents=True, exist_ok=True)
             if os.access(path, os.W_OK):
@@ -53,7 +85,13 @@ def cache_dir() -> Path:
                 return path
         except OSError:
             continue
-    return Path(tempfile.gettempdir()) / name
+    return _temp_cache()
+
+
+def _temp_cache() -> Path:
+    """The fallback: not named like the package, so that it cannot shadow it for a Python started
+    in the temporary directory (a bare ``/tmp/spherical_joint_sim`` is a namespace package there)."""
+    return Path(tempfile.gettempdir()) / f"spherical_joint_sim-cache-{os.getuid()}" / f"numba-{cache_key()}"
 
 
 def prune_stale_caches(current: Path, max_age_days: float = STALE_DAYS) -> list[Path]:
@@ -74,9 +112,40 @@ def prune_stale_caches(current: Path, max_age_days: float = STALE_DAYS) -> list[
 
 if JIT_ENABLED:
     import numba
-    import numba.core.config
+    from numba.core import caching as _caching
 
-    numba.core.config.CACHE_DIR = str(cache_dir())
+    class ContentCacheLocator(_caching._CacheLocator):
+        """numba cache locator for this package's kernels: keyed by content, not by install path."""
+
+        def __init__(self, py_func, py_file, relative: Path):
+            self._lineno = py_func.__code__.co_firstlineno
+            self._cache_path = str(cache_dir() / relative.parent / relative.stem)
+
+        def get_cache_path(self):
+            return self._cache_path
+
+        def get_source_stamp(self):
+            return cache_key()
+
+        def get_disambiguator(self):
+            return str(self._lineno)
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            try:
+                relative = Path(py_file).resolve().relative_to(PACKAGE_ROOT)
+            except ValueError:
+                return None                        # not ours: numba's own locators take it
+            self = cls(py_func, py_file, relative)
+            try:
+                self.ensure_cache_path()
+            except OSError:
+                return None
+            return self
+
+    _impl = getattr(_caching, "CacheImpl", None) or getattr(_caching, "_CacheImpl")
+    if ContentCacheLocator not in _impl._locator_classes:
+        _impl._locator_classes = [ContentCacheLocator] + list(_impl._locator_classes)
 
     def _has_nrt_option() -> bool:
         """numba's ``_nrt`` option is underscored (private; numba 0.68 has it): should a release drop it,
@@ -115,3 +184,35 @@ else:  # pragma: no cover - exercised by setting the environment variable
         if fn is None:
             return lambda f: f
         return fn
+
+
+# ---- saying what happens: a cold start compiles ----------------------------------------------
+#: Cold compile [s] of one kernel family on a 2-core machine (tools/profile_compile.py measures it);
+#: the notice quotes it until this machine has measured its own.
+EXPECTED_COMPILE_S = {"adaptive": 30.0, "paper_euler": 5.0}
+
+
+def _warm_marker(family: str) -> Path:
+    return cache_dir() / f"warm-{family}"
+
+
+def is_warm(family: str) -> bool:
+    """Whether the kernels of ``family`` ('adaptive': dop853/dopri5/rodas4, 'paper_euler') were
+    compiled into this cache already (always true without the JIT)."""
+    return not JIT_ENABLED or _warm_marker(family).exists()
+
+
+def expected_compile_seconds(family: str) -> float:
+    """This machine's last cold compile of ``family`` if it measured one, else the nominal figure."""
+    try:
+        return float(_warm_marker(family).read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return EXPECTED_COMPILE_S.get(family, 25.0)
+
+
+def mark_warm(family: str, seconds: float) -> None:
+    """Record that ``family`` is compiled into this cache, and how long it took."""
+    try:
+        _warm_marker(family).write_text(f"{seconds:.1f}\n")
+    except OSError:
+        pass

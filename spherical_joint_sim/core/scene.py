@@ -126,13 +126,13 @@ def _copy(value: Any) -> Any:
 def default_params_file() -> Path:
     """``config/truss_cell.yaml``: of this checkout, else of the installed package's share directory
     (the ament index, as ``ros2 run`` finds it; else ``<prefix>/share`` of a pip install)."""
-    here = Path(__file__).resolve().parents[1] / "config" / "truss_cell.yaml"
+    here = Path(__file__).resolve().parents[2] / "config" / "truss_cell.yaml"
     if here.exists():
         return here
     try:
         from ament_index_python.packages import get_package_share_directory
         share = Path(get_package_share_directory("spherical_joint_sim"))
-    except (ImportError, LookupError):
+    except (ImportError, LookupError, OSError):        # OSError: AMENT_PREFIX_PATH unset
         import sys
         share = Path(sys.prefix) / "share" / "spherical_joint_sim"
     return share / "config" / "truss_cell.yaml"

@@ -1,7 +1,7 @@
 """Butcher and Rosenbrock tableaus as plain arrays (a method is its tableau, as in SciPy's ``rk.py``).
 
 * ``DOP853``: Dormand-Prince 8(5,3), Hairer, Norsett & Wanner, Solving ODE I, sec. II.10 (the
-  coefficients SciPy ships, read from ``scipy.integrate._ivp.dop853_coefficients``).
+  coefficients SciPy ships in ``scipy.integrate._ivp.dop853_coefficients``, copied in ``tableau_data``).
 * ``DOPRI5``: Dormand-Prince 5(4) with FSAL (SciPy's ``RK45`` tableau).
 * ``RODAS4``: Hairer & Wanner, Solving ODE II, sec. VI.4 (code RODAS): 6-stage stiffly accurate,
   L-stable Rosenbrock method of order 4 with an embedded order-3 solution, in the transformed form
@@ -11,33 +11,33 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import RK45
-from scipy.integrate._ivp import dop853_coefficients as _d8
+
+from . import tableau_data as _t
 
 
 class DOP853:
     order = 8
     error_order = 7                  # exponent of SciPy's blended 5th/3rd order estimate
     n_stages = 12
-    A = np.ascontiguousarray(_d8.A[:12, :12])
-    B = np.ascontiguousarray(_d8.B)
-    C = np.ascontiguousarray(_d8.C[:12])
-    E3 = np.ascontiguousarray(_d8.E3)
-    E5 = np.ascontiguousarray(_d8.E5)
-    A_EXTRA = np.ascontiguousarray(_d8.A[13:, :16])    # 3 more stages for the order-7 dense output
-    C_EXTRA = np.ascontiguousarray(_d8.C[13:])
-    D = np.ascontiguousarray(_d8.D)
+    A = np.ascontiguousarray(_t.DOP853_A[:12, :12])
+    B = np.ascontiguousarray(_t.DOP853_B)
+    C = np.ascontiguousarray(_t.DOP853_C[:12])
+    E3 = np.ascontiguousarray(_t.DOP853_E3)
+    E5 = np.ascontiguousarray(_t.DOP853_E5)
+    A_EXTRA = np.ascontiguousarray(_t.DOP853_A[13:, :16])    # 3 more stages for the order-7 dense output
+    C_EXTRA = np.ascontiguousarray(_t.DOP853_C[13:])
+    D = np.ascontiguousarray(_t.DOP853_D)
 
 
 class DOPRI5:
     order = 5
     error_order = 4
     n_stages = 6
-    A = np.ascontiguousarray(RK45.A, dtype=float)
-    B = np.ascontiguousarray(RK45.B, dtype=float)
-    C = np.ascontiguousarray(RK45.C, dtype=float)
-    E = np.ascontiguousarray(RK45.E, dtype=float)
-    P = np.ascontiguousarray(RK45.P, dtype=float)       # free order-4 dense output
+    A = np.ascontiguousarray(_t.DOPRI5_A, dtype=float)
+    B = np.ascontiguousarray(_t.DOPRI5_B, dtype=float)
+    C = np.ascontiguousarray(_t.DOPRI5_C, dtype=float)
+    E = np.ascontiguousarray(_t.DOPRI5_E, dtype=float)
+    P = np.ascontiguousarray(_t.DOPRI5_P, dtype=float)       # free order-4 dense output
 
 
 def _rodas4():

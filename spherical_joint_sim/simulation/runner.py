@@ -9,6 +9,8 @@ same parameters give the same samples.
 """
 from __future__ import annotations
 
+import logging
+import time
 from typing import Callable, Iterator
 
 import numpy as np
@@ -19,8 +21,12 @@ from ..integrators import SolverOptions, get_method
 from ..physics import TrussCellModel
 from ..physics import truss_cell as tc
 from ..core.samples import Samples
+from ..core import jit
 from ..core.parameters import PARAMETERS, ParameterError
 from ..core.scene import Scene
+
+
+log = logging.getLogger(__name__)
 
 
 class Simulation:
@@ -31,9 +37,11 @@ class Simulation:
 
     def __init__(self, scene: Scene, method=None, reduce: bool = True):
         self.scene = scene
+        self._reduce = reduce
         self.model = TrussCellModel(scene, reduce=reduce)
         self.method = get_method(method or scene["solver.method"])(self.model, SolverOptions.from_scene(scene))
         self.dt = scene.sample_interval
+        self._compiled = False             # the kernels' first call (compile or cache load) is ahead
         self.reset()
 
     # ---- state ---------------------------------------------------------------------------------
@@ -111,13 +119,45 @@ class Simulation:
         self.method.advance(k * self.dt, self.y, (k + 1) * self.dt, self.data)
         self.k = k + 1
 
+    @property
+    def kernel_family(self) -> str:
+        """The compiled kernels this run needs (one family serves every scene of its methods)."""
+        return "paper_euler" if self.method.name == "paper_euler" else "adaptive"
+
+    def _ensure_compiled(self) -> None:
+        """Before the first kernel call: when this cache has not compiled the kernels yet, say so
+        (logging, warning level: the CLI prints it on stderr, the node in its log), compile them on a
+        throwaway run of the same scene and say when it is done. A warm start only checks a marker."""
+        self._compiled = True
+        family = self.kernel_family
+        if jit.is_warm(family):
+            return
+        log.warning("compiling the %s integration kernels for this machine: once per installed "
+                    "version, about %.0f s (cache: %s)", family, jit.expected_compile_seconds(family),
+                    jit.cache_dir())
+        t0 = time.perf_counter()
+        probe = Simulation(self.scene, method=type(self.method), reduce=self._reduce)
+        probe._compiled = True
+        try:
+            probe.current_sample()
+            probe.step(2)
+        except Exception:       # the scene itself fails: the real run reports it
+            return
+        seconds = time.perf_counter() - t0
+        jit.mark_warm(family, seconds)
+        log.warning("kernels compiled in %.1f s; later starts load them from the cache", seconds)
+
     def current_sample(self) -> Samples:
         """The sample at the current time, without advancing."""
+        if not self._compiled:
+            self._ensure_compiled()
         return self._samples(np.array([self.t]), self.y[None, :].copy(),
                              self._outputs(np.array([self.t]), self.y[None, :]))
 
     def step(self, n: int = 1) -> Samples:
         """Advance n output intervals; the n samples at their ends."""
+        if not self._compiled:
+            self._ensure_compiled()
         ts = (self.k + 1 + np.arange(n)) * self.dt
         if self.varies_per_interval:   # excitation segment or mu change per interval: outputs per sample
             Y = np.empty((n, self.y.size))
