@@ -51,8 +51,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser(chosen if chosen in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
     args._argv = argv                      # the words given (a subcommand may record its command)
+    from ..core.parameters import ParameterError
+    from ..integrators.base import IntegrationError
     try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except (ParameterError, IntegrationError) as exc:
+        print(f"spherical-joint-sim {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:                  # a file the user named: one line, no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"spherical-joint-sim {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2

@@ -4,10 +4,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ..core.samples import CSV_HEADER
-from ..core.scene import ParameterError, Scene
+from ..core.parameters import ParameterError
+from ..core.scene import Scene
+from ..integrators import IntegrationError
 from ..core.progress import ProgressBar
 from ..simulation import Simulation
 from ._signals import sigterm_raises
@@ -26,15 +26,31 @@ def add_arguments(parser) -> None:
     parser.add_argument("--progress", action="store_true", help="progress bar even when not a terminal")
 
 
+#: Longest run ``simulate`` accepts [s] (a bound, so that a typo such as 1e300 does not run forever).
+MAX_DURATION = 1.0e8
+
+
 def parse_overrides(items: list[str]) -> dict:
-    from ..core.scene import load_yaml
+    """``--set NAME=VALUE`` items (VALUE in YAML) as a dotted-name map; ParameterError names a bad one."""
+    import yaml
+    from ..core.parameters import load_yaml
     changes = {}
     for item in items:
         name, sep, text = item.partition("=")
-        if not sep:
-            raise ParameterError(f"--set {item!r}: expected NAME=VALUE")
-        changes[name.strip()] = load_yaml(text)
+        if not sep or not name.strip():
+            raise ParameterError(f"--set {item!r}: expected NAME=VALUE, e.g. --set joint.clearance=2e-4")
+        try:
+            changes[name.strip()] = load_yaml(text)
+        except yaml.YAMLError as exc:
+            raise ParameterError(f"--set {item!r}: the value is not valid YAML ({' '.join(str(exc).split())})") from None
     return changes
+
+
+def check_duration(duration: float, sample_interval: float) -> None:
+    """--duration: finite, at least one sample interval, at most MAX_DURATION."""
+    if not (duration >= sample_interval and duration <= MAX_DURATION):
+        raise ParameterError(f"--duration {duration!r}: expected a number of seconds from one sample "
+                             f"interval ({sample_interval:g} s, 1 / node.rate) to {MAX_DURATION:g}")
 
 
 def open_writer(path: Path, scene: Scene):
@@ -49,14 +65,20 @@ def open_writer(path: Path, scene: Scene):
 
 
 class CsvWriter:
-    """Streams rows ``CSV_HEADER`` (one per output sample)."""
+    """Streams rows ``CSV_HEADER`` (one per output sample), a block per write; ``rows`` counts the
+    rows written (a block is formatted first, then written in one call)."""
+
+    _ROW = ",".join(["%.17g"] * len(CSV_HEADER.split(","))) + "\n"
 
     def __init__(self, path: Path):
         self._file = open(path, "w", newline="")
         self._file.write(CSV_HEADER + "\n")
+        self.rows = 0
 
     def write(self, samples) -> None:
-        np.savetxt(self._file, samples.csv_rows(), delimiter=",", fmt="%.17g")
+        rows = samples.csv_rows()
+        self._file.write((self._ROW * len(rows)) % tuple(rows.ravel().tolist()))
+        self.rows += len(rows)
 
     def close(self) -> None:
         if not self._file.closed:
@@ -67,44 +89,64 @@ class CsvWriter:
 
 
 def run(args) -> int:
-    try:
-        scene = Scene.from_yaml(args.params)
-        if args.set:
-            scene = scene.with_values(parse_overrides(args.set))
-    except ParameterError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if not args.duration > 0:
-        print(f"error: --duration must be positive, got {args.duration}", file=sys.stderr)
-        return 2
+    """ParameterError, IntegrationError and OSError reach the CLI's one-line error path (exit 2)."""
+    scene = Scene.from_yaml(args.params)
+    if args.set:
+        scene = scene.with_values(parse_overrides(args.set))
+    check_duration(args.duration, scene.sample_interval)
     out = Path(args.out)
+    if out.is_dir():
+        raise ParameterError(f"--out {str(out)!r} is a directory")
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         writer = open_writer(out, scene)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise ParameterError(str(exc)) from None
     sim = Simulation(scene)
     progress = ProgressBar("simulate", enabled=True if args.progress else None)
     keep = [] if args.plot else None
-    n = 0
+    written = [0]                               # samples whose write returned
+
+    def count() -> int:
+        return getattr(writer, "rows", written[0])
     try:
         with sigterm_raises():
             for block in sim.run(args.duration, progress=progress):
                 writer.write(block)
-                n += len(block)
+                written[0] += len(block)
                 if keep is not None:
                     keep.append(block)
     except KeyboardInterrupt:                   # (finally closes the file)
-        print(f"interrupted at t = {sim.t:.6g} s: wrote {n} samples to {out.resolve()}", file=sys.stderr)
+        _close(writer, out)
+        print(f"interrupted at t = {sim.t:.6g} s: wrote {count()} samples to {out.resolve()}",
+              file=sys.stderr)
         return 130
-    finally:
+    except IntegrationError as exc:
+        _close(writer, out)
+        raise IntegrationError(f"{exc} (samples before it in {out}: {count()})") from None
+    except OSError as exc:
+        _close(writer, out)
+        raise OSError(exc.errno, f"writing {out}: {exc.strerror} ({count()} samples written)") from None
+    try:
         writer.close()
-    print(f"wrote {n} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
+    except OSError as exc:
+        raise OSError(exc.errno, f"writing {out}: {exc.strerror} (the file is incomplete)") from None
+    print(f"wrote {count()} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
           f"method {scene['solver.method']}) to {out.resolve()}")
     if keep is not None:
         from ..analysis.plots import contact_pattern
         from ..core.samples import Samples
-        contact_pattern(Samples.concatenate(keep), scene, args.plot)
+        try:
+            contact_pattern(Samples.concatenate(keep), scene, args.plot)
+        except OSError as exc:
+            raise OSError(exc.errno, f"--plot {args.plot}: {exc.strerror} (the samples are in {out})") from None
         print(f"contact pattern plot: {Path(args.plot).resolve()}")
     return 0
+
+
+def _close(writer, out: Path) -> None:
+    """Close after an error: a failing close (disk full) is reported, not raised over the first error."""
+    try:
+        writer.close()
+    except OSError as exc:
+        print(f"spherical-joint-sim simulate: closing {out}: {exc.strerror or exc}", file=sys.stderr)

@@ -39,6 +39,7 @@ class ParamSpec:
     low_open: bool = False
     choices: tuple[str, ...] = ()
     runtime: bool = False         # may change while the node runs (takes effect at the next step)
+    max_len: int | None = None    # "floats": at most this many values
 
     def range_text(self) -> str:
         if self.choices:
@@ -55,6 +56,11 @@ FRICTION_LAWS = ("none", "paper", "coulomb")
 #: The integration methods a scene may name (the registry ``integrators.METHODS`` holds exactly these;
 #: a test keeps them equal). Named here so that validating a scene needs no integrator code.
 SOLVER_METHODS = ("dop853", "dopri5", "rodas4", "paper_euler")
+
+
+#: Largest ARMA order the generator accepts: its exact stationary start solves a Lyapunov equation
+#: of that order (O(p^3); p = 1000 took 8 s, p = 2000 105 s and 584 MB).
+MAX_ARMA_ORDER = 100
 
 
 def _p(name, kind, default, description, unit="", **kw) -> ParamSpec:
@@ -98,9 +104,11 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=1.0e13, runtime=True),
     _p("ball.link_damping", "float", 2.0, "Cs, link 2 to ground (eq. 19)", "N s/m",
        low=0.0, high=1.0e9, runtime=True),
-    _p("ball.initial_position", "vec3", [0.0, 0.0, 0.0], "r2(0)", "m"),
-    _p("ball.initial_velocity", "vec3", [0.0, 0.0, 0.0], "dr2/dt(0)", "m/s"),
-    _p("ball.initial_angular_velocity", "vec3", [0.0, 0.0, 0.0], "omega2(0)", "rad/s"),
+    _p("ball.initial_position", "vec3", [0.0, 0.0, 0.0], "r2(0), each component", "m", low=-1.0, high=1.0),
+    _p("ball.initial_velocity", "vec3", [0.0, 0.0, 0.0], "dr2/dt(0), each component", "m/s",
+       low=-100.0, high=100.0),
+    _p("ball.initial_angular_velocity", "vec3", [0.0, 0.0, 0.0], "omega2(0), each component", "rad/s",
+       low=-1.0e4, high=1.0e4),
     _p("socket.mode", "str", "prescribed",
        "prescribed: socket motion is the excitation (eq. 20-24); dynamic: mass m1 on its own link to a moving base",
        choices=("prescribed", "dynamic")),
@@ -109,15 +117,18 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=1.0e13, runtime=True),
     _p("socket.link_damping", "float", 2.0, "C1, socket link to base (dynamic socket)", "N s/m",
        low=0.0, high=1.0e9, runtime=True),
-    _p("socket.angular_velocity", "vec3", [0.0, 0.0, 50.0], "constant spin of the socket", "rad/s"),
+    _p("socket.angular_velocity", "vec3", [0.0, 0.0, 50.0], "constant spin of the socket, each component", "rad/s",
+       low=-1.0e4, high=1.0e4),
     _p("excitation.source", "str", "harmonic", "harmonic, arma, topic or none",
        choices=("harmonic", "arma", "topic", "none")),
     _p("excitation.amplitude", "float", 1.5e-3, "A of A sin(w t) along the direction", "m",
        low=0.0, high=1.0, runtime=True),
     _p("excitation.frequency", "float", 800.0, "w of A sin(w t)", "rad/s", low=0.0, high=1.0e7, runtime=True),
-    _p("excitation.direction", "vec3", [0.8, 0.0, 0.6], "unit vector of the excitation", ""),
-    _p("excitation.arma_ar", "floats", [1.5, -0.9], "AR coefficients phi_1..phi_p of the ARMA generator", ""),
-    _p("excitation.arma_ma", "floats", [0.3], "MA coefficients theta_1..theta_q of the ARMA generator", ""),
+    _p("excitation.direction", "vec3", [0.8, 0.0, 0.6], "unit vector of the excitation", "", low=-1.0, high=1.0),
+    _p("excitation.arma_ar", "floats", [1.5, -0.9], "AR coefficients phi_1..phi_p of the ARMA generator", "",
+       max_len=MAX_ARMA_ORDER),
+    _p("excitation.arma_ma", "floats", [0.3], "MA coefficients theta_1..theta_q of the ARMA generator", "",
+       max_len=MAX_ARMA_ORDER),
     _p("excitation.arma_sigma", "float", 1.0e-4, "standard deviation of the ARMA white noise", "m",
        low=0.0, high=1.0),
     _p("excitation.seed", "int", 1, "seed of the random excitation and random friction", "",
@@ -182,6 +193,12 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
             raise ParameterError(f"{name}: all components must be finite, got {value!r}")
         if spec.kind == "vec3" and len(out) != 3:
             raise ParameterError(f"{name}: expected 3 components [x, y, z], got {len(out)}: {value!r}")
+        if spec.max_len is not None and len(out) > spec.max_len:
+            raise ParameterError(f"{name}: at most {spec.max_len} values, got {len(out)}")
+        outside = [v for v in out if (spec.low is not None and v < spec.low) or (spec.high is not None and v > spec.high)]
+        if outside:
+            raise ParameterError(f"{name} = {value!r} is out of range: each component must lie in "
+                                 f"{spec.range_text()} {spec.unit}".rstrip())
         return out
     raise AssertionError(f"unknown kind {spec.kind} of {name}")
 
@@ -226,19 +243,46 @@ _Yaml12Loader.add_implicit_resolver(
     list("-+0123456789."))
 
 
+class _NoAliasLoader(_Yaml12Loader):
+    """Refuses aliases (``*name``): a parameters file has no use for them, and nested aliases expand
+    exponentially (a 426-byte file grew past 1.7 GB)."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.YAMLError(f"line {event.start_mark.line + 1}: YAML aliases (*{event.anchor}) are "
+                                 "not supported in a parameters file")
+        return super().compose_node(parent, index)
+
+
+#: Largest parameters file read [bytes]: ours is ~2 kB.
+MAX_PARAMS_FILE_BYTES = 1 << 20
+
+
 def load_yaml(text: str):
-    return yaml.load(text, Loader=_Yaml12Loader)
+    """A parameter value or file in YAML 1.2 number syntax, without aliases."""
+    return yaml.load(text, Loader=_NoAliasLoader)
 
 
 def ros_parameters_from_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
     """The ``ros__parameters`` map of ``node_name`` (or ``/**``) in a ROS 2 parameters file."""
     path = Path(path)
+    name = repr(str(path))
     try:
-        doc = load_yaml(path.read_text())
+        if path.is_dir():
+            raise ParameterError(f"parameters file {name} is a directory")
+        if path.stat().st_size > MAX_PARAMS_FILE_BYTES:
+            raise ParameterError(f"parameters file {name} is larger than {MAX_PARAMS_FILE_BYTES} bytes")
+        doc = load_yaml(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ParameterError(f"parameters file {str(path)!r} does not exist") from None
+        raise ParameterError(f"parameters file {name} does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"parameters file {name} is not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise ParameterError(f"parameters file {name} cannot be read: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise ParameterError(f"parameters file {str(path)!r} is not valid YAML: {exc}") from None
+        detail = " ".join(str(exc).split())
+        raise ParameterError(f"parameters file {name} is not valid YAML: {detail}") from None
     if not isinstance(doc, Mapping):
         raise ParameterError(f"parameters file {str(path)!r}: expected '{node_name}: ros__parameters: ...'")
     for key in (node_name, "/" + node_name, "/**"):
@@ -261,7 +305,10 @@ def parameter_table_markdown() -> str:
              "| name | type | default | unit | allowed | runtime | meaning |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for s in PARAMETERS.values():
-        allowed = s.range_text() if s.kind in ("float", "int") or s.choices else ""
+        bounded = s.kind in ("float", "int") or (s.kind == "vec3" and s.low is not None)
+        allowed = s.range_text() if bounded or s.choices else ""
+        if s.max_len is not None:
+            allowed = f"at most {s.max_len} values"
         lines.append(f"| `{s.name}` | {s.kind} | `{s.default!r}` | {s.unit} | {allowed} | "
                      f"{'yes' if s.runtime else ''} | {s.description} |")
     return "\n".join(lines) + "\n"

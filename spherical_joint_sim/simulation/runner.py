@@ -17,7 +17,7 @@ import numpy as np
 
 from ..core.arma import rng_streams
 from .excitation import HeldInput, make_source
-from ..integrators import SolverOptions, get_method
+from ..integrators import IntegrationError, SolverOptions, get_method
 from ..physics import TrussCellModel
 from ..physics import truss_cell as tc
 from ..core.samples import Samples
@@ -27,6 +27,14 @@ from ..core.scene import Scene
 
 
 log = logging.getLogger(__name__)
+
+#: A run has diverged when the ball is farther outside the socket than this many clearances
+#: (at least 0.1 mm of clearance counted): no contact law keeps a penetration like that.
+DIVERGED_CLEARANCES = 100.0
+
+
+class DivergenceError(IntegrationError):
+    """The state stayed finite but left every physical bound (the ball far outside the socket)."""
 
 
 class Simulation:
@@ -170,7 +178,21 @@ class Simulation:
             Y = self.method.advance_many(self.k, self.dt, self.y, n, self.data)
             self.k += n
             out = self._outputs(ts, Y)
+        self._check_bounded(ts, out)
         return self._samples(ts, Y, out)
+
+    def _check_bounded(self, ts, out) -> None:
+        """Stop a run whose ball left the socket by ``DIVERGED_CLEARANCES`` clearances or whose
+        outputs are not finite, instead of producing numbers nobody should read."""
+        bound = DIVERGED_CLEARANCES * max(self.scene["joint.clearance"], 1e-4)
+        lam = out[:, tc.O_LAMBDA]
+        bad = np.nonzero(~(lam <= bound) | ~np.isfinite(out).all(axis=1))[0]
+        if bad.size and self.scene["joint.contact_stiffness"] > 0.0:
+            i = int(bad[0])
+            raise DivergenceError(
+                f"the run diverged at t = {ts[i]:.9g} s: the ball is {lam[i]:.3g} m outside the socket "
+                f"(more than {DIVERGED_CLEARANCES:g} clearances; force {np.linalg.norm(out[i, tc.O_FORCE:tc.O_FORCE + 3]):.3g} N). "
+                f"Check the excitation, spins and contact parameters, or use another solver.method")
 
     def run(self, duration: float, chunk: int = 4096,
             progress: Callable[[float, float], None] | None = None) -> Iterator[Samples]:

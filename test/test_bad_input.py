@@ -1,0 +1,129 @@
+"""Bad input to the command line: one line on stderr naming what is wrong, exit 2, no traceback (and
+a file the run got to write stays readable). Table-driven: each row is a parameters-file body or a
+command-line change, and the words the message must contain."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from spherical_joint_sim.cli import main
+
+GOOD = """spherical_joint_sim:
+  ros__parameters:
+    joint:
+      clearance: 1.0e-3
+"""
+
+
+def _params(body: str) -> str:
+    return "spherical_joint_sim:\n  ros__parameters:\n" + "".join(f"    {line}\n" for line in body.splitlines())
+
+
+BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n" for p, c in zip("abcdefgh", "bcdefghi"))
+
+#: (id, parameters file body or bytes, extra command-line words, words the message must contain)
+FILE_CASES = [
+    ("empty file", "", [], ["ros__parameters"]),
+    ("no section", "other_node:\n  ros__parameters: {}\n", [], ["ros__parameters", "other_node"]),
+    ("section not a map", "spherical_joint_sim:\n  ros__parameters: [1, 2]\n", [], ["not a map"]),
+    ("top-level list", "- 1\n- 2\n", [], ["ros__parameters"]),
+    ("yaml syntax", "spherical_joint_sim:\n  ros__parameters:\n    joint: {clearance: [1\n", [], ["not valid YAML"]),
+    ("alias bomb", BOMB, [], ["aliases"]),
+    ("random bytes", bytes(range(256)) * 4, [], ["UTF-8"]),
+    ("invalid utf-8", b"spherical_joint_sim:\n  ros__parameters:\n    a: \xff\xfe\n", [], ["UTF-8"]),
+    ("too large", "# " + "x" * (1 << 20) + "\n", [], ["larger than"]),
+    ("unknown name", _params("joint:\n  clearence: 1.0e-3"), [], ["joint.clearence"]),
+    ("string for float", _params("joint:\n  clearance: wide"), [], ["joint.clearance", "number"]),
+    ("bool for float", _params("ball:\n  mass: true"), [], ["ball.mass"]),
+    ("negative clearance", _params("joint:\n  clearance: -1.0e-3"), [], ["joint.clearance", "out of range"]),
+    ("nan stiffness", _params("joint:\n  contact_stiffness: .nan"), [], ["joint.contact_stiffness", "finite"]),
+    ("zero mass", _params("ball:\n  mass: 0.0"), [], ["ball.mass", "out of range"]),
+    ("vector length", _params("ball:\n  initial_velocity: [1.0, 2.0]"), [], ["ball.initial_velocity", "3 components"]),
+    ("huge initial velocity", _params("ball:\n  initial_velocity: [1.0e300, 0.0, 0.0]"), [],
+     ["ball.initial_velocity", "out of range"]),
+    ("huge socket spin", _params("socket:\n  angular_velocity: [0.0, 0.0, 1.0e300]"), [],
+     ["socket.angular_velocity", "out of range"]),
+    ("huge initial position", _params("ball:\n  initial_position: [2.0, 0.0, 0.0]"), [],
+     ["ball.initial_position", "out of range"]),
+    ("direction not unit", _params("excitation:\n  direction: [1.0, 1.0, 0.0]"), [], ["excitation.direction", "unit"]),
+    ("planar with z", _params("model:\n  dimension: planar"), [], ["excitation.direction", "planar"]),
+    ("bad choice", _params("model:\n  friction: sticky"), [], ["model.friction", "'coulomb'"]),
+    ("bad method", _params("solver:\n  method: rk4"), [], ["solver.method", "'dop853'"]),
+    ("mixed list", _params("excitation:\n  arma_ar: [1.5, x]"), [], ["excitation.arma_ar", "list of numbers"]),
+    ("arma not stationary", _params("excitation:\n  source: arma\n  arma_ar: [1.5]"), [],
+     ["excitation.arma_ar", "not stationary"]),
+    ("arma order", _params("excitation:\n  arma_ar: [" + ", ".join(["0.0"] * 5000) + "]"), [],
+     ["excitation.arma_ar", "at most 100"]),
+    ("seed negative", _params("excitation:\n  seed: -1"), [], ["excitation.seed", "out of range"]),
+    ("rate zero", _params("node:\n  rate: 0.0"), [], ["node.rate", "out of range"]),
+]
+
+#: (id, command-line words after the parameters file, words the message must contain)
+ARG_CASES = [
+    ("duration inf", ["--duration", "inf"], ["--duration"]),
+    ("duration nan", ["--duration", "nan"], ["--duration"]),
+    ("duration huge", ["--duration", "1e300"], ["--duration"]),
+    ("duration negative", ["--duration", "-1"], ["--duration"]),
+    ("duration zero", ["--duration", "0"], ["--duration"]),
+    ("duration below a sample", ["--duration", "1e-6"], ["--duration", "sample interval"]),
+    ("set without name", ["--set", "=1"], ["--set", "NAME=VALUE"]),
+    ("set without value", ["--set", "joint.clearance"], ["--set", "NAME=VALUE"]),
+    ("set unparsable", ["--set", "joint.clearance=[1"], ["--set", "YAML"]),
+    ("set unknown", ["--set", "joint.clearnce=1e-3"], ["joint.clearnce"]),
+    ("set out of range", ["--set", "joint.friction_coefficient=-0.1"], ["joint.friction_coefficient"]),
+    ("out unknown type", ["--out", "{tmp}/run.txt"], ["--out", ".csv or .mcap"]),
+    ("out is a directory", ["--out", "{tmp}"], ["--out", "directory"]),
+    ("out below /proc", ["--out", "/proc/run.csv"], ["/proc/run.csv"]),
+    ("out below a file", ["--out", "{tmp}/afile/run.csv"], ["afile"]),
+    ("out name too long", ["--out", "{tmp}/" + "x" * 300 + ".csv"], ["too long"]),
+    ("out disk full", ["--out", "{tmp}/full.csv"], ["full.csv", "No space left"]),
+    ("euler unstable", ["--set", "solver.method=paper_euler", "--set", "solver.time_step=1e-3"],
+     ["solver.time_step", "stability"]),
+    ("diverging scene", ["--set", "socket.angular_velocity=[0, 0, 1e4]", "--set", "model.friction=paper",
+                         "--duration", "0.5"], ["diverged"]),
+]
+
+
+def _run(capsys, argv):
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, [line for line in err if not line.startswith("spherical-joint-sim: ")]  # minus notices
+
+
+@pytest.mark.parametrize("body, extra, words", [c[1:] for c in FILE_CASES], ids=[c[0] for c in FILE_CASES])
+def test_bad_parameters_file_is_one_line_exit_2(tmp_path, capsys, body, extra, words):
+    path = tmp_path / "params.yaml"
+    path.write_bytes(body if isinstance(body, bytes) else body.encode())
+    code, err = _run(capsys, ["simulate", "--params", str(path), "--duration", "0.01",
+                              "--out", str(tmp_path / "run.csv"), *extra])
+    assert code == 2 and len(err) == 1, err
+    assert all(w in err[0] for w in words), err[0]
+
+
+@pytest.mark.parametrize("args, words", [c[1:] for c in ARG_CASES], ids=[c[0] for c in ARG_CASES])
+def test_bad_command_line_is_one_line_exit_2(tmp_path, capsys, args, words):
+    params = tmp_path / "params.yaml"
+    params.write_text(GOOD)
+    (tmp_path / "afile").write_text("")
+    os.symlink("/dev/full", tmp_path / "full.csv")
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    argv = ["simulate", "--params", str(params), "--duration", "0.01", "--out", str(tmp_path / "run.csv")]
+    code, err = _run(capsys, argv + args)       # a later --duration / --out overrides the default one
+    assert code == 2 and len(err) == 1, err
+    assert all(w in err[0] for w in words), err[0]
+
+
+def test_a_failing_plot_keeps_the_samples_and_says_so(tmp_path, capsys, default_params_file):
+    out = tmp_path / "run.csv"
+    code, err = _run(capsys, ["simulate", "--params", str(default_params_file), "--duration", "0.01",
+                              "--out", str(out), "--plot", "/proc/plot.png"])
+    assert code == 2 and len(err) == 1 and "--plot" in err[0] and str(out) in err[0], err
+    assert len(out.read_text().splitlines()) == 12            # header + 11 samples
+
+
+def test_parameters_file_that_is_a_directory(tmp_path, capsys):
+    code, err = _run(capsys, ["simulate", "--params", str(tmp_path), "--duration", "0.01",
+                              "--out", str(tmp_path / "run.csv")])
+    assert code == 2 and len(err) == 1 and "directory" in err[0], err
