@@ -131,7 +131,7 @@ def _fixed_steps(scheme, model, data, y0, n_steps, T, held=None):
     for k in range(n_steps):
         switched.rhs_mode(k * h, y, model.p, data, sl, sp, f0)
         cnt[C_JAC] = 0
-        driver._step(scheme, k * h, y, f0, h, model.p, data, sl, sp, 1e-6, 1e-9, W, piv, cnt)
+        driver.ENTRY[scheme][2](k * h, y, f0, h, model.p, data, sl, sp, 1e-6, 1e-9, W, piv, cnt)
         y[:] = W[driver.ROW_YNEW]
     return y
 

@@ -13,6 +13,9 @@ HELP = "compile the integration kernels into this machine's cache (once per inst
 def add_arguments(parser) -> None:
     parser.add_argument("--params", default=None,
                         help="parameters file whose scene is compiled (default: the package's config)")
+    parser.add_argument("--methods", default="dop853,paper_euler", metavar="LIST",
+                        help="comma-separated solver.method names to compile, or 'all' "
+                             "(default: dop853,paper_euler: the default method and the paper's)")
 
 
 def run(args) -> int:
@@ -20,21 +23,22 @@ def run(args) -> int:
     from ..core.parameters import ParameterError
     from ..core.scene import Scene, default_params_file
     from ..simulation import Simulation
-    try:
-        scene = Scene.from_yaml(args.params or default_params_file())
-    except ParameterError as exc:
-        print(f"spherical-joint-sim warmup: {exc}")
-        return 2
+    scene = Scene.from_yaml(args.params or default_params_file())
     if not jit.JIT_ENABLED:
         print("SPHERICAL_JOINT_SIM_NO_JIT is set: nothing to compile")
         return 0
-    for method in ("dop853", "paper_euler"):      # the two kernel families: every scene and method
+    from ..core.parameters import SOLVER_METHODS
+    methods = SOLVER_METHODS if args.methods == "all" else [m.strip() for m in args.methods.split(",")]
+    unknown = [m for m in methods if m not in SOLVER_METHODS]
+    if unknown:
+        raise ParameterError(f"--methods: unknown {', '.join(unknown)}: one of {', '.join(SOLVER_METHODS)} or all")
+    for method in methods:                    # one kernel set per method serves every scene
         sim = Simulation(scene.with_values({"solver.method": method}))
         cold = not jit.is_warm(sim.kernel_family)
         t0 = time.perf_counter()
         sim.current_sample()
         sim.step(2)
         state = "compiled" if cold else "already in the cache, loaded"
-        print(f"{sim.kernel_family} kernels: {state} in {time.perf_counter() - t0:.1f} s")
+        print(f"{method} kernels: {state} in {time.perf_counter() - t0:.1f} s")
     print(f"cache: {jit.cache_dir()}")
     return 0

@@ -189,7 +189,7 @@ else:  # pragma: no cover - exercised by setting the environment variable
 # ---- saying what happens: a cold start compiles ----------------------------------------------
 #: Cold compile [s] of one kernel family on a 2-core machine (tools/profile_compile.py measures it);
 #: the notice quotes it until this machine has measured its own.
-EXPECTED_COMPILE_S = {"adaptive": 30.0, "paper_euler": 5.0}
+EXPECTED_COMPILE_S = {"dop853": 25.0, "dopri5": 20.0, "rodas4": 25.0, "paper_euler": 5.0}
 
 
 def _warm_marker(family: str) -> Path:
@@ -197,8 +197,8 @@ def _warm_marker(family: str) -> Path:
 
 
 def is_warm(family: str) -> bool:
-    """Whether the kernels of ``family`` ('adaptive': dop853/dopri5/rodas4, 'paper_euler') were
-    compiled into this cache already (always true without the JIT)."""
+    """Whether the kernels of ``family`` (a method name: each compiles its own scheme) were compiled
+    into this cache already (always true without the JIT)."""
     return not JIT_ENABLED or _warm_marker(family).exists()
 
 
@@ -216,3 +216,35 @@ def mark_warm(family: str, seconds: float) -> None:
         _warm_marker(family).write_text(f"{seconds:.1f}\n")
     except OSError:
         pass
+
+
+# ---- compile only the branch a run takes ----------------------------------------------------
+if JIT_ENABLED:
+    from numba import literally, types as _types
+    from numba.extending import overload as _overload
+
+    _JIT_OPTIONS = {"error_model": "numpy", "fastmath": {"contract"}}
+    if _NRT_OPTION:
+        _JIT_OPTIONS["_nrt"] = False
+
+    def switch_on_literal(stub, implementations: dict):
+        """``stub(key, ...)`` in compiled code becomes ``implementations[key](key, ...)`` chosen when the
+        caller is compiled (``key`` an integer literal: the caller calls ``literally(key)``), so only
+        the chosen implementation is compiled; the others cost nothing. Plain Python: ``stub`` itself
+        (it must dispatch at run time)."""
+        # numba wants the typing function's parameters to be the stub's: build it with them
+        import inspect
+        names = list(inspect.signature(stub).parameters)
+        source = (f"def typed({', '.join(names)}):\n"
+                  f"    if isinstance({names[0]}, IntegerLiteral):\n"
+                  f"        return implementations[{names[0]}.literal_value]\n")
+        scope = {"IntegerLiteral": _types.IntegerLiteral, "implementations": implementations}
+        exec(source, scope)
+        _overload(stub, jit_options=_JIT_OPTIONS)(scope["typed"])
+        return stub
+else:  # pragma: no cover - exercised by setting the environment variable
+    def literally(value):
+        return value
+
+    def switch_on_literal(stub, implementations: dict):
+        return stub

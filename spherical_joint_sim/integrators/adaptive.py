@@ -70,13 +70,13 @@ class EventDriven(Method):
                 "check joint.contact_stiffness / joint.contact_damping for extreme values")
 
     def _advance_impl(self, t, y, t_end, data):
-        status = driver.drive(self.scheme, t, y, t_end, self.model.p, data,
+        status = driver.ENTRY[self.scheme][0](t, y, t_end, self.model.p, data,
                               self._st, self.counters, self._W, self._piv, self._gs)
         self._check(status, t, t_end, data)
 
     def advance_many(self, k0, dt, y, n, data):
         Y = np.empty((n, y.size))
-        status, done = driver.drive_many(self.scheme, int(k0), float(dt), y, Y, self.model.p, data,
+        status, done = driver.ENTRY[self.scheme][1](int(k0), float(dt), y, Y, self.model.p, data,
                                          self._st, self.counters, self._W, self._piv,
                                          self._gs)
         self._check(status, (k0 + done) * dt, (k0 + done + 1) * dt, data)

@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from ..core.jit import njit
+from ..core.jit import literally, njit, switch_on_literal
 from ..physics import truss_cell as tc
 from .base import C_EVALS, C_EVENTS, C_JAC, C_REJ, C_STATUS, C_STEPS
 from .events import DENSE_DOP853, DENSE_DOPRI5, HERMITE, NS, interpolate, locate, refine
@@ -58,22 +58,42 @@ def work_arrays(n: int):
     return st, np.zeros((W_ROWS + 2 * n, n)), np.zeros(n, dtype=np.int64), np.zeros((3, NS + 1))
 
 
+# One step of each scheme: ``_scheme_step`` is switched at compile time on the (literal) scheme, so
+# a run compiles only its own scheme's step (about a third of the cold compile each).
+def _dop853(scheme, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
+    cnt[C_EVALS] += 12
+    return dop853_step(t, y, f0, h, p, data, sl, sp, rtol, atol, W[ROW_K:ROW_K + N_STAGES], W[ROW_YTMP],
+                       W[ROW_YNEW], W[ROW_FNEW], W[ROW_HLAM, 0:1])
+
+
+def _dopri5(scheme, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
+    cnt[C_EVALS] += 6
+    return dopri5_step(t, y, f0, h, p, data, sl, sp, rtol, atol, W[ROW_K:ROW_K + N_STAGES], W[ROW_YTMP],
+                       W[ROW_YNEW], W[ROW_FNEW], W[ROW_HLAM, 0:1])
+
+
+def _rodas4(scheme, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
+    n = y.shape[0]
+    return rodas4_step(t, y, f0, h, p, data, sl, sp, rtol, atol, W[ROW_K:ROW_K + N_STAGES], W[ROW_YTMP],
+                       W[ROW_YNEW], W[ROW_FNEW], W[W_ROWS:W_ROWS + n], W[W_ROWS + n:W_ROWS + 2 * n], piv,
+                       W[ROW_FT], cnt[C_JAC:C_JAC + 1], cnt)
+
+
+_STEPS = {DOP853: _dop853, DOPRI5: _dopri5, RODAS4: _rodas4}
+
+
+def _scheme_step(scheme, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
+    return _STEPS[scheme](scheme, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt)
+
+
+switch_on_literal(_scheme_step, _STEPS)
+
+
 @njit
 def _step(scheme, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
-    n = y.shape[0]
-    K = W[ROW_K:ROW_K + N_STAGES]
-    ytmp, ynew, fnew, ft = W[ROW_YTMP], W[ROW_YNEW], W[ROW_FNEW], W[ROW_FT]
-    hlam = W[ROW_HLAM, 0:1]
-    if scheme == DOP853:
-        cnt[C_EVALS] += 12
-        err = dop853_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam)
-    elif scheme == DOPRI5:
-        cnt[C_EVALS] += 6
-        err = dopri5_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew, hlam)
-    else:                             # RODAS4
-        err = rodas4_step(t, y, f0, h, p, data, sl, sp, rtol, atol, K, ytmp, ynew, fnew,
-                          W[W_ROWS:W_ROWS + n], W[W_ROWS + n:W_ROWS + 2 * n], piv, ft, cnt[C_JAC:C_JAC + 1], cnt)
-    return err
+    """One embedded step of ``scheme`` from (t, y, f0); the error norm (the result in W[ROW_YNEW])."""
+    literally(scheme)
+    return _scheme_step(scheme, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt)
 
 
 @njit
@@ -94,18 +114,39 @@ def _translational(p):
 _KIND = np.array([DENSE_DOP853, DENSE_DOPRI5, HERMITE])
 
 
+def _dop853_dense(scheme, t, y, hs, p, data, sl, sp, W, cnt):
+    dop853_dense_prepare(t, y, hs, p, data, sl, sp, W[ROW_K:ROW_K + N_STAGES], W[ROW_YTMP], W[ROW_YNEW],
+                         W[ROW_DENSE:ROW_DENSE + N_DENSE])
+    cnt[C_EVALS] += 3
+
+
+def _dopri5_dense(scheme, t, y, hs, p, data, sl, sp, W, cnt):
+    dopri5_dense_prepare(hs, W[ROW_K:ROW_K + N_STAGES], W[ROW_DENSE:ROW_DENSE + N_DENSE])
+
+
+def _no_dense(scheme, t, y, hs, p, data, sl, sp, W, cnt):
+    pass
+
+
+_DENSE = {DOP853: _dop853_dense, DOPRI5: _dopri5_dense, RODAS4: _no_dense}
+
+
+def _dense_prepare(scheme, t, y, hs, p, data, sl, sp, W, cnt):
+    """The dense output's coefficients of the step just taken (compile-time switch on the scheme)."""
+    _DENSE[scheme](scheme, t, y, hs, p, data, sl, sp, W, cnt)
+
+
+switch_on_literal(_dense_prepare, _DENSE)
+
+
 @njit
 def _dense_event(scheme, t, y, f0, hs, theta, which, sl, sp, p, data, W, m, cnt):
     """The event's theta on the method's dense output (DOP853: 3 more stages), or -1.0."""
     kind = _KIND[scheme]
     if kind == HERMITE:
         return -1.0
-    K, F = W[ROW_K:ROW_K + N_STAGES], W[ROW_DENSE:ROW_DENSE + N_DENSE]
-    if kind == DENSE_DOP853:
-        dop853_dense_prepare(t, y, hs, p, data, sl, sp, K, W[ROW_YTMP], W[ROW_YNEW], F)
-        cnt[C_EVALS] += 3
-    else:
-        dopri5_dense_prepare(hs, K, F)
+    _dense_prepare(scheme, t, y, hs, p, data, sl, sp, W, cnt)
+    F = W[ROW_DENSE:ROW_DENSE + N_DENSE]
     return refine(kind, theta, which, sl if which == 0 else sp, t, hs, y, f0, W[ROW_YNEW], W[ROW_FNEW], F, W[ROW_YINT], m,
                   p, data)
 
@@ -153,6 +194,7 @@ def _start_derivative(t, y, p, data, sl, sp, f0, ytmp, cnt):
 @njit
 def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
     """Advance y in place from t to exactly t_end (the last step is cut to land on it); status 0 ok."""
+    literally(scheme)                              # compiled per scheme (see _scheme_step)
     n = y.shape[0]
     f0, ytmp, ynew, fnew = W[ROW_F0], W[ROW_YTMP], W[ROW_YNEW], W[ROW_FNEW]
     yint, ylast = W[ROW_YINT], W[ROW_YLAST]
@@ -298,6 +340,7 @@ def drive_many(scheme, k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
     mode carry over), so a block of n gives bit for bit the states of n calls of one interval:
     the node (one interval per tick) and ``simulate`` (blocks) agree exactly.
     Returns (status, intervals done)."""
+    literally(scheme)
     for i in range(Y.shape[0]):
         status = drive(scheme, (k0 + i) * dt, y, (k0 + 1 + i) * dt, p, data, st, cnt, W, piv, gs)
         for j in range(y.shape[0]):
@@ -305,6 +348,60 @@ def drive_many(scheme, k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
         if status != 0:
             return status, i
     return 0, Y.shape[0]
+
+
+# ---- entry points from Python, one per scheme ------------------------------------------------
+# A Python int reaches numba as int64, not as a literal, and every call would first fail the
+# ``literally`` check and dispatch again (milliseconds each). These pass the scheme as a constant.
+@njit
+def drive_dop853(t, y, t_end, p, data, st, cnt, W, piv, gs):
+    return drive(DOP853, t, y, t_end, p, data, st, cnt, W, piv, gs)
+
+
+@njit
+def drive_dopri5(t, y, t_end, p, data, st, cnt, W, piv, gs):
+    return drive(DOPRI5, t, y, t_end, p, data, st, cnt, W, piv, gs)
+
+
+@njit
+def drive_rodas4(t, y, t_end, p, data, st, cnt, W, piv, gs):
+    return drive(RODAS4, t, y, t_end, p, data, st, cnt, W, piv, gs)
+
+
+@njit
+def drive_many_dop853(k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
+    return drive_many(DOP853, k0, dt, y, Y, p, data, st, cnt, W, piv, gs)
+
+
+@njit
+def drive_many_dopri5(k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
+    return drive_many(DOPRI5, k0, dt, y, Y, p, data, st, cnt, W, piv, gs)
+
+
+@njit
+def drive_many_rodas4(k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
+    return drive_many(RODAS4, k0, dt, y, Y, p, data, st, cnt, W, piv, gs)
+
+
+@njit
+def step_dop853(t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
+    return _step(DOP853, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt)
+
+
+@njit
+def step_dopri5(t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
+    return _step(DOPRI5, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt)
+
+
+@njit
+def step_rodas4(t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt):
+    return _step(RODAS4, t, y, f0, h, p, data, sl, sp, rtol, atol, W, piv, cnt)
+
+
+#: scheme -> (drive, drive_many, one step): what the methods and the tests call
+ENTRY = {DOP853: (drive_dop853, drive_many_dop853, step_dop853),
+         DOPRI5: (drive_dopri5, drive_many_dopri5, step_dopri5),
+         RODAS4: (drive_rodas4, drive_many_rodas4, step_rodas4)}
 
 
 def mode_is_contact(sl: float, sp: float, p) -> bool:

@@ -129,8 +129,8 @@ class Simulation:
 
     @property
     def kernel_family(self) -> str:
-        """The compiled kernels this run needs (one family serves every scene of its methods)."""
-        return "paper_euler" if self.method.name == "paper_euler" else "adaptive"
+        """The compiled kernels this run needs: its method's (one set serves every scene)."""
+        return self.method.name       # each method compiles only its own scheme's kernels
 
     def _ensure_compiled(self) -> None:
         """Before the first kernel call: when this cache has not compiled the kernels yet, say so
