@@ -31,8 +31,8 @@ NODE = "/spherical_joint_sim"
 class NodeProcess:
     """``python -m spherical_joint_sim.ros.node --ros-args --params-file F -p name:=value ...``."""
 
-    def __init__(self, env, params_file, overrides: dict, cmd=None):
-        args = ["--ros-args", "--params-file", str(params_file)]
+    def __init__(self, env, params_file, overrides: dict, cmd=None, ros_args=()):
+        args = ["--ros-args", "--params-file", str(params_file), *ros_args]
         for name, value in overrides.items():
             args += ["-p", f"{name}:={value}"]
         self.cmd = (cmd or [sys.executable, "-m", "spherical_joint_sim.ros.node"]) + args
@@ -303,6 +303,9 @@ def test_invalid_parameters_refused_at_startup(subprocess_env, default_params_fi
             node.proc.kill()
     assert node.proc.returncode == 2, out
     assert "invalid parameters" in out and name in out, out
+    assert "Traceback" not in out, out
+    if name == "joint.clearence":
+        assert "did you mean 'joint.clearance'" in out, out
 
 
 def test_parameters_declared_and_changed_at_run_time(start_node, probe):
@@ -314,10 +317,19 @@ def test_parameters_declared_and_changed_at_run_time(start_node, probe):
     got = probe.wait(probe.params.get_parameters(["joint.clearance", "node.input_timeout"])).values
     assert [(v.type, v.double_value) for v in got] == [(Parameter.Type.DOUBLE.value, 1.0),
                                                        (Parameter.Type.DOUBLE.value, 2.0)]
-    # `-p excitation.arma_ma:=[]`: ROS cannot type an empty list; declared as a double array, not set
+    # `-p excitation.arma_ma:=[]` arrives untyped: declared as a double array *with* the value []
+    # (issue 14: an unset parameter made GetParameters answer [] for every request naming it)
     empty = probe.wait(probe.params.describe_parameters(["excitation.arma_ma"])).descriptors[0]
     assert empty.type == Parameter.Type.DOUBLE_ARRAY.value
-    assert probe.wait(probe.params.get_parameters(["excitation.arma_ma"])).values == []
+    got = probe.wait(probe.params.get_parameters(["excitation.arma_ma"])).values
+    assert [(v.type, list(v.double_array_value)) for v in got] == [(Parameter.Type.DOUBLE_ARRAY.value, [])]
+    # every declared name has a value (what `ros2 param dump` asks for)
+    from spherical_joint_sim.ros.parameters import TABLE
+    names = list(probe.wait(probe.params.list_parameters()).result.names)
+    assert set(TABLE) <= set(names)
+    values = probe.wait(probe.params.get_parameters(names)).values
+    assert len(values) == len(names) and all(v.type != Parameter.Type.NOT_SET.value for v in values)
+    assert probe.wait(probe.params.get_parameters(["node.world_frame"])).values[0].string_value == "world"
     d = {x.name: x for x in probe.wait(probe.params.describe_parameters(
         ["joint.clearance", "solver.method", "model.contact_law", "excitation.seed"])).descriptors}
     r = d["joint.clearance"].floating_point_range[0]
@@ -335,6 +347,12 @@ def test_parameters_declared_and_changed_at_run_time(start_node, probe):
         result = set_one(name, value)
         assert not result.successful, name
         assert name in result.reason or "Wrong parameter type" in result.reason, result.reason
+    misspelt = set_one("joint.clearence", 5e-4)                          # refused with a suggestion
+    assert not misspelt.successful and "did you mean 'joint.clearance'" in misspelt.reason, misspelt.reason
+    deleted = probe.wait(probe.params.delete_parameters(["joint.clearance"])).results[0]
+    assert not deleted.successful, deleted.reason                       # rclpy: static parameter
+    assert probe.wait(probe.params.get_parameters(["joint.clearance"])).values[0].double_value == 1.0
+    assert not set_one("excitation.arma_ma", [0.5]).successful              # read-only, even when empty
     assert set_one("node.input_timeout", 1).successful                    # int for a float
     assert probe.wait(probe.params.get_parameters(["node.input_timeout"])).values[0].double_value == 1.0
     before = probe.got[T.SOCKET_POSE][-1][0]
@@ -371,6 +389,9 @@ def test_reset_sigterm_and_recording(start_node, probe, default_params_file, tmp
     samples = simulate(scene, stamps.max() * 1e-9)
     assert_matches_offline(probe, samples, dt_ns, topics=(T.BALL_POSE,), since=mark + restart)
     assert node.stop(signal.SIGTERM) == 0, node.output
+    # the shutdown report of each run names its recording
+    assert f"recording {path}" in node.output and f"recording {tmp_path / 'run-1.mcap'}" in node.output
+    assert "stopped after" in node.output and "overruns" in node.output
     for f in (path, tmp_path / "run-1.mcap"):
         with open(f, "rb") as stream:
             reader = make_reader(stream)
@@ -419,3 +440,74 @@ def test_exception_in_a_step_leaves_a_readable_recording(tmp_path, default_param
     batch = round(node_module.FREE_RUN_BATCH_SECONDS * scene_of(default_params_file)["node.rate"])
     samples = 1 + 4 * batch                   # t = 0, then four batches before the failure
     assert summary.statistics.message_count == len(T.RECORDED_TOPICS) * samples
+
+
+def test_markers_in_a_namespaced_world_frame(subprocess_env, default_params_file, context):
+    """Two cells on one graph: in namespace /cell1 the markers are in frame cell1/world; the ball
+    sphere sits on ball_pose, the shell is 2 (R2 + clearance) wide, the arrow is the world force."""
+    from visualization_msgs.msg import Marker, MarkerArray
+    from spherical_joint_sim.ros.markers import force_scale
+    node = NodeProcess(subprocess_env, default_params_file,
+                       {"node.realtime": "true", "node.rate": "200.0", "node.marker_rate": "100.0",
+                        "node.qos_reliability": "best_effort"}, ros_args=("-r", "__ns:=/cell1"))
+    probe = rclpy.create_node("marker_probe", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    markers, poses, wrenches = [], {}, {}
+    best_effort = qos_profile(T.with_reliability(T.SAMPLE_QOS, "best_effort"))
+    probe.create_subscription(MarkerArray, "/cell1/markers", markers.append, best_effort)
+    probe.create_subscription(PoseStamped, "/cell1/ball_pose",
+                              lambda m: poses.__setitem__(_ns(m.header.stamp), m), best_effort)
+    probe.create_subscription(PoseStamped, "/cell1/socket_pose",
+                              lambda m: poses.__setitem__(("s", _ns(m.header.stamp)), m), best_effort)
+    probe.create_subscription(WrenchStamped, "/cell1/wrench",
+                              lambda m: wrenches.__setitem__(_ns(m.header.stamp), m), best_effort)
+    try:
+        end = time.monotonic() + 60
+        while len(markers) < 80 and time.monotonic() < end and node.proc.poll() is None:
+            executor.spin_once(timeout_sec=0.02)
+        offered = probe.get_publishers_info_by_topic("/cell1/ball_pose")
+        assert node.stop(signal.SIGINT) == 0, node.output
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+    assert len(markers) >= 80, node.output
+    assert [p.qos_profile.reliability for p in offered] == [best_effort.reliability]
+    marker_stamps = np.array([_ns(a.markers[0].header.stamp) for a in markers])
+    assert np.all(np.diff(marker_stamps) >= 10_000_000), "markers faster than node.marker_rate"
+    scene = scene_of(default_params_file)
+    r2, clearance = scene["joint.ball_radius"], scene["joint.clearance"]
+    checked = contact = 0
+    for array in markers:
+        ball, shell, arrow = array.markers
+        assert {m.header.frame_id for m in array.markers} == {"cell1/world"}
+        assert (ball.type, shell.type, arrow.type) == (Marker.SPHERE, Marker.SPHERE, Marker.ARROW)
+        assert shell.scale.x == pytest.approx(2 * (r2 + clearance)) and shell.color.a < 1.0
+        assert ball.scale.x == pytest.approx(2 * r2)
+        stamp = _ns(ball.header.stamp)
+        if stamp not in poses or ("s", stamp) not in poses or stamp not in wrenches:
+            continue
+        p, s = poses[stamp].pose, poses[("s", stamp)].pose
+        assert (ball.pose.position.x, ball.pose.position.y, ball.pose.position.z) == (
+            p.position.x, p.position.y, p.position.z)
+        w, q = wrenches[stamp].wrench.force, s.orientation
+        force = T.from_socket_axes(np.array([[w.x, w.y, w.z]]), np.array([[q.x, q.y, q.z, q.w]]))[0]
+        start, end = arrow.points
+        np.testing.assert_allclose([end.x - start.x, end.y - start.y, end.z - start.z],
+                                   force * force_scale(scene), rtol=1e-9, atol=1e-15)
+        d = np.array([p.position.x - s.position.x, p.position.y - s.position.y, p.position.z - s.position.z])
+        in_contact = np.linalg.norm(d) - clearance >= 0
+        contact += in_contact
+        assert (ball.color.r > ball.color.g) == in_contact, "contact colour"
+        checked += 1
+    assert checked >= 40 and 0 < contact < checked, (checked, contact)
+
+
+def test_disk_warning_and_shutdown_report(tmp_path):
+    from spherical_joint_sim.ros.diagnostics import disk_warning, shutdown_report
+    path = tmp_path / "run.mcap"
+    assert disk_warning(path, 1.0) is None                                   # 1 B/s: years
+    warning = disk_warning(path, 1e15)                                      # fills any disk in seconds
+    assert warning is not None and str(path) in warning and "full" in warning
+    report = shutdown_report(path, 1000, 1.0, 0.5, 3, 1, 2_000_000)
+    assert "1000 samples" in report and "3 overruns" in report and str(path) in report and "2 MB" in report

@@ -24,6 +24,7 @@ SOCKET_POSE = "socket_pose"
 EXCITATION = "excitation"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
+MARKERS = "markers"
 
 #: Topics a recording of a run holds, in the order they are written for each sample.
 SAMPLE_TOPICS = (WRENCH, BALL_POSE, SOCKET_POSE)          # published for every output sample
@@ -34,6 +35,7 @@ POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 
 #: Force and torque on the ball, expressed in the socket's body axes.
 SOCKET_FRAME = "socket"
@@ -80,6 +82,8 @@ SAMPLE_QOS = QosSpec()
 #: rclcpp's ClockQoS: best effort, keep last 1.
 CLOCK_QOS = QosSpec(depth=1, reliability="best_effort")
 DIAGNOSTICS_QOS = QosSpec(depth=10)
+#: Markers: a view, not data; the latest few are enough.
+MARKERS_QOS = QosSpec(depth=10)
 
 TOPICS: dict[str, TopicSpec] = {
     WRENCH: TopicSpec(WRENCH, WRENCH_STAMPED, SOCKET_FRAME, SAMPLE_QOS, "out"),
@@ -88,7 +92,15 @@ TOPICS: dict[str, TopicSpec] = {
     EXCITATION: TopicSpec(EXCITATION, VECTOR3_STAMPED, WORLD_FRAME, SAMPLE_QOS, "in"),
     CLOCK: TopicSpec(CLOCK, CLOCK_TYPE, "", CLOCK_QOS, "out"),
     DIAGNOSTICS: TopicSpec(DIAGNOSTICS, DIAGNOSTIC_ARRAY, "", DIAGNOSTICS_QOS, "out"),
+    MARKERS: TopicSpec(MARKERS, MARKER_ARRAY, WORLD_FRAME, MARKERS_QOS, "out"),
 }
+
+
+def with_reliability(spec: QosSpec, reliability: str) -> QosSpec:
+    """``spec`` with another reliability (``node.qos_reliability``); 'reliable' or 'best_effort'."""
+    if reliability not in ("reliable", "best_effort"):
+        raise ValueError(f"reliability must be 'reliable' or 'best_effort', got {reliability!r}")
+    return QosSpec(**{**spec.__dict__, "reliability": reliability})
 
 
 def basename(topic: str) -> str:
@@ -256,3 +268,43 @@ def clock_message(stamp: int) -> dict:
     """rosgraph_msgs/Clock for a time in integer nanoseconds."""
     sec, nanosec = stamp_fields(stamp)
     return {"clock": {"sec": sec, "nanosec": nanosec}}
+
+
+# --- markers (visualization_msgs/MarkerArray as plain data) -------------------------------------
+MARKER_NS = "spherical_joint"
+#: Marker ids within MARKER_NS.
+BALL_MARKER, SOCKET_MARKER, FORCE_MARKER = 0, 1, 2
+#: RGBA: ball free / in contact, the socket shell (translucent), the force arrow.
+FREE_COLOR = (0.2, 0.7, 0.3, 1.0)
+CONTACT_COLOR = (0.9, 0.2, 0.1, 1.0)
+SHELL_COLOR = (0.6, 0.6, 0.7, 0.3)
+FORCE_COLOR = (1.0, 0.8, 0.0, 1.0)
+
+
+def marker_contents(ball_position, ball_orientation, socket_position, socket_orientation, force,
+                    in_contact: bool, ball_radius: float, clearance: float, force_scale: float) -> list[dict]:
+    """The three markers of one sample, in world axes: the ball (diameter 2 R2, coloured by the
+    contact state), the socket's inner shell (diameter 2 (R2 + clearance), translucent) and the
+    force on the ball as an arrow from the contact point, ``force_scale`` metres per newton.
+    Each is a dict of Marker fields (id, type name, pose, scale, color, points)."""
+    bx, by, bz = (float(v) for v in ball_position)
+    sx, sy, sz = (float(v) for v in socket_position)
+    d = (bx - sx, by - sy, bz - sz)
+    norm = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    n = tuple(c / norm for c in d) if norm > 0 else (0.0, 0.0, 0.0)
+    start = (bx + ball_radius * n[0], by + ball_radius * n[1], bz + ball_radius * n[2])
+    f = [float(v) * force_scale for v in force]
+    end = (start[0] + f[0], start[1] + f[1], start[2] + f[2])
+    shaft = 0.2 * ball_radius
+    has_force = any(v != 0.0 for v in f)
+    return [
+        {"id": BALL_MARKER, "type": "sphere", "position": (bx, by, bz),
+         "orientation": tuple(float(v) for v in ball_orientation), "scale": (2 * ball_radius,) * 3,
+         "color": CONTACT_COLOR if in_contact else FREE_COLOR, "points": []},
+        {"id": SOCKET_MARKER, "type": "sphere", "position": (sx, sy, sz),
+         "orientation": tuple(float(v) for v in socket_orientation),
+         "scale": (2 * (ball_radius + clearance),) * 3, "color": SHELL_COLOR, "points": []},
+        {"id": FORCE_MARKER, "type": "arrow", "position": (0.0, 0.0, 0.0),
+         "orientation": (0.0, 0.0, 0.0, 1.0), "scale": (shaft, 2 * shaft, 2 * shaft),
+         "color": FORCE_COLOR[:3] + ((1.0,) if has_force else (0.0,)), "points": [start, end]},
+    ]

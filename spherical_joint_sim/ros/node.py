@@ -1,8 +1,15 @@
 """ROS 2 node ``spherical_joint_sim``: the offline ``Simulation`` stepped at ``node.rate`` and published.
 
-``ros2 run spherical_joint_sim node --ros-args --params-file config/truss_cell.yaml``. The node holds
-no physics: each period it sets the input, calls ``Simulation.step`` and turns the sample into
-messages (``topics``), so its numbers are those of ``spherical-joint-sim simulate``.
+``ros2 run spherical_joint_sim node --ros-args --params-file config/truss_cell.yaml`` (or
+``spherical-joint-sim node --ros-args ...``). The node holds no physics: each period it sets the
+input, calls ``Simulation.step`` and turns the sample into messages, so its numbers are those of
+``spherical-joint-sim simulate``. Its parts, each in its own module of this package:
+
+* :mod:`.parameters`: the parameter table as ROS parameters (descriptors, overrides, run-time sets);
+* :mod:`.pacing`: real-time schedule (periods due per tick, overruns, jitter) and free-run batches;
+* :mod:`.inputs`: checks of the ``excitation`` messages and their staleness;
+* :mod:`.markers`: the MarkerArray of the joint;
+* :mod:`.diagnostics`: /diagnostics contents, the shutdown report, the disk-space check.
 
 Stepping modes (see docs/node.md):
 
@@ -15,18 +22,15 @@ Stepping modes (see docs/node.md):
 """
 from __future__ import annotations
 
-import math
 import signal
+import sys
 import time
-from collections import Counter, deque
 from pathlib import Path
 
-import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -34,78 +38,23 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
+from .. import NODE_NAME
+from ..core.parameters import ParameterError
+from ..core.samples import contact_onsets
 from ..interface import topics as T
 from ..recording import cdr_payloads
-from .qos import rclpy_qos
-from ..core.samples import contact_onsets
-from .. import NODE_NAME
-from ..core.parameters import PARAMETERS, ParameterError, ParamSpec
-from ..core.scene import Scene
 from ..simulation import Simulation
+from . import parameters as P
+from .diagnostics import diagnostic_array, disk_warning, shutdown_report
+from .inputs import InputWatch, input_problem
+from .markers import MarkerPublisher
+from .pacing import FREE_RUN_BATCH_SECONDS, RealTimePacer, free_run_batch  # noqa: F401 (re-exported)
+from .qos import rclpy_qos
 
-#: frame_id values accepted on the excitation topic (displacement in world axes).
-INPUT_FRAMES = ("", T.WORLD_FRAME, "base")
-#: Largest accepted excitation displacement: min(1 m, 100 x clearance) (1 m when clearance is 0).
-MAX_INPUT = 1.0
-MAX_INPUT_CLEARANCES = 100.0
-#: Free run: periods advanced per timer callback (a batch; each period is still one step).
-FREE_RUN_BATCH_SECONDS = 0.05
-#: Real time: missed deadlines are caught up (several periods in one tick) up to this much [s].
-MAX_CATCH_UP = 0.05
-#: Sample topics published every period.
-#: Parameters rclpy itself may receive; not scene parameters.
-_ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")
-
-_ROS_TYPE = {"float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
-             "bool": Parameter.Type.BOOL, "str": Parameter.Type.STRING,
-             "vec3": Parameter.Type.DOUBLE_ARRAY, "floats": Parameter.Type.DOUBLE_ARRAY}
-
-
-# ---- parameters ----------------------------------------------------------------------------------
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """The ROS parameter descriptor of a scene parameter (range, unit, read-only, choices)."""
-    unit = f" [{spec.unit}]" if spec.unit else ""
-    constraints = [spec.range_text()] if spec.choices or spec.low_open else []
-    if spec.kind == "vec3":
-        constraints.append("3 components [x, y, z]")
-    constraints.append("changes take effect at the next step" if spec.runtime
-                       else "read-only while running (restart to change)")
-    d = ParameterDescriptor(description=spec.description + unit,
-                            additional_constraints="; ".join(constraints),
-                            read_only=not spec.runtime)
-    if spec.kind == "float" and spec.low is not None and spec.high is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
-    if spec.kind == "int" and spec.low is not None and spec.high is not None:
-        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high))]
-    return d
-
-
-def python_value(spec: ParamSpec, param: Parameter):
-    """A ROS parameter's value for ``coerce``: arrays as lists, an untyped empty list as []."""
-    if param.type_ == Parameter.Type.NOT_SET and spec.kind in ("vec3", "floats"):
-        return []          # `arma_ma: []` in a params file arrives without a type
-    value = param.value
-    return list(value) if not isinstance(value, (str, bytes)) and hasattr(value, "__len__") else value
-
-
-def as_ros_type(spec: ParamSpec, param: Parameter) -> Parameter:
-    """Integers given for a float parameter (``-p joint.clearance:=1``), integer or empty lists for a
-    float list, become doubles; anything else is left for validation to refuse."""
-    want = _ROS_TYPE[spec.kind]
-    if param.type_ == want:
-        return param
-    if want == Parameter.Type.DOUBLE and param.type_ == Parameter.Type.INTEGER:
-        return Parameter(param.name, want, float(param.value))
-    if want == Parameter.Type.DOUBLE_ARRAY:
-        value = python_value(spec, param)
-        if isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
-            return Parameter(param.name, want, [float(v) for v in value])
-    return param
-
-
-def _set_stamp(header, ns: int) -> None:
-    header.stamp.sec, header.stamp.nanosec = T.stamp_fields(ns)
+#: Topics whose reliability ``node.qos_reliability`` sets.
+DATA_TOPICS = T.SAMPLE_TOPICS + (T.MARKERS,)
 
 
 def _recording_path(path: Path, run: int) -> Path:
@@ -113,13 +62,14 @@ def _recording_path(path: Path, run: int) -> Path:
     return path if run == 0 else path.with_name(f"{path.stem}-{run}{path.suffix}")
 
 
-# ---- the node ------------------------------------------------------------------------------------
 class SphericalJointSimNode(Node):
-    """Steps a ``Simulation`` at ``node.rate`` and publishes wrench, poses, /clock and /diagnostics."""
+    """Steps a ``Simulation`` at ``node.rate`` and publishes wrench, poses, markers, /clock and
+    /diagnostics; ``~/reset`` restarts the run."""
 
-    def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
-        self.scene = self._declare_scene()
+    def __init__(self, argv=None, **kwargs):
+        # undeclared names reach on_set_parameters, which refuses them with a suggestion
+        super().__init__(NODE_NAME, allow_undeclared_parameters=True, **kwargs)
+        self.scene, self.ros_params = P.declare_all(self, sys.argv if argv is None else argv)
         self.sim = Simulation(self.scene)
         self.sim.step(1)                 # warm-up: kernels compiled before the clock starts
         self.sim.reset()
@@ -128,85 +78,60 @@ class SphericalJointSimNode(Node):
         self.lockstep = self.topic_input and not self.realtime
         self.stop_requested = False
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.started = time.monotonic()
 
-        qos = {name: rclpy_qos(spec.qos) for name, spec in T.TOPICS.items()}
+        reliability = self.ros_params.get("node.qos_reliability", "reliable")
+        qos = {name: rclpy_qos(T.with_reliability(spec.qos, reliability) if name in DATA_TOPICS
+                               else spec.qos) for name, spec in T.TOPICS.items()}
         self.wrench_pub = self.create_publisher(WrenchStamped, T.WRENCH, qos[T.WRENCH])
         self.ball_pub = self.create_publisher(PoseStamped, T.BALL_POSE, qos[T.BALL_POSE])
         self.socket_pub = self.create_publisher(PoseStamped, T.SOCKET_POSE, qos[T.SOCKET_POSE])
         self.diag_pub = self.create_publisher(DiagnosticArray, T.DIAGNOSTICS, qos[T.DIAGNOSTICS])
         self.clock_pub = None if self.realtime else self.create_publisher(ClockMsg, T.CLOCK, qos[T.CLOCK])
+        self.sample_pubs = ((T.WRENCH, self.wrench_pub), (T.BALL_POSE, self.ball_pub),
+                            (T.SOCKET_POSE, self.socket_pub))
+        self.markers = None
+        marker_rate = self.ros_params.get("node.marker_rate", 0.0)
+        if marker_rate > 0:
+            self.markers = MarkerPublisher(
+                self.create_publisher(MarkerArray, T.MARKERS, qos[T.MARKERS]),
+                self.ros_params.get("node.world_frame") or T.WORLD_FRAME)
+        self._marker_every_ns = int(round(1e9 / marker_rate)) if marker_rate > 0 else 0
         self.input_sub = None
         if self.topic_input:
             self.input_sub = self.create_subscription(Vector3Stamped, T.EXCITATION, self.on_excitation,
                                                       qos[T.EXCITATION])
         self.reset_srv = self.create_service(Trigger, "~/reset", self.on_reset)
-        self.sample_pubs = ((T.WRENCH, self.wrench_pub), (T.BALL_POSE, self.ball_pub),
-                            (T.SOCKET_POSE, self.socket_pub))
 
         self.recorder = None
         self.run_index = 0
-        self.dropped = Counter()
-        self._reset_statistics()
-        self._open_recorder()
+        self.inputs = InputWatch()
+        self._new_run()
 
-        period = self.sim.dt
+        self.step_timer = self.free_run = None
         if self.realtime:
-            self.step_timer = self.create_timer(period, self.on_tick, clock=self.steady)
-        else:
-            self.step_timer = None
-        self.free_run = None
-        if not self.realtime and not self.lockstep:
-            self.batch = max(1, int(round(FREE_RUN_BATCH_SECONDS / period)))
+            self.step_timer = self.create_timer(self.sim.dt, self.on_tick, clock=self.steady)
+        elif not self.lockstep:
+            self.batch = free_run_batch(self.sim.dt)
             self.free_run = self.create_guard_condition(self.on_free_run)
             self.free_run.trigger()
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics, clock=self.steady)
-        self.add_pre_set_parameters_callback(self.on_pre_set_parameters)
+        self.add_pre_set_parameters_callback(P.pre_set)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         self._publish(self.sim.current_sample())
         mode = "real time" if self.realtime else ("lockstep with the excitation topic" if self.lockstep
                                                   else "free run (as fast as possible, /clock)")
         self.get_logger().info(
-            f"{1.0 / period:g} Hz, {mode}, method {self.scene['solver.method']}, excitation "
+            f"{1.0 / self.sim.dt:g} Hz, {mode}, method {self.scene['solver.method']}, excitation "
             f"{self.scene['excitation.source']}" + (f", recording to {self.recorder.path}" if self.recorder else ""))
 
     # -- parameters --
-    def _declare_scene(self) -> Scene:
-        """Declare every scene parameter (descriptor, override or default); validate as a whole."""
-        overrides = dict(getattr(self, "_parameter_overrides", {}))  # rclpy has no public reader
-        unknown = sorted(n for n in overrides if n not in PARAMETERS and n not in _ROS_PARAMETERS
-                         and not n.startswith("qos_overrides."))
-        if unknown:
-            raise ParameterError("unknown parameter(s): " + ", ".join(unknown)
-                                 + " (the scene parameters are listed in docs/parameters.md)")
-        given = {name: python_value(PARAMETERS[name], as_ros_type(PARAMETERS[name], p))
-                 for name, p in overrides.items() if name in PARAMETERS}
-        scene = Scene.from_parameters(given)
-        for name, spec in PARAMETERS.items():
-            value = scene[name]
-            default = value if value != [] else _ROS_TYPE[spec.kind]   # an empty list has no type
-            self.declare_parameter(name, default, descriptor(spec), ignore_override=True)
-        return scene
-
-    def on_pre_set_parameters(self, params: list[Parameter]) -> list[Parameter]:
-        """Run-time sets: ints for floats (``ros2 param set ... joint.clearance 1``) become doubles."""
-        return [as_ros_type(PARAMETERS[p.name], p) if p.name in PARAMETERS else p for p in params]
-
-    def _changes(self, params: list[Parameter]) -> dict:
-        changes = {}
-        for p in params:
-            spec = PARAMETERS.get(p.name)
-            if spec is None:
-                raise ParameterError(f"{p.name} is not a parameter of {NODE_NAME}")
-            if not spec.runtime:
-                raise ParameterError(f"{p.name} cannot change while running (restart with the new value)")
-            changes[p.name] = python_value(spec, p)
-        return changes
-
     def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate run-time changes against the whole scene; refuse with the reason."""
         try:
-            self.sim.check_update(self._changes(params))
+            scene_changes, _ = P.split_changes(params)
+            self.sim.check_update(scene_changes)
         except ParameterError as exc:
             self.get_logger().warning(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
@@ -214,34 +139,21 @@ class SphericalJointSimNode(Node):
 
     def on_parameters_set(self, params: list[Parameter]) -> None:
         """Accepted changes take effect at the next step."""
-        changes = self._changes(params)
-        self.scene = self.sim.update(changes)
-        self.get_logger().info("parameters changed: " + ", ".join(f"{k}={v!r}" for k, v in changes.items()))
+        scene_changes, ros_changes = P.split_changes(params)
+        if scene_changes:
+            self.scene = self.sim.update(scene_changes)
+        self.ros_params.update(ros_changes)
+        self.get_logger().info("parameters changed: " + ", ".join(
+            f"{k}={v!r}" for k, v in {**scene_changes, **ros_changes}.items()))
 
-    # -- stepping --
+    # -- stepping: message -> core call -> message --
     def on_tick(self) -> None:
-        """Real time: the periods due by the timer's absolute schedule (one when on time); missed
-        deadlines are caught up (counted as overruns) up to MAX_CATCH_UP s, beyond that dropped
-        (simulated time then falls behind the wall clock)."""
+        """Real time: the periods due by the timer's absolute schedule (see ``pacing``)."""
         now = self.steady.now().nanoseconds
-        next_call = now + self.step_timer.time_until_next_call()
-        if self._last_tick is not None:
-            self.intervals.append(now - self._last_tick)
-        self._last_tick = now
-        if self._first_call is None:
-            self._first_call = next_call
-        due = round((next_call - self._first_call) / self._period_ns) + 1 - self._ticks
-        self.lateness.append(now - (next_call - self._period_ns))
-        if due > 1:
-            self.overruns += due - 1
-        if due > self._max_catch_up:
-            self.lost_periods += due - self._max_catch_up
-            self._ticks += due - self._max_catch_up
-            due = self._max_catch_up
-        self._ticks += max(due, 1)
+        due = self.pacer.due(now, now + self.step_timer.time_until_next_call())
         if self.topic_input:
-            self._check_input_age(max(due, 1))
-        self._advance(max(due, 1))
+            self._check_input_age(due)
+        self._advance(due)
 
     def on_free_run(self) -> None:
         """Free run: a batch of periods, then re-trigger (queued behind waiting callbacks, so
@@ -253,46 +165,32 @@ class SphericalJointSimNode(Node):
     def on_excitation(self, msg: Vector3Stamped) -> None:
         """Excitation input: checked, recorded, held; in lockstep it advances one period."""
         u = (msg.vector.x, msg.vector.y, msg.vector.z)
-        reason = self._input_problem(msg.header.frame_id, u)
+        reason = input_problem(msg.header.frame_id, u, self.sim.scene["joint.clearance"])
         if reason is not None:
-            self.dropped[reason] += 1
+            self.inputs.dropped[reason] += 1
             self.get_logger().warning(f"excitation message dropped: {reason} (frame_id "
-                                      f"{msg.header.frame_id!r}, vector {u}); {sum(self.dropped.values())} "
+                                      f"{msg.header.frame_id!r}, vector {u}); {self.inputs.dropped_total} "
                                       "dropped so far", throttle_duration_sec=1.0)
             return
         self.sim.set_input(u)
-        self.inputs += 1
-        self._last_input = time.monotonic()
-        if self._stale:
-            self._stale = False
+        if self.inputs.accepted():
             self.get_logger().info("excitation input resumed")
         if self.recorder is not None:
-            stamp = T.join_stamp(msg.header.stamp)
-            self.recorder.write_excitation(int(T.stamp_ns(self.sim.t)), u, stamp_ns=stamp,
+            self.recorder.write_excitation(int(T.stamp_ns(self.sim.t)), u,
+                                           stamp_ns=T.join_stamp(msg.header.stamp),
                                            frame_id=msg.header.frame_id)
         if self.lockstep:
             self._advance(1)
-
-    def _input_problem(self, frame_id: str, u) -> str | None:
-        if frame_id not in INPUT_FRAMES:
-            return f"frame_id not one of {INPUT_FRAMES}"
-        if not all(math.isfinite(c) for c in u):
-            return "non-finite component"
-        clearance = self.sim.scene["joint.clearance"]
-        limit = min(MAX_INPUT, MAX_INPUT_CLEARANCES * clearance) if clearance > 0 else MAX_INPUT
-        if math.sqrt(sum(c * c for c in u)) > limit:
-            return f"magnitude above {limit:g} m"
-        return None
 
     def _check_input_age(self, periods: int) -> None:
         """Stale input (none for node.input_timeout): the held value decays to zero, time constant
         node.input_timeout, so the socket returns smoothly to the origin (``periods``: the periods
         this tick advances, so a catch-up tick decays as much as the ticks it stands for)."""
         timeout = self.sim.scene["node.input_timeout"]
-        if time.monotonic() - self._last_input <= timeout:
+        first = self.inputs.went_stale(timeout)
+        if first is None:
             return
-        if not self._stale:
-            self._stale = True
+        if first:
             self.get_logger().warning(f"no excitation message for {timeout:g} s: input decays to zero")
         self.sim.decay_input(periods)
 
@@ -306,29 +204,47 @@ class SphericalJointSimNode(Node):
         for i in range(len(samples)):
             for topic, pub in self.sample_pubs:
                 pub.publish(payloads[topic][i].tobytes())
+        stamp = int(T.stamp_ns(samples.t[-1]))
         if self.clock_pub is not None:
             clock = ClockMsg()
-            clock.clock.sec, clock.clock.nanosec = T.stamp_fields(T.stamp_ns(samples.t[-1]))
+            clock.clock.sec, clock.clock.nanosec = T.stamp_fields(stamp)
             self.clock_pub.publish(clock)
+        if self.markers is not None and stamp >= self._next_marker_ns:
+            self.markers.publish(samples, -1, self.sim.scene)
+            self._next_marker_ns = stamp + self._marker_every_ns
         self.contact_count += int(contact_onsets(samples.penetration, self._in_contact).size)
         self._in_contact = bool(samples.penetration[-1] >= 0.0)
+        self.samples += len(samples)
         self._last = samples
 
-    # -- reset, recording, diagnostics --
+    # -- reset, recording --
     def on_reset(self, request, response):
         """Restart from the initial state at t = 0 with the current parameters (same random
         streams, no integrator state carried over); a new recording file."""
         self.sim.reset()
-        self._reset_statistics()
         if self.recorder is not None:
+            self._log_summary()
             self.recorder.close()
             self.run_index += 1
-            self._open_recorder()
+        self._new_run()
         self._publish(self.sim.current_sample())
         response.success = True
         response.message = "reset to t = 0" + (f", recording to {self.recorder.path}" if self.recorder else "")
         self.get_logger().info(response.message)
         return response
+
+    def _new_run(self) -> None:
+        """Statistics of a new run (start or reset) and its recording."""
+        self.pacer = RealTimePacer(self.sim.dt)
+        self.contact_count = 0
+        self._in_contact = False
+        self.samples = 0
+        self.run_started = time.monotonic()
+        self._next_marker_ns = 0
+        self._disk_warned = False
+        self.inputs.restart()
+        self._window = (time.monotonic(), self.sim.t, 0)
+        self._open_recorder()
 
     def _open_recorder(self) -> None:
         path = self.scene["node.record"]
@@ -336,11 +252,9 @@ class SphericalJointSimNode(Node):
             return
         from ..recording import McapRecorder
         names = {T.WRENCH: self.wrench_pub.topic_name, T.BALL_POSE: self.ball_pub.topic_name,
-                 T.SOCKET_POSE: self.socket_pub.topic_name}
-        if self.topic_input:
-            names[T.EXCITATION] = self.input_sub.topic_name
-        else:
-            names[T.EXCITATION] = self.resolve_topic_name(T.EXCITATION)
+                 T.SOCKET_POSE: self.socket_pub.topic_name,
+                 T.EXCITATION: (self.input_sub.topic_name if self.topic_input
+                                else self.resolve_topic_name(T.EXCITATION))}
         path = _recording_path(Path(path), self.run_index)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -349,69 +263,65 @@ class SphericalJointSimNode(Node):
         except OSError as exc:
             raise ParameterError(f"node.record = {str(path)!r}: cannot write the recording: {exc}") from None
 
-    def _reset_statistics(self) -> None:
-        self._period_ns = int(round(self.sim.dt * 1e9))
-        self._last_tick = self._first_call = None
-        self._ticks = 0
-        self._max_catch_up = max(1, int(round(MAX_CATCH_UP / self.sim.dt)))
-        self.intervals = deque(maxlen=max(2, int(10.0 / self.sim.dt)))
-        self.lateness = deque(maxlen=max(2, int(10.0 / self.sim.dt)))
-        self.overruns = 0
-        self.lost_periods = 0
-        self.contact_count = 0
-        self._in_contact = False
-        self.inputs = 0
-        self._last_input = time.monotonic()
-        self._stale = False
-        self._window = (time.monotonic(), self.sim.t, 0)
+    def _recording_size(self) -> int | None:
+        try:
+            return self.recorder.path.stat().st_size if self.recorder is not None else None
+        except OSError:
+            return None
 
+    def _check_disk(self) -> None:
+        """Warn once per recording when its growth rate fills the disk within an hour."""
+        elapsed = time.monotonic() - self.run_started
+        size = self._recording_size()
+        if self._disk_warned or size is None or elapsed < 2.0:
+            return
+        warning = disk_warning(self.recorder.path, size / elapsed)
+        if warning is not None:
+            self._disk_warned = True
+            self.get_logger().warning(warning)
+
+    # -- diagnostics --
     def on_diagnostics(self) -> None:
         """~1 Hz: real-time factor, overruns, jitter, contact, dropped inputs, energy, method stats."""
         now = time.monotonic()
         w_start, t_start, overruns_start = self._window
         rtf = (self.sim.t - t_start) / (now - w_start) if now > w_start else 0.0
-        self._window = (now, self.sim.t, self.overruns)
-        status = DiagnosticStatus(name=f"{self.get_name()}: simulation", hardware_id=NODE_NAME)
+        pacer, inputs, last = self.pacer, self.inputs, self._last
+        self._window = (now, self.sim.t, pacer.overruns)
         problems = []
-        if self.overruns > overruns_start:
-            problems.append(f"{self.overruns - overruns_start} overruns")
-        if self._stale:
+        if pacer.overruns > overruns_start:
+            problems.append(f"{pacer.overruns - overruns_start} overruns")
+        if inputs.stale:
             problems.append("excitation input stale")
-        if self.dropped:
-            problems.append(f"{sum(self.dropped.values())} excitation messages dropped")
-        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-        status.message = "; ".join(problems) or "running"
-        last = self._last
+        if inputs.dropped:
+            problems.append(f"{inputs.dropped_total} excitation messages dropped")
+        latency = pacer.latency_p99()
         values = {
             "mode": "realtime" if self.realtime else ("lockstep" if self.lockstep else "free_run"),
             "sim_time_s": f"{self.sim.t:.9g}",
             "real_time_factor": f"{rtf:.4g}",
             "rate_hz": f"{1.0 / self.sim.dt:g}",
-            "overruns": str(self.overruns),
-            "lost_periods": str(self.lost_periods),
-            "period_jitter_p99_ms": f"{self.jitter_p99() * 1e3:.4g}" if self.realtime else "n/a",
-            "tick_latency_p99_ms": (f"{np.percentile(self.lateness, 99) * 1e-6:.4g}"
-                                    if self.realtime and self.lateness else "n/a"),
+            "overruns": str(pacer.overruns),
+            "lost_periods": str(pacer.lost_periods),
+            "period_jitter_p99_ms": f"{pacer.jitter_p99() * 1e3:.4g}" if self.realtime else "n/a",
+            "tick_latency_p99_ms": f"{latency * 1e3:.4g}" if self.realtime and latency is not None else "n/a",
             "contact": str(bool(last.penetration[-1] >= 0.0)).lower(),
             "contact_count": str(self.contact_count),
             "penetration_m": f"{last.penetration[-1]:.6g}",
             "energy_j": f"{last.energy[-1]:.6g}",
-            "inputs_received": str(self.inputs),
-            "dropped_inputs": str(sum(self.dropped.values())),
-            **{f"dropped: {reason}": str(n) for reason, n in self.dropped.items()},
+            "inputs_received": str(inputs.received),
+            "dropped_inputs": str(inputs.dropped_total),
+            **{f"dropped: {reason}": str(n) for reason, n in inputs.dropped.items()},
             **{f"method.{k}": str(v) for k, v in self.sim.method.stats().items()},
         }
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        _set_stamp(msg.header, int(T.stamp_ns(self.sim.t)))
-        self.diag_pub.publish(msg)
+        self.diag_pub.publish(diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems,
+                                               values, int(T.stamp_ns(self.sim.t))))
+        if self.recorder is not None:
+            self._check_disk()
 
     def jitter_p99(self) -> float:
         """99th percentile of |tick interval - period| over the last 10 s [s]."""
-        if not self.intervals:
-            return 0.0
-        dev = np.abs(np.asarray(self.intervals, dtype=np.int64) - self._period_ns)
-        return float(np.percentile(dev, 99)) * 1e-9
+        return self.pacer.jitter_p99()
 
     # -- stopping --
     def request_stop(self, signum=None, frame=None) -> None:
@@ -419,13 +329,22 @@ class SphericalJointSimNode(Node):
         recording and destroys the node; a callback is never cut in half)."""
         self.stop_requested = True
 
+    def _log_summary(self) -> None:
+        self.get_logger().info(shutdown_report(
+            self.recorder.path if self.recorder is not None else None, self.samples, self.sim.t,
+            time.monotonic() - self.run_started, self.pacer.overruns, self.pacer.lost_periods,
+            self._recording_size()))
+
     def close(self) -> None:
-        """Finish the recording (idempotent) and stop the timers."""
+        """Finish the recording (idempotent), stop the timers, log what the run did."""
         if self.recorder is not None:
             self.recorder.close()
         for timer in (self.step_timer, self.diag_timer):
             if timer is not None:
                 timer.cancel()
+        if not getattr(self, "_closed", False):
+            self._closed = True
+            self._log_summary()
 
 
 def make_executor(node: SphericalJointSimNode):
@@ -444,10 +363,11 @@ def make_executor(node: SphericalJointSimNode):
 
 def main(args=None) -> int:
     """``ros2 run spherical_joint_sim node``: exit 0 on SIGINT/SIGTERM, 2 on invalid parameters."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    argv = list(sys.argv if args is None else args)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        node = SphericalJointSimNode()
+        node = SphericalJointSimNode(argv)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, node.request_stop)
         executor = make_executor(node)

@@ -1,0 +1,242 @@
+"""The parameter bridge: the parameter table as ROS parameters, and ROS values back to Python.
+
+Every name of ``core.parameters.PARAMETERS`` plus the node's ROS-only parameters (``ROS_ONLY``) is
+declared with a descriptor (range, unit, read-only) and a value: no parameter is ever declared
+without one, so GetParameters (``ros2 param dump``, rqt_reconfigure) answers for every name.
+
+Only public rclpy API is used. The values come from rclpy (``declare_parameter`` applies the
+``--params-file`` / ``-p`` overrides); the *names* given on the command line, needed to refuse a
+misspelt one, are read from the arguments by :func:`override_names` (rclpy has no public reader
+of its overrides, and ``automatically_declare_parameters_from_overrides`` fails on an empty list
+``-p excitation.arma_ma:=[]``, which arrives untyped).
+"""
+from __future__ import annotations
+
+import difflib
+import fnmatch
+import sys
+from typing import Any, Iterable, Mapping, Sequence
+
+import yaml
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from ..core.parameters import PARAMETERS, ParameterError, ParamSpec, coerce, flatten
+from ..core.scene import Scene
+
+_ROS_TYPE = {"float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
+             "bool": Parameter.Type.BOOL, "str": Parameter.Type.STRING,
+             "vec3": Parameter.Type.DOUBLE_ARRAY, "floats": Parameter.Type.DOUBLE_ARRAY}
+
+#: Parameters rclpy itself declares or reads; not ours to check.
+RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
+RCLPY_PREFIXES = ("qos_overrides.",)
+
+QOS_RELIABILITY = ("reliable", "best_effort")
+
+#: Parameters only the ROS node has (the offline tools do not need them). Names as in the README;
+#: once ``core.parameters.PARAMETERS`` holds a name, the table's entry is used and this one ignored.
+#: ``node.world_frame: ''`` means the namespace-aware default (:func:`default_world_frame`).
+_ROS_ONLY_SPECS = [
+    ParamSpec("node.marker_rate", "float", 10.0,
+              "rate of the visualization_msgs/MarkerArray on 'markers' (0 = off)", "Hz",
+              low=0.0, high=1.0e4),
+    ParamSpec("node.qos_reliability", "str", "reliable",
+              "reliability of the sample topics (wrench, ball_pose, socket_pose, markers): reliable "
+              "(every sample reaches a recorder or lockstep client) or best_effort (sensor-like)",
+              choices=QOS_RELIABILITY),
+    ParamSpec("node.world_frame", "str", "",
+              "frame_id of the markers ('' = 'world' prefixed by the node's namespace, e.g. cell1/world)"),
+]
+ROS_ONLY: dict[str, ParamSpec] = {s.name: s for s in _ROS_ONLY_SPECS if s.name not in PARAMETERS}
+#: Everything the node declares.
+TABLE: dict[str, ParamSpec] = {**PARAMETERS, **ROS_ONLY}
+
+
+# ---- descriptors and values ----------------------------------------------------------------------
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ROS parameter descriptor of a parameter (range, unit, read-only, choices)."""
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    constraints = [spec.range_text()] if spec.choices or spec.low_open else []
+    if spec.kind == "vec3":
+        constraints.append("3 components [x, y, z]")
+    constraints.append("changes take effect at the next step" if spec.runtime
+                       else "read-only while running (restart to change)")
+    d = ParameterDescriptor(description=spec.description + unit,
+                            additional_constraints="; ".join(constraints),
+                            read_only=not spec.runtime)
+    if spec.kind == "float" and spec.low is not None and spec.high is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
+    if spec.kind == "int" and spec.low is not None and spec.high is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high))]
+    return d
+
+
+def python_value(spec: ParamSpec, param: Parameter):
+    """A ROS parameter's value for ``coerce``: arrays as lists, an untyped empty list as []."""
+    if param.type_ == Parameter.Type.NOT_SET and spec.kind in ("vec3", "floats"):
+        return []          # `arma_ma: []` in a params file arrives without a type
+    value = param.value
+    return list(value) if not isinstance(value, (str, bytes)) and hasattr(value, "__len__") else value
+
+
+def as_ros_type(spec: ParamSpec, param: Parameter) -> Parameter:
+    """Integers given for a float parameter (``-p joint.clearance:=1``), integer or empty lists for a
+    float list, become doubles; anything else is left for validation to refuse."""
+    want = _ROS_TYPE[spec.kind]
+    if param.type_ == want:
+        return param
+    if want == Parameter.Type.DOUBLE and param.type_ == Parameter.Type.INTEGER:
+        return Parameter(param.name, want, float(param.value))
+    if want == Parameter.Type.DOUBLE_ARRAY and param.type_ != Parameter.Type.NOT_SET:
+        value = python_value(spec, param)
+        if isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            return Parameter(param.name, want, [float(v) for v in value])
+    return param
+
+
+# ---- names -----------------------------------------------------------------------------------------
+def did_you_mean(name: str, known: Iterable[str] = TABLE) -> str:
+    """`` (did you mean 'joint.clearance'?)`` for a near miss, else ''."""
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def unknown_message(name: str) -> str:
+    return (f"{name} is not a parameter of this node{did_you_mean(name)}; "
+            "the parameters are listed in docs/parameters.md")
+
+
+def is_rclpy_parameter(name: str) -> bool:
+    return name in RCLPY_PARAMETERS or name.startswith(RCLPY_PREFIXES)
+
+
+def _ros_args(argv: Sequence[str]) -> list[list[str]]:
+    """The ``--ros-args ... [--]`` groups of a command line."""
+    groups, current = [], None
+    for arg in argv:
+        if arg == "--ros-args":
+            current = []
+            groups.append(current)
+        elif arg == "--" and current is not None:
+            current = None
+        elif current is not None:
+            current.append(arg)
+    return groups
+
+
+def _node_matches(key: str, fqn: str) -> bool:
+    """rcl's node-name match in a params file: ``/**``, ``name``, ``/ns/name``, ``*``/``**`` globs."""
+    key = key if key.startswith("/") else "/" + key
+    if key == fqn or key == "/**":
+        return True
+    if key.rsplit("/", 1)[-1] == fqn.rsplit("/", 1)[-1] and key.count("/") == 1:
+        return True                                   # 'spherical_joint_sim:' applies in any namespace
+    return "*" in key and fnmatch.fnmatchcase(fqn, key.replace("**", "*"))
+
+
+def override_names(argv: Sequence[str], fqn: str) -> dict[str, str]:
+    """Parameter names set for node ``fqn`` on a command line (``--params-file F``, ``-p n:=v``,
+    ``-p node:n:=v``), each with where it was given. Files that cannot be read are left to rcl,
+    which refuses them before the node exists."""
+    names: dict[str, str] = {}
+    node_name = fqn.rsplit("/", 1)[-1]
+    for group in _ros_args(argv):
+        it = iter(group)
+        for arg in it:
+            if arg in ("--params-file",):
+                path = next(it, "")
+                try:
+                    with open(path) as stream:
+                        doc = yaml.safe_load(stream)
+                except (OSError, yaml.YAMLError):
+                    continue
+                for key, section in (doc or {}).items() if isinstance(doc, Mapping) else ():
+                    if (isinstance(key, str) and isinstance(section, Mapping)
+                            and isinstance(section.get("ros__parameters"), Mapping)
+                            and _node_matches(key, fqn)):
+                        for name in flatten(section["ros__parameters"]):
+                            names.setdefault(name, f"parameters file {path}")
+            elif arg in ("-p", "--param"):
+                rule = next(it, "")
+                target, _, _ = rule.partition(":=")
+                node, sep, name = target.rpartition(":")
+                if not sep or node in (node_name, fqn, fqn.lstrip("/")):
+                    names[name] = f"-p {rule}"
+    return names
+
+
+# ---- declaring ------------------------------------------------------------------------------------
+def default_world_frame(namespace: str) -> str:
+    """``world`` at the root, ``cell1/world`` in namespace ``/cell1`` (two cells do not collide)."""
+    ns = namespace.strip("/")
+    return f"{ns}/world" if ns else "world"
+
+
+def _read_override(node: Node, name: str, spec: ParamSpec) -> Parameter:
+    """The value rclpy holds for ``name`` (override or the table's default), in whatever type it was
+    given: declared with dynamic typing to read it, then undeclared (public API only)."""
+    default = spec.default if spec.default != [] else None
+    param = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+    node.undeclare_parameter(name)
+    return param
+
+
+def declare_all(node: Node, argv: Sequence[str] | None = None) -> tuple[Scene, dict[str, Any]]:
+    """Declare every parameter of ``TABLE`` with its descriptor and its value (override or default);
+    validate the scene as a whole. Returns the scene and the ROS-only values.
+    Raises ``ParameterError`` naming a misspelt or invalid parameter."""
+    argv = sys.argv if argv is None else argv
+    given = override_names(argv, node.get_fully_qualified_name())
+    unknown = sorted(n for n in given if n not in TABLE and not is_rclpy_parameter(n))
+    if unknown:
+        raise ParameterError("; ".join(f"{n} (from {given[n]}) is not a parameter of this node"
+                                       f"{did_you_mean(n)}" for n in unknown)
+                             + " (the parameters are listed in docs/parameters.md)")
+    raw = {name: _read_override(node, name, spec) for name, spec in TABLE.items()}
+    values = {name: python_value(TABLE[name], as_ros_type(TABLE[name], p)) for name, p in raw.items()}
+    scene = Scene.from_parameters({n: v for n, v in values.items() if n in PARAMETERS})
+    ros = {name: coerce(ROS_ONLY[name], values[name]) for name in ROS_ONLY}
+    if "node.world_frame" in ros and not ros["node.world_frame"]:
+        ros["node.world_frame"] = default_world_frame(node.get_namespace())
+    effective = {**scene.values, **ros}
+    # rclpy types a declared value from the value, and an empty list reads as a byte array: an
+    # empty float list is declared as a double array and then set (public API), which rclpy only
+    # allows on a parameter that is not read-only; the node's own check still refuses to change it.
+    empty = [n for n in TABLE if effective[n] == [] and TABLE[n].kind in ("vec3", "floats")]
+    node.declare_parameters("", [(name, effective[name], descriptor(TABLE[name]))
+                                 for name in TABLE if name not in empty], ignore_override=True)
+    for name in empty:
+        d = descriptor(TABLE[name])
+        d.read_only = False
+        node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, d, ignore_override=True)
+        result = node.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY, [])])[0]
+        if not result.successful:
+            raise ParameterError(f"{name}: could not be set to []: {result.reason}")
+    return scene, ros
+
+
+def split_changes(params: Sequence[Parameter]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Run-time changes as (scene changes, ROS-only changes); ``ParameterError`` names the first
+    parameter that is unknown (with a suggestion), read-only, or being deleted."""
+    scene, ros = {}, {}
+    for p in params:
+        spec = TABLE.get(p.name)
+        if spec is None:
+            raise ParameterError(unknown_message(p.name))
+        if p.type_ == Parameter.Type.NOT_SET:
+            raise ParameterError(f"{p.name} cannot be deleted (every parameter of this node has a value)")
+        if not spec.runtime:
+            raise ParameterError(f"{p.name} cannot change while running (restart with the new value)")
+        value = python_value(spec, p)
+        if p.name in PARAMETERS:
+            scene[p.name] = value
+        else:
+            ros[p.name] = coerce(spec, value)
+    return scene, ros
+
+
+def pre_set(params: Sequence[Parameter]) -> list[Parameter]:
+    """Run-time sets: ints for floats (``ros2 param set ... joint.clearance 1``) become doubles."""
+    return [as_ros_type(TABLE[p.name], p) if p.name in TABLE else p for p in params]
