@@ -136,3 +136,33 @@ def test_replay_reports_bad_file(tmp_path, python, subprocess_env):
     result = subprocess.run([python, "-m", "spherical_joint_sim.ros.replay", str(bad)],
                             env=subprocess_env, capture_output=True, text=True, timeout=30)
     assert result.returncode == 1 and "bad.mcap is not an MCAP file" in result.stderr
+
+
+def test_replay_waits_only_for_sample_topics(bag, ros, python, subprocess_env):
+    """A listener of the sample topics only (nobody reads /excitation): replay starts as soon as they
+    are matched instead of waiting out --wait-subscribers, and says nothing about missing ones."""
+    path, _ = bag
+    node, executor = ros
+    got = listen(node, {"/wrench": WrenchStamped, "/ball_pose": PoseStamped, "/socket_pose": PoseStamped})
+    start = time.monotonic()
+    child = subprocess.Popen([python, "-m", "spherical_joint_sim.ros.replay", str(path),
+                              "--wait-subscribers", "20"],
+                             env=subprocess_env, stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, lambda: all(len(v) >= N for v in got.values()), child, 40)
+        _, err = child.communicate(timeout=15)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == 0, err
+    assert time.monotonic() - start < 15, "replay waited for a subscriber on /excitation"
+    assert "not every" not in err, err
+    assert all(len(v) == N for v in got.values())
+
+
+def test_replay_refuses_a_bad_rate(bag, python, subprocess_env):
+    path, _ = bag
+    result = subprocess.run([python, "-m", "spherical_joint_sim.ros.replay", str(path), "--rate", "0"],
+                            env=subprocess_env, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2 and "--rate" in result.stderr and "positive" in result.stderr
+    assert "Traceback" not in result.stderr

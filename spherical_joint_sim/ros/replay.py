@@ -8,6 +8,19 @@ each with the first of its recorded ``offered_qos_profiles`` (history ``unknown`
 records from Fast DDS discovery, becomes keep-last with the interface's depth). ``--clock``
 publishes ``/clock`` with each new log time before the messages stamped with it. Truncated
 recordings (no summary) replay up to their last complete chunk.
+
+``--wait-subscribers S`` waits (at most S s) for a subscriber on each replayed *sample* topic
+(wrench, ball_pose, socket_pose): the topics someone is expected to read. ``excitation`` (an input
+of a node, not an output) and ``/clock`` are not waited for; a recording of other topics waits for
+all of them.
+
+Contract of ``--rate F`` (also 1): message k is published at ``t0 + (log_time_k - log_time_0) / F``
+of the wall clock or as soon after as the process runs (never earlier, never skipped, in log-time
+order). Replay does not slow down for a subscriber: each topic is published with its recorded QoS
+(reliable, keep last 100 for the sample topics), so a reliable subscriber that falls more than 100
+messages behind on a topic loses the oldest ones (keep-last history), and a best-effort one loses
+what its transport drops. A subscriber that must see every message keeps up with 1000 F messages
+per second per topic (at 1 kHz recordings), or is replayed at a lower F.
 """
 from __future__ import annotations
 
@@ -56,12 +69,16 @@ class Replay(Node):
                                                          rclpy_qos(T.CLOCK_QOS))
         self.published = 0
 
+    def awaited_publishers(self) -> list:
+        """The publishers a subscriber is expected on: the sample topics replayed, else all."""
+        samples = [pub for cid, pub in self.publishers_by_channel.items()
+                   if T.basename(self.channels[cid].topic) in T.SAMPLE_TOPICS]
+        return samples or list(self.publishers_by_channel.values())
+
     def wait_for_subscribers(self, timeout: float) -> bool:
-        """Wait until every publisher has a subscriber (at most ``timeout`` s)."""
+        """Wait until each awaited publisher has a subscriber (at most ``timeout`` s)."""
         deadline = time.monotonic() + timeout
-        pubs = list(self.publishers_by_channel.values())
-        if self.clock_publisher is not None:
-            pubs.append(self.clock_publisher)
+        pubs = self.awaited_publishers()
         while time.monotonic() < deadline and rclpy.ok(context=self.context):
             if all(p.get_subscription_count() > 0 for p in pubs):
                 return True
@@ -102,31 +119,45 @@ class Replay(Node):
         return {info.topic for info in self.channels.values()}
 
 
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
     parser.add_argument("bag", help="an .mcap recording")
-    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    parser.add_argument("--rate", type=_positive, default=1.0,
+                        help="playback speed factor (the contract: see the module's docstring)")
     parser.add_argument("--clock", action="store_true", help="publish /clock from log times")
     parser.add_argument("--loop", action="store_true", help="start over at the end")
     parser.add_argument("--topics", nargs="+", metavar="NAME",
                         help="only these topics (recorded names or basenames)")
     parser.add_argument("--delay", type=float, default=0.0, help="sleep S seconds before playing")
     parser.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
-                        help="wait up to S seconds for a subscriber on every topic")
+                        help="wait up to S seconds for a subscriber on each sample topic "
+                             "(wrench, ball_pose, socket_pose)")
     return parser.parse_args(argv)
 
 
-def main(args=None) -> None:
+def main(args=None) -> int:
+    """``ros2 run spherical_joint_sim replay``: 0 when played, 1 on a bad file, 2 on bad options."""
+    args = list(sys.argv if args is None else args)
+    options = parse_args(rclpy.utilities.remove_ros_args(args)[1:])
     rclpy.init(args=args)
-    options = parse_args(rclpy.utilities.remove_ros_args(args if args is not None
-                                                         else sys.argv)[1:])
     node = None
     status = 0
     try:
         node = Replay(options.bag, rate=options.rate, clock=options.clock, loop=options.loop,
                       topics=options.topics)
         if options.wait_subscribers > 0 and not node.wait_for_subscribers(options.wait_subscribers):
-            node.get_logger().warning("not every topic has a subscriber; playing anyway")
+            node.get_logger().warning("not every sample topic has a subscriber after "
+                                      f"{options.wait_subscribers:g} s; playing anyway")
         if options.delay > 0:
             time.sleep(options.delay)
         count = node.play()
@@ -140,9 +171,8 @@ def main(args=None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    if status:
-        sys.exit(status)
+    return status
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
