@@ -13,6 +13,8 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        # `ros2 run spherical_joint_sim node|replay` (colcon and pip alike: not on PATH)
+        (f"lib/{PACKAGE}", ["scripts/node", "scripts/replay"]),
     ],
     python_requires=">=3.10",
     install_requires=[
@@ -41,8 +43,6 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "node = spherical_joint_sim.ros.node:main",
-            "replay = spherical_joint_sim.ros.replay:main",
             "spherical-joint-sim = spherical_joint_sim.cli:main",
         ],
     },

@@ -63,7 +63,10 @@ def test_ros2_run_contract_publishes_and_stops_on_sigint(workspace, monkeypatch,
 
     prefix = _prefix(workspace, monkeypatch)
     site = next((prefix / "lib").glob("python3*/site-packages"))
-    env = dict(subprocess_env, AMENT_PREFIX_PATH=str(prefix), PYTHONPATH=str(site))
+    # lib/<pkg>/node runs `python3` from PATH, as ros2 run does on a ROS machine (the interpreter
+    # with rclpy: /usr/bin/python3 after sourcing ROS, or an activated venv's)
+    path = os.pathsep.join([str(Path(sys.executable).parent), subprocess_env.get("PATH", "")])
+    env = dict(subprocess_env, AMENT_PREFIX_PATH=str(prefix), PYTHONPATH=str(site), PATH=path)
     params = prefix / "share" / PACKAGE / "config" / "truss_cell.yaml"
     proc = subprocess.Popen([str(prefix / "lib" / PACKAGE / "node"), "--ros-args", "--params-file", str(params),
                              "-p", "node.realtime:=false"], env=env, cwd=workspace,
@@ -126,3 +129,45 @@ def test_package_xml_format3_ament_python_and_exec_depends(repo_root):
     assert (repo_root / "resource" / PACKAGE).is_file()
     cfg = (repo_root / "setup.cfg").read_text()
     assert f"install_scripts=$base/lib/{PACKAGE}" in cfg and f"script_dir=$base/lib/{PACKAGE}" in cfg
+
+
+def test_pip_install_puts_only_the_cli_on_path(repo_root, tmp_path):
+    """A wheel of the package (what pip installs): one console script, ``spherical-joint-sim``; no
+    ``node``/``replay`` on PATH (``node`` would shadow Node.js); the ROS executables are data files
+    under ``lib/spherical_joint_sim`` (executable), where ``ros2 run`` looks."""
+    import configparser
+    import stat
+    import zipfile
+    src = tmp_path / "src"
+    shutil.copytree(repo_root, src, ignore=IGNORE)
+    result = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                             "--no-index", "-q", "-w", str(tmp_path / "dist"), str(src)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    wheel = next((tmp_path / "dist").glob(f"{PACKAGE}-*.whl"))
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        entry_points = next(n for n in names if n.endswith(".dist-info/entry_points.txt"))
+        config = configparser.ConfigParser()
+        config.read_string(zf.read(entry_points).decode())
+        assert sorted(config["console_scripts"]) == ["spherical-joint-sim"]
+        assert not [n for n in names if ".data/scripts/" in n], "scripts would land on PATH"
+        for exe in ("node", "replay"):
+            name = next(n for n in names if n.endswith(f".data/data/lib/{PACKAGE}/{exe}"))
+            mode = zf.getinfo(name).external_attr >> 16
+            assert mode & stat.S_IXUSR, f"lib/{PACKAGE}/{exe} is not executable in the wheel"
+            assert zf.read(name).startswith(b"#!/usr/bin/env python3\n")
+
+
+def test_cli_node_subcommand_passes_ros_args(python, subprocess_env, default_params_file):
+    """``spherical-joint-sim node --ros-args ...`` is the node: a misspelt parameter is refused with
+    its suggestion (exit 2), the words after ``node`` reach rcl untouched."""
+    result = subprocess.run([python, "-m", PACKAGE, "node", "--ros-args", "--params-file",
+                             str(default_params_file), "-p", "joint.clearence:=1e-3"],
+                            env=subprocess_env, capture_output=True, text=True, timeout=120)
+    out = result.stdout + result.stderr
+    assert result.returncode == 2, out
+    assert "joint.clearence" in out and "did you mean 'joint.clearance'" in out and "Traceback" not in out
+    help_text = subprocess.run([python, "-m", PACKAGE, "node", "-h"], env=subprocess_env,
+                               capture_output=True, text=True, timeout=60)
+    assert help_text.returncode == 0 and "--ros-args" in help_text.stdout

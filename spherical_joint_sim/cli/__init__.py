@@ -13,6 +13,8 @@ SUBCOMMANDS = {
     "analyze": ("spherical_joint_sim.cli.analyze", "ARMA eigenvalue analysis of a recording"),
     "sweep": ("spherical_joint_sim.cli.sweep", "stochastic parametric study (Monte Carlo runs per point)"),
     "bench": ("spherical_joint_sim.cli.bench", "speed against error of every method, beside peers"),
+    "node": ("spherical_joint_sim.cli.node", "the ROS 2 node (as ros2 run spherical_joint_sim node)"),
+    "replay": ("spherical_joint_sim.cli.replay", "republish a recording (as ros2 run spherical_joint_sim replay)"),
 }
 
 

@@ -1,0 +1,18 @@
+"""``spherical-joint-sim replay run.mcap [--rate F] ...``: republish a recording (``ros2 run spherical_joint_sim replay``)."""
+from __future__ import annotations
+
+import argparse
+
+HELP = "republish a recording's messages with their recorded timing and QoS (replay -h for its options)"
+
+
+def add_arguments(parser) -> None:
+    """Every word after ``replay`` goes to replay's own parser (``-h`` included)."""
+    parser.prefix_chars = "\0"
+    parser.add_argument("words", nargs=argparse.REMAINDER, metavar="ARGS",
+                        help="replay's arguments: run.mcap [--rate F] [--clock] [--loop] ...")
+
+
+def run(args) -> int:
+    from ..ros.replay import main            # rclpy only when replaying
+    return int(main(["spherical-joint-sim replay", *args.words]) or 0)
