@@ -9,8 +9,9 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-# One domain per pytest process (1..200), never traffic off this machine.
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 200))
+# One domain per pytest process, in 0..101 (the IDs ROS 2 recommends on Linux: higher ones collide
+# with the ephemeral port range), never traffic off this machine.
+os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 
