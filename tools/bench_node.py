@@ -1,7 +1,7 @@
 """Benchmark the node (not a test): real-time factor of a free run, tick jitter of a real-time run.
 
-    /tmp/venv/bin/python tools/bench_node.py --realtime false --seconds 10
-    /tmp/venv/bin/python tools/bench_node.py --realtime true --seconds 10
+    python tools/bench_node.py --realtime false --seconds 10
+    python tools/bench_node.py --realtime true --seconds 10
 
 Starts ``python -m spherical_joint_sim.ros.node`` on config/truss_cell.yaml in a private ROS domain
 (loopback only), subscribes to wrench, ball_pose, socket_pose and /diagnostics from this process,
@@ -40,7 +40,7 @@ def main() -> int:
     parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="extra parameter")
     args = parser.parse_args()
 
-    os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
+    os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))   # 0-101, as the tests
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     sys.path.insert(0, str(ROOT))
     import rclpy
