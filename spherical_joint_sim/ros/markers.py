@@ -26,7 +26,9 @@ class MarkerPublisher:
         for marker_id in (T.BALL_MARKER, T.SOCKET_MARKER, T.FORCE_MARKER):
             m = Marker(ns=T.MARKER_NS, id=marker_id, action=Marker.ADD)
             m.header.frame_id = frame_id
+            m.color = ColorRGBA()
             self.msg.markers.append(m)
+        self.msg.markers[T.FORCE_MARKER].points = [Point(), Point()]
 
     def publish(self, samples, i: int, scene) -> None:
         """Markers of sample ``i`` of a block (stamped with its simulation time)."""
@@ -42,6 +44,7 @@ class MarkerPublisher:
             p.x, p.y, p.z = c["position"]
             q.x, q.y, q.z, q.w = c["orientation"]
             m.scale.x, m.scale.y, m.scale.z = c["scale"]
-            m.color = ColorRGBA(r=c["color"][0], g=c["color"][1], b=c["color"][2], a=c["color"][3])
-            m.points = [Point(x=x, y=y, z=z) for x, y, z in c["points"]]
+            m.color.r, m.color.g, m.color.b, m.color.a = c["color"]
+            for point, (x, y, z) in zip(m.points, c["points"]):
+                point.x, point.y, point.z = x, y, z
         self.publisher.publish(self.msg)

@@ -50,7 +50,7 @@ from . import parameters as P
 from .diagnostics import diagnostic_array, disk_warning, shutdown_report
 from .inputs import InputWatch, input_problem
 from .markers import MarkerPublisher
-from .pacing import FREE_RUN_BATCH_SECONDS, RealTimePacer, free_run_batch  # noqa: F401 (re-exported)
+from .pacing import FREE_RUN_BATCH_SECONDS, FREE_RUN_SLICE, RealTimePacer, free_run_batch  # noqa: F401
 from .qos import rclpy_qos
 
 #: Topics whose reliability ``node.qos_reliability`` sets.
@@ -156,9 +156,12 @@ class SphericalJointSimNode(Node):
         self._advance(due)
 
     def on_free_run(self) -> None:
-        """Free run: a batch of periods, then re-trigger (queued behind waiting callbacks, so
-        services, parameters and diagnostics are served between batches)."""
+        """Free run: batches of periods for FREE_RUN_SLICE s of wall time, then re-trigger (queued
+        behind waiting callbacks, so services, parameters and diagnostics are served between)."""
+        deadline = time.perf_counter() + FREE_RUN_SLICE
         self._advance(self.batch)
+        while not self.stop_requested and time.perf_counter() < deadline:
+            self._advance(self.batch)
         if not self.stop_requested:
             self.free_run.trigger()
 
@@ -201,17 +204,21 @@ class SphericalJointSimNode(Node):
     def _publish(self, samples) -> None:
         """Record (if recording) and publish a block: the bytes are serialized once for both."""
         payloads = cdr_payloads(samples) if self.recorder is None else self.recorder.write(samples)
+        rows = [(pub.publish, payloads[topic]) for topic, pub in self.sample_pubs]
         for i in range(len(samples)):
-            for topic, pub in self.sample_pubs:
-                pub.publish(payloads[topic][i].tobytes())
+            for publish, block in rows:
+                publish(block[i].tobytes())
         stamp = int(T.stamp_ns(samples.t[-1]))
         if self.clock_pub is not None:
             clock = ClockMsg()
             clock.clock.sec, clock.clock.nanosec = T.stamp_fields(stamp)
             self.clock_pub.publish(clock)
         if self.markers is not None and stamp >= self._next_marker_ns:
-            self.markers.publish(samples, -1, self.sim.scene)
-            self._next_marker_ns = stamp + self._marker_every_ns
+            now = time.monotonic_ns()            # at most node.marker_rate per simulated and per wall second
+            if now >= self._next_marker_wall:
+                self.markers.publish(samples, -1, self.sim.scene)
+                self._next_marker_ns = stamp + self._marker_every_ns
+                self._next_marker_wall = now + self._marker_every_ns
         self.contact_count += int(contact_onsets(samples.penetration, self._in_contact).size)
         self._in_contact = bool(samples.penetration[-1] >= 0.0)
         self.samples += len(samples)
@@ -240,7 +247,7 @@ class SphericalJointSimNode(Node):
         self._in_contact = False
         self.samples = 0
         self.run_started = time.monotonic()
-        self._next_marker_ns = 0
+        self._next_marker_ns = self._next_marker_wall = 0
         self._disk_warned = False
         self.inputs.restart()
         self._window = (time.monotonic(), self.sim.t, 0)

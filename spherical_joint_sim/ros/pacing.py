@@ -3,7 +3,8 @@
 * Real time (``node.realtime: true``): a steady-clock timer at ``node.rate`` on an absolute
   schedule; one period per tick when on time, missed deadlines caught up (counted as overruns) up to
   ``MAX_CATCH_UP`` s, beyond that dropped (simulated time then falls behind the wall clock).
-* Free run: ``FREE_RUN_BATCH_SECONDS`` of periods per callback, as fast as possible.
+* Free run: batches of ``FREE_RUN_BATCH_SECONDS`` of periods, as fast as possible, for
+  ``FREE_RUN_SLICE`` s of wall time per callback.
 """
 from __future__ import annotations
 
@@ -11,8 +12,11 @@ from collections import deque
 
 import numpy as np
 
-#: Free run: periods advanced per callback (a batch; each period is still one step).
+#: Free run: periods advanced per batch (each period is still one step; /clock once per batch).
 FREE_RUN_BATCH_SECONDS = 0.05
+#: Free run: batches follow each other in one callback for this much wall time [s] before the
+#: executor serves services, parameters and diagnostics (its wait costs ~0.1-0.3 ms per callback).
+FREE_RUN_SLICE = 0.01
 #: Real time: missed deadlines are caught up (several periods in one tick) up to this much [s].
 MAX_CATCH_UP = 0.05
 #: Tick statistics kept for the diagnostics' percentiles [s].
