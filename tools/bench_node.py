@@ -2,6 +2,7 @@
 
     python tools/bench_node.py --realtime false --seconds 10
     python tools/bench_node.py --realtime true --seconds 10
+    python tools/bench_node.py --breakdown        # free run's cost per sample by part, in-process
 
 Starts ``python -m spherical_joint_sim.ros.node`` on config/truss_cell.yaml in a private ROS domain
 (loopback only), subscribes to wrench, ball_pose, socket_pose and /diagnostics from this process,
@@ -29,8 +30,73 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def breakdown(rounds: int = 7, reps: int = 20) -> int:
+    """Free run in this process, no subscriber: thread CPU time per sample of each part of a batch
+    (best of ``rounds``), and the executor's cost per callback (a guard condition doing nothing)."""
+    os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    sys.path.insert(0, str(ROOT))
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from spherical_joint_sim.recording import cdr_payloads
+    from spherical_joint_sim.ros import node as N
+    argv = ["node", "--ros-args", "--params-file", str(ROOT / "config" / "truss_cell.yaml"),
+            "-p", "node.realtime:=false", "-p", "node.marker_rate:=0.0"]
+    rclpy.init(args=argv)
+    node = N.SphericalJointSimNode(argv)
+    node.destroy_guard_condition(node.free_run)          # driven by hand below
+    node.free_run = None
+    node.diag_timer.cancel()
+    batch, sim = node.batch, node.sim
+
+    def per_sample(f) -> float:
+        best = float("inf")
+        for _ in range(rounds):
+            t = time.thread_time()
+            for _ in range(reps):
+                f()
+            best = min(best, (time.thread_time() - t) / (reps * batch))
+        return best * 1e6
+
+    samples = sim.step(batch)
+    payloads = cdr_payloads(samples)
+
+    def publish():
+        for i in range(batch):
+            for topic, pub in node.sample_pubs:
+                pub.publish(payloads[topic][i].tobytes())
+
+    rows = {"Simulation.step (physics, samples)": per_sample(lambda: sim.step(batch)),
+            "cdr_payloads (serialization)": per_sample(lambda: cdr_payloads(samples)),
+            "3 x Publisher.publish (no subscriber)": per_sample(publish),
+            "whole _advance (all of the above + /clock)": per_sample(lambda: node._advance(batch))}
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    guard = node.create_guard_condition(lambda: guard.trigger())
+    guard.trigger()
+    best = float("inf")
+    for _ in range(rounds):
+        t = time.thread_time()
+        for _ in range(200):
+            executor.spin_once(timeout_sec=0.1)
+        best = min(best, (time.thread_time() - t) / 200)
+    print(f"free run, batch of {batch} samples, thread CPU per sample, best of {rounds}:")
+    for name, us in rows.items():
+        print(f"  {name:44s} {us:6.2f} us")
+    print(f"  {'executor wait + dispatch, per callback':44s} {best * 1e6:6.1f} us")
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
 def main() -> int:
+    if "--breakdown" in sys.argv[1:]:
+        return breakdown()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--breakdown", action="store_true",
+                        help="per-part cost of a free-run batch in this process (no node subprocess)")
     parser.add_argument("--realtime", choices=("true", "false"), required=True)
     parser.add_argument("--seconds", type=float, default=10.0, help="measured wall time")
     parser.add_argument("--warmup", type=float, default=2.0, help="wall time skipped after the first sample")
