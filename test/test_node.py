@@ -511,3 +511,18 @@ def test_disk_warning_and_shutdown_report(tmp_path):
     assert warning is not None and str(path) in warning and "full" in warning
     report = shutdown_report(path, 1000, 1.0, 0.5, 3, 1, 2_000_000)
     assert "1000 samples" in report and "3 overruns" in report and str(path) in report and "2 MB" in report
+
+
+def test_command_line_parameter_names(tmp_path):
+    """The names the node checks for typos: the params-file sections rcl applies to the node (its
+    fully qualified name, a key from the root, * and ** globs) and every -p."""
+    from spherical_joint_sim.ros.parameters import override_names
+    f = tmp_path / "p.yaml"
+    f.write_text("spherical_joint_sim:\n  ros__parameters:\n    joint: {clearance: 1.0e-3}\n"
+                 "/cell1/spherical_joint_sim:\n  ros__parameters:\n    ball: {mass: 0.1}\n"
+                 "/**:\n  ros__parameters:\n    use_sim_time: false\n"
+                 "/other:\n  ros__parameters:\n    not_ours: 1\n")
+    argv = ["node", "--ros-args", "--params-file", str(f), "-p", "node.rate:=500.0", "--", "plain"]
+    assert set(override_names(argv, "/spherical_joint_sim")) == {"joint.clearance", "use_sim_time", "node.rate"}
+    assert set(override_names(argv, "/cell1/spherical_joint_sim")) == {"ball.mass", "use_sim_time", "node.rate"}
+    assert override_names(["node", "-p", "x:=1"], "/spherical_joint_sim") == {}   # not inside --ros-args

@@ -13,7 +13,7 @@ of its overrides, and ``automatically_declare_parameters_from_overrides`` fails 
 from __future__ import annotations
 
 import difflib
-import fnmatch
+import re
 import sys
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -127,21 +127,21 @@ def _ros_args(argv: Sequence[str]) -> list[list[str]]:
 
 
 def _node_matches(key: str, fqn: str) -> bool:
-    """rcl's node-name match in a params file: ``/**``, ``name``, ``/ns/name``, ``*``/``**`` globs."""
+    """rcl's node match of a params-file key: the fully qualified name (a key without a leading '/'
+    is taken from the root, as rcl does), ``*`` one name token, ``**`` any number of them."""
     key = key if key.startswith("/") else "/" + key
-    if key == fqn or key == "/**":
-        return True
-    if key.rsplit("/", 1)[-1] == fqn.rsplit("/", 1)[-1] and key.count("/") == 1:
-        return True                                   # 'spherical_joint_sim:' applies in any namespace
-    return "*" in key and fnmatch.fnmatchcase(fqn, key.replace("**", "*"))
+    if "*" not in key:
+        return key == fqn
+    pattern = "".join("(/[^/]+)*" if part == "**" else "/" + re.escape(part).replace(r"\*", "[^/]+")
+                      for part in key.split("/")[1:])
+    return re.fullmatch(pattern, fqn) is not None
 
 
 def override_names(argv: Sequence[str], fqn: str) -> dict[str, str]:
-    """Parameter names set for node ``fqn`` on a command line (``--params-file F``, ``-p n:=v``,
-    ``-p node:n:=v``), each with where it was given. Files that cannot be read are left to rcl,
+    """Parameter names set for node ``fqn`` on a command line (``--params-file F`` sections that
+    apply to ``fqn``, ``-p n:=v``), each with where it was given. Files that cannot be read are left to rcl,
     which refuses them before the node exists."""
     names: dict[str, str] = {}
-    node_name = fqn.rsplit("/", 1)[-1]
     for group in _ros_args(argv):
         it = iter(group)
         for arg in it:
@@ -160,10 +160,7 @@ def override_names(argv: Sequence[str], fqn: str) -> dict[str, str]:
                             names.setdefault(name, f"parameters file {path}")
             elif arg in ("-p", "--param"):
                 rule = next(it, "")
-                target, _, _ = rule.partition(":=")
-                node, sep, name = target.rpartition(":")
-                if not sep or node in (node_name, fqn, fqn.lstrip("/")):
-                    names[name] = f"-p {rule}"
+                names[rule.partition(":=")[0]] = f"-p {rule}"      # -p applies to every node
     return names
 
 
