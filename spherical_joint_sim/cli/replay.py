@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 HELP = "republish a recording's messages with their recorded timing and QoS (replay -h for its options)"
 
@@ -14,5 +15,10 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..ros.replay import main            # rclpy only when replaying
+    try:
+        from ..ros.replay import main       # rclpy only when it runs
+    except ImportError as exc:
+        print(f"spherical-joint-sim replay: needs ROS 2 Jazzy's rclpy and message packages: {exc}",
+              file=sys.stderr)
+        return 2
     return int(main(["spherical-joint-sim replay", *args.words]) or 0)
