@@ -353,6 +353,7 @@ def test_parameters_declared_and_changed_at_run_time(start_node, probe):
     assert not deleted.successful, deleted.reason                       # rclpy: static parameter
     assert probe.wait(probe.params.get_parameters(["joint.clearance"])).values[0].double_value == 1.0
     assert not set_one("excitation.arma_ma", [0.5]).successful              # read-only, even when empty
+    assert set_one("use_sim_time", False).successful                      # rclpy's own parameter passes
     assert set_one("node.input_timeout", 1).successful                    # int for a float
     assert probe.wait(probe.params.get_parameters(["node.input_timeout"])).values[0].double_value == 1.0
     before = probe.got[T.SOCKET_POSE][-1][0]

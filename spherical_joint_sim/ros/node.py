@@ -143,8 +143,9 @@ class SphericalJointSimNode(Node):
         if scene_changes:
             self.scene = self.sim.update(scene_changes)
         self.ros_params.update(ros_changes)
-        self.get_logger().info("parameters changed: " + ", ".join(
-            f"{k}={v!r}" for k, v in {**scene_changes, **ros_changes}.items()))
+        changed = {**scene_changes, **ros_changes}
+        if changed:
+            self.get_logger().info("parameters changed: " + ", ".join(f"{k}={v!r}" for k, v in changed.items()))
 
     # -- stepping: message -> core call -> message --
     def on_tick(self) -> None:

@@ -216,10 +216,13 @@ def declare_all(node: Node, argv: Sequence[str] | None = None) -> tuple[Scene, d
 
 def split_changes(params: Sequence[Parameter]) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run-time changes as (scene changes, ROS-only changes); ``ParameterError`` names the first
-    parameter that is unknown (with a suggestion), read-only, or being deleted."""
+    parameter that is unknown (with a suggestion), read-only, or being deleted. rclpy's own
+    parameters (``use_sim_time``) are left to rclpy."""
     scene, ros = {}, {}
     for p in params:
         spec = TABLE.get(p.name)
+        if spec is None and is_rclpy_parameter(p.name):
+            continue                                  # rclpy's own (use_sim_time): rclpy acts on it
         if spec is None:
             raise ParameterError(unknown_message(p.name))
         if p.type_ == Parameter.Type.NOT_SET:
