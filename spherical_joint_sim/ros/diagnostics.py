@@ -24,6 +24,41 @@ def diagnostic_array(name: str, hardware_id: str, problems: list[str], values: d
     return msg
 
 
+def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, overruns_before: int,
+                      inputs, last, contact_count: int, method_stats: dict) -> tuple[list[str], dict[str, str]]:
+    """The problems of the last window (overruns since ``overruns_before``, a stale input, dropped
+    inputs) and the key/values of the status: ``pacer`` a ``pacing.RealTimePacer``, ``inputs`` an
+    ``inputs.InputWatch``, ``last`` the last published block of samples."""
+    problems = []
+    if pacer.overruns > overruns_before:
+        problems.append(f"{pacer.overruns - overruns_before} overruns")
+    if inputs.stale:
+        problems.append("excitation input stale")
+    if inputs.dropped:
+        problems.append(f"{inputs.dropped_total} excitation messages dropped")
+    realtime = mode == "realtime"
+    latency = pacer.latency_p99()
+    values = {
+        "mode": mode,
+        "sim_time_s": f"{sim_time:.9g}",
+        "real_time_factor": f"{rtf:.4g}",
+        "rate_hz": f"{1.0 / dt:g}",
+        "overruns": str(pacer.overruns),
+        "lost_periods": str(pacer.lost_periods),
+        "period_jitter_p99_ms": f"{pacer.jitter_p99() * 1e3:.4g}" if realtime else "n/a",
+        "tick_latency_p99_ms": f"{latency * 1e3:.4g}" if realtime and latency is not None else "n/a",
+        "contact": str(bool(last.penetration[-1] >= 0.0)).lower(),
+        "contact_count": str(contact_count),
+        "penetration_m": f"{last.penetration[-1]:.6g}",
+        "energy_j": f"{last.energy[-1]:.6g}",
+        "inputs_received": str(inputs.received),
+        "dropped_inputs": str(inputs.dropped_total),
+        **{f"dropped: {reason}": str(n) for reason, n in inputs.dropped.items()},
+        **{f"method.{k}": str(v) for k, v in method_stats.items()},
+    }
+    return problems, values
+
+
 def seconds_to_full(path: Path, bytes_per_second: float) -> float | None:
     """How long until the disk holding ``path`` is full at ``bytes_per_second`` (None: not growing
     or the disk cannot be asked)."""

@@ -47,7 +47,7 @@ from ..interface import topics as T
 from ..recording import cdr_payloads
 from ..simulation import Simulation
 from . import parameters as P
-from .diagnostics import diagnostic_array, disk_warning, shutdown_report
+from .diagnostics import diagnostic_array, disk_warning, shutdown_report, simulation_status
 from .inputs import InputWatch, input_problem
 from .markers import MarkerPublisher
 from .pacing import FREE_RUN_BATCH_SECONDS, FREE_RUN_SLICE, RealTimePacer, free_run_batch  # noqa: F401
@@ -294,34 +294,11 @@ class SphericalJointSimNode(Node):
         now = time.monotonic()
         w_start, t_start, overruns_start = self._window
         rtf = (self.sim.t - t_start) / (now - w_start) if now > w_start else 0.0
-        pacer, inputs, last = self.pacer, self.inputs, self._last
-        self._window = (now, self.sim.t, pacer.overruns)
-        problems = []
-        if pacer.overruns > overruns_start:
-            problems.append(f"{pacer.overruns - overruns_start} overruns")
-        if inputs.stale:
-            problems.append("excitation input stale")
-        if inputs.dropped:
-            problems.append(f"{inputs.dropped_total} excitation messages dropped")
-        latency = pacer.latency_p99()
-        values = {
-            "mode": "realtime" if self.realtime else ("lockstep" if self.lockstep else "free_run"),
-            "sim_time_s": f"{self.sim.t:.9g}",
-            "real_time_factor": f"{rtf:.4g}",
-            "rate_hz": f"{1.0 / self.sim.dt:g}",
-            "overruns": str(pacer.overruns),
-            "lost_periods": str(pacer.lost_periods),
-            "period_jitter_p99_ms": f"{pacer.jitter_p99() * 1e3:.4g}" if self.realtime else "n/a",
-            "tick_latency_p99_ms": f"{latency * 1e3:.4g}" if self.realtime and latency is not None else "n/a",
-            "contact": str(bool(last.penetration[-1] >= 0.0)).lower(),
-            "contact_count": str(self.contact_count),
-            "penetration_m": f"{last.penetration[-1]:.6g}",
-            "energy_j": f"{last.energy[-1]:.6g}",
-            "inputs_received": str(inputs.received),
-            "dropped_inputs": str(inputs.dropped_total),
-            **{f"dropped: {reason}": str(n) for reason, n in inputs.dropped.items()},
-            **{f"method.{k}": str(v) for k, v in self.sim.method.stats().items()},
-        }
+        self._window = (now, self.sim.t, self.pacer.overruns)
+        mode = "realtime" if self.realtime else ("lockstep" if self.lockstep else "free_run")
+        problems, values = simulation_status(
+            mode, self.sim.t, self.sim.dt, rtf, self.pacer, overruns_start, self.inputs, self._last,
+            self.contact_count, self.sim.method.stats())
         self.diag_pub.publish(diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems,
                                                values, int(T.stamp_ns(self.sim.t))))
         if self.recorder is not None:
