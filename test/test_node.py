@@ -527,3 +527,32 @@ def test_command_line_parameter_names(tmp_path):
     assert set(override_names(argv, "/spherical_joint_sim")) == {"joint.clearance", "use_sim_time", "node.rate"}
     assert set(override_names(argv, "/cell1/spherical_joint_sim")) == {"ball.mass", "use_sim_time", "node.rate"}
     assert override_names(["node", "-p", "x:=1"], "/spherical_joint_sim") == {}   # not inside --ros-args
+
+
+def test_node_only_parameters_survive_their_move_into_the_table(python, subprocess_env):
+    """When core.parameters.PARAMETERS gains node.marker_rate, node.qos_reliability and
+    node.world_frame (the lines the report asks for), the bridge takes them from the table and the
+    node still gets their values (a subprocess: the table is patched there only)."""
+    script = '''
+import rclpy
+from rclpy.node import Node
+from spherical_joint_sim.core import parameters as CP
+for spec in [CP._p("node.marker_rate", "float", 10.0, "markers", "Hz", low=0.0, high=1.0e4),
+             CP._p("node.qos_reliability", "str", "reliable", "qos", choices=("reliable", "best_effort")),
+             CP._p("node.world_frame", "str", "", "frame")]:
+    CP.PARAMETERS[spec.name] = spec
+from spherical_joint_sim.ros import parameters as P
+assert P.ROS_ONLY == {}, P.ROS_ONLY
+argv = ["x", "--ros-args", "-p", "node.marker_rate:=25.0", "-r", "__ns:=/cell2"]
+rclpy.init(args=argv)
+node = Node("spherical_joint_sim", allow_undeclared_parameters=True)
+scene, ros = P.declare_all(node, argv)
+assert ros == {"node.marker_rate": 25.0, "node.qos_reliability": "reliable",
+               "node.world_frame": "cell2/world"}, ros
+assert scene["node.marker_rate"] == 25.0
+assert node.get_parameter("node.world_frame").value == "cell2/world"
+print("ok")
+'''
+    result = subprocess.run([python, "-c", script], env=subprocess_env, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0 and "ok" in result.stdout, result.stdout + result.stderr

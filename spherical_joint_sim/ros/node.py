@@ -80,7 +80,7 @@ class SphericalJointSimNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.started = time.monotonic()
 
-        reliability = self.ros_params.get("node.qos_reliability", "reliable")
+        reliability = self.ros_params["node.qos_reliability"]
         qos = {name: rclpy_qos(T.with_reliability(spec.qos, reliability) if name in DATA_TOPICS
                                else spec.qos) for name, spec in T.TOPICS.items()}
         self.wrench_pub = self.create_publisher(WrenchStamped, T.WRENCH, qos[T.WRENCH])
@@ -91,11 +91,11 @@ class SphericalJointSimNode(Node):
         self.sample_pubs = ((T.WRENCH, self.wrench_pub), (T.BALL_POSE, self.ball_pub),
                             (T.SOCKET_POSE, self.socket_pub))
         self.markers = None
-        marker_rate = self.ros_params.get("node.marker_rate", 0.0)
+        marker_rate = self.ros_params["node.marker_rate"]
         if marker_rate > 0:
             self.markers = MarkerPublisher(
                 self.create_publisher(MarkerArray, T.MARKERS, qos[T.MARKERS]),
-                self.ros_params.get("node.world_frame") or T.WORLD_FRAME)
+                self.ros_params["node.world_frame"])
         self._marker_every_ns = int(round(1e9 / marker_rate)) if marker_rate > 0 else 0
         self.input_sub = None
         if self.topic_input:

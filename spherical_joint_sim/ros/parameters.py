@@ -49,6 +49,8 @@ _ROS_ONLY_SPECS = [
     ParamSpec("node.world_frame", "str", "",
               "frame_id of the markers ('' = 'world' prefixed by the node's namespace, e.g. cell1/world)"),
 ]
+#: The node-only names, wherever their spec lives (``declare_all`` returns their values).
+NODE_ONLY_NAMES = tuple(s.name for s in _ROS_ONLY_SPECS)
 ROS_ONLY: dict[str, ParamSpec] = {s.name: s for s in _ROS_ONLY_SPECS if s.name not in PARAMETERS}
 #: Everything the node declares.
 TABLE: dict[str, ParamSpec] = {**PARAMETERS, **ROS_ONLY}
@@ -182,7 +184,8 @@ def _read_override(node: Node, name: str, spec: ParamSpec) -> Parameter:
 
 def declare_all(node: Node, argv: Sequence[str] | None = None) -> tuple[Scene, dict[str, Any]]:
     """Declare every parameter of ``TABLE`` with its descriptor and its value (override or default);
-    validate the scene as a whole. Returns the scene and the ROS-only values.
+    validate the scene as a whole. Returns the scene and the values of ``NODE_ONLY_NAMES`` (from
+    ``ROS_ONLY`` or, once the table has them, from the scene).
     Raises ``ParameterError`` naming a misspelt or invalid parameter."""
     argv = sys.argv if argv is None else argv
     given = override_names(argv, node.get_fully_qualified_name())
@@ -194,10 +197,10 @@ def declare_all(node: Node, argv: Sequence[str] | None = None) -> tuple[Scene, d
     raw = {name: _read_override(node, name, spec) for name, spec in TABLE.items()}
     values = {name: python_value(TABLE[name], as_ros_type(TABLE[name], p)) for name, p in raw.items()}
     scene = Scene.from_parameters({n: v for n, v in values.items() if n in PARAMETERS})
-    ros = {name: coerce(ROS_ONLY[name], values[name]) for name in ROS_ONLY}
-    if "node.world_frame" in ros and not ros["node.world_frame"]:
-        ros["node.world_frame"] = default_world_frame(node.get_namespace())
-    effective = {**scene.values, **ros}
+    effective = {**scene.values, **{name: coerce(ROS_ONLY[name], values[name]) for name in ROS_ONLY}}
+    if not effective["node.world_frame"]:
+        effective["node.world_frame"] = default_world_frame(node.get_namespace())
+    ros = {name: effective[name] for name in NODE_ONLY_NAMES}
     # rclpy types a declared value from the value, and an empty list reads as a byte array: an
     # empty float list is declared as a double array and then set (public API), which rclpy only
     # allows on a parameter that is not read-only; the node's own check still refuses to change it.
