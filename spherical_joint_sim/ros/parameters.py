@@ -141,13 +141,13 @@ def _node_matches(key: str, fqn: str) -> bool:
 
 def override_names(argv: Sequence[str], fqn: str) -> dict[str, str]:
     """Parameter names set for node ``fqn`` on a command line (``--params-file F`` sections that
-    apply to ``fqn``, ``-p n:=v``), each with where it was given. Files that cannot be read are left to rcl,
-    which refuses them before the node exists."""
+    apply to ``fqn``, ``-p n:=v``), each with where it was given. Files that cannot be read are
+    left to rcl, which refuses them before the node exists."""
     names: dict[str, str] = {}
     for group in _ros_args(argv):
         it = iter(group)
         for arg in it:
-            if arg in ("--params-file",):
+            if arg == "--params-file":
                 path = next(it, "")
                 try:
                     with open(path) as stream:
