@@ -51,3 +51,6 @@ spherical_joint_sim:
       realtime: true
       record: ''
       input_timeout: 0.5              # [s]
+      marker_rate: 10.0               # [Hz] markers for Foxglove's 3D panel / RViz (0 = off)
+      qos_reliability: reliable       # reliable | best_effort (sample topics and markers)
+      world_frame: ''                 # '' = 'world' under the node's namespace (e.g. cell1/world)

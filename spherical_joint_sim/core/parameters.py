@@ -148,6 +148,14 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
     _p("node.input_timeout", "float", 0.5,
        "excitation topic: after this long without a message the input decays to zero (documented fallback)",
        "s", low=0.0, high=1.0e6, low_open=True, runtime=True),
+    _p("node.marker_rate", "float", 10.0,
+       "rate of the visualization_msgs/MarkerArray on 'markers' (at most this many per simulated and per "
+       "wall second; 0 = off)", "Hz", low=0.0, high=1.0e4),
+    _p("node.qos_reliability", "str", "reliable",
+       "reliability of the sample topics (wrench, ball_pose, socket_pose) and markers: reliable or best_effort",
+       choices=("reliable", "best_effort")),
+    _p("node.world_frame", "str", "",
+       "frame_id of the markers ('' = 'world' prefixed by the node's namespace, e.g. cell1/world)"),
 ]}
 
 

@@ -22,6 +22,7 @@ Stepping modes (see docs/node.md):
 """
 from __future__ import annotations
 
+import logging
 import signal
 import sys
 import time
@@ -62,6 +63,23 @@ def _recording_path(path: Path, run: int) -> Path:
     return path if run == 0 else path.with_name(f"{path.stem}-{run}{path.suffix}")
 
 
+class _ToRclpyLog(logging.Handler):
+    """The package's Python log (the kernels' compile notice) into the node's rclpy log."""
+
+    def __init__(self, logger):
+        super().__init__()
+        self._logger = logger
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        if record.levelno >= logging.ERROR:
+            self._logger.error(text)
+        elif record.levelno >= logging.WARNING:
+            self._logger.warning(text)
+        else:
+            self._logger.info(text)
+
+
 class SphericalJointSimNode(Node):
     """Steps a ``Simulation`` at ``node.rate`` and publishes wrench, poses, markers, /clock and
     /diagnostics; ``~/reset`` restarts the run."""
@@ -69,6 +87,10 @@ class SphericalJointSimNode(Node):
     def __init__(self, argv=None, **kwargs):
         # undeclared names reach on_set_parameters, which refuses them with a suggestion
         super().__init__(NODE_NAME, allow_undeclared_parameters=True, **kwargs)
+        package_log = logging.getLogger("spherical_joint_sim")
+        package_log.addHandler(_ToRclpyLog(self.get_logger()))
+        package_log.setLevel(logging.INFO)
+        package_log.propagate = False
         self.scene, self.ros_params = P.declare_all(self, sys.argv if argv is None else argv)
         self.sim = Simulation(self.scene)
         self.sim.step(1)                 # warm-up: kernels compiled before the clock starts
