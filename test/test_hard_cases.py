@@ -156,3 +156,18 @@ def test_a_million_contacts(base):
         assert sim.t < 400.0
     assert peak_pen <= 1.001 * impact_penetration(scene, 2.0)
     assert e_hi <= e0 * (1 + 1e-3) and e_lo >= e0 * (1 - 1e-2)
+
+
+def test_a_failed_step_leaves_the_run_where_it_was_and_another_method_goes_on():
+    """Simulation.step is all or nothing: an IntegrationError leaves state, data and time as before
+    the call, so the node can retry with a stiffer method (use_method) instead of dying."""
+    scene = Scene.default().with_values({"solver.method": "paper_euler", "solver.time_step": 1e-3})
+    sim = Simulation(scene)
+    y0, data0 = sim.y.copy(), sim.data.copy()
+    with pytest.raises(IntegrationError):
+        sim.step(5)
+    assert sim.k == 0 and np.array_equal(sim.y, y0) and np.array_equal(sim.data, data0)
+    sim.use_method("dop853")
+    block = sim.step(5)
+    assert sim.k == 5 and np.all(np.isfinite(block.force))
+    np.testing.assert_array_equal(block.force, Simulation(scene.with_values({"solver.method": "dop853"})).step(5).force)

@@ -162,10 +162,28 @@ class Simulation:
         return self._samples(np.array([self.t]), self.y[None, :].copy(),
                              self._outputs(np.array([self.t]), self.y[None, :]))
 
+    def use_method(self, method) -> None:
+        """Go on with another integration method (a name or class), e.g. ``rodas4`` after the
+        default found the scene stiff: same model, state, data and time; a fresh step size."""
+        self.method = get_method(method)(self.model, SolverOptions.from_scene(self.scene))
+        self._compiled = False
+
     def step(self, n: int = 1) -> Samples:
-        """Advance n output intervals; the n samples at their ends."""
+        """Advance n output intervals; the n samples at their ends.
+
+        All or nothing: when the method fails (IntegrationError, DivergenceError) the state, the
+        run's data and the time are those before the call, so the caller may retry (another
+        method, another input) or stop. (Random draws made meanwhile are not taken back.)"""
         if not self._compiled:
             self._ensure_compiled()
+        k, y, data = self.k, self.y.copy(), self.data.copy()
+        try:
+            return self._step(n)
+        except IntegrationError:
+            self.k, self.y, self.data[:] = k, y, data
+            raise
+
+    def _step(self, n: int) -> Samples:
         ts = (self.k + 1 + np.arange(n)) * self.dt
         if self.varies_per_interval:   # excitation segment or mu change per interval: outputs per sample
             Y = np.empty((n, self.y.size))
