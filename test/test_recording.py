@@ -20,12 +20,15 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from recording_helpers import synthetic_samples
-from spherical_joint_sim.recording import recording as R
+from spherical_joint_sim import recording as R
 from spherical_joint_sim.interface import topics as T
-from spherical_joint_sim.interface.msgdefs import DEFINITIONS, TYPE_HASHES, full_text, msg_files_in
+from spherical_joint_sim.interface.msgdefs import DEFINITIONS, full_text, msg_files_in, type_hashes
+from spherical_joint_sim.recording.mcapfile import ChunkedFile
+from spherical_joint_sim.recording.reader import Scan
+from spherical_joint_sim.recording.synthetic import synthetic_samples
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
+TYPE_HASHES = type_hashes()
 PARAMS = {"model": {"dimension": "spatial", "contact_law": "kelvin_voigt"},
           "joint": {"clearance": 1.0e-3, "friction_coefficient": 0.1},
           "excitation": {"direction": [1.0, 0.0, 0.0], "frequency": 800.0}}
@@ -140,6 +143,38 @@ def test_embedded_definitions_match_installed_msg_files():
         description = json.loads((share / f"{type_name}.json").read_text())
         hashes = {h["type_name"]: h["hash_string"] for h in description["type_hashes"]}
         assert hashes[type_name] == TYPE_HASHES[type_name]
+
+
+#: The topic_type_hash values rosbag2 Jazzy writes (from the installed type descriptions); the
+#: package gets them from rosbags at run time.
+ROSBAG2_TYPE_HASHES = {
+    "geometry_msgs/msg/WrenchStamped":
+        "RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77",
+    "geometry_msgs/msg/PoseStamped":
+        "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    "geometry_msgs/msg/Vector3Stamped":
+        "RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a",
+    "rosgraph_msgs/msg/Clock":
+        "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564",
+}
+
+
+def test_type_hashes_from_rosbags_are_rosbag2s():
+    assert type_hashes() == ROSBAG2_TYPE_HASHES
+    assert set(ROSBAG2_TYPE_HASHES) == set(DEFINITIONS) >= {T.TOPICS[b].type
+                                                           for b in T.RECORDED_TOPICS}
+
+
+def test_embedded_definitions_define_the_jazzy_types():
+    """Without a ROS install: each embedded full text parses (rosbags) to types whose RIHS01 hash
+    (over every field's name and type, dependencies included) is the Jazzy typestore's."""
+    from rosbags.typesys import get_types_from_msg
+    for type_name, text in DEFINITIONS.items():
+        store = get_typestore(Stores.EMPTY)
+        store.register(get_types_from_msg(text, type_name))
+        assert store.hash_rihs01(type_name) == JAZZY.hash_rihs01(type_name), type_name
+        assert store.generate_msgdef(type_name, ros_version=2) == JAZZY.generate_msgdef(
+            type_name, ros_version=2), type_name
 
 
 def test_definition_layout_is_rosbag2s():
@@ -499,13 +534,13 @@ def test_sigkill_mid_recording_recovers_flushed_chunks(tmp_path, subprocess_env,
 def test_close_is_idempotent_and_deferred_inside_write(tmp_path, monkeypatch):
     path = tmp_path / "sig.mcap"
     rec = R.McapRecorder(path)
-    original = R._ChunkedFile.add_records
+    original = ChunkedFile.add_records
 
     def interrupted(self, *args):                     # a signal handler calling close() mid-write
         original(self, *args)
         rec.close()
 
-    monkeypatch.setattr(R._ChunkedFile, "add_records", interrupted)
+    monkeypatch.setattr(ChunkedFile, "add_records", interrupted)
     rec.write(synthetic_samples(30))
     assert rec.closed
     rec.close()
@@ -583,7 +618,7 @@ def test_rosbag2_metadata_written_at_open_lists_the_topics(tmp_path):
         rec.flush()
         cut = tmp_path / "cut.mcap"
         cut.write_bytes(path.read_bytes())
-    scan = R._Scan(cut)
+    scan = Scan(cut)
     list(scan.records())                            # metadata records are collected on the way
     meta = yaml.safe_load(scan.metadata["rosbag2"]["serialized_metadata"])
     names = {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]}

@@ -4,11 +4,20 @@ rosbag2 (``LocalMessageDefinitionSource::get_full_text``) concatenates the type'
 depth first in sorted order, each dependency once, introduced by a line of 80 ``=`` and
 ``MSG: pkg/Name``. The ``.msg`` texts below are copies of the Jazzy files (geometry_msgs 5.3.6),
 embedded so that recording needs no ROS share directory; ``test/test_recording.py`` compares the
-full texts with those built from the installed files. The hashes are the ``RIHS01_`` type
-description hashes rosbag2 stores as ``topic_type_hash``.
+full texts with those built from the installed files and checks that they define the same fields
+as rosbags' Jazzy typestore.
+
+The ``RIHS01_`` type description hashes (rosbag2's ``topic_type_hash``) come from rosbags
+(``get_typestore(Stores.ROS2_JAZZY).hash_rihs01``, computed once per process); a test pins them to
+the values rosbag2 writes. The texts are not taken from rosbags' ``generate_msgdef``: it writes a
+different, equivalent text (comments and blank lines dropped, every type name fully qualified,
+``float64 w 1``'s default value dropped, dependencies in order of first use rather than sorted),
+which every reader here accepts (rosbags, mcap_ros2, our reader: they parse the fields) but which
+is not what rosbag2 writes and what ``ros2 bag`` users diff against; the copies stay.
 """
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 from typing import Callable
@@ -174,14 +183,23 @@ DEFINITIONS: dict[str, str] = {name: full_text(name, _embedded) for name in (
     'rosgraph_msgs/msg/Clock',
 )}
 
-#: ``RIHS01_`` type description hashes (Jazzy), as rosbag2 writes ``topic_type_hash``.
-TYPE_HASHES: dict[str, str] = {
-    'geometry_msgs/msg/WrenchStamped':
-        'RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77',
-    'geometry_msgs/msg/PoseStamped':
-        'RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8',
-    'geometry_msgs/msg/Vector3Stamped':
-        'RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a',
-    'rosgraph_msgs/msg/Clock':
-        'RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564',
-}
+
+@functools.cache
+def _jazzy_store():
+    from rosbags.typesys import Stores, get_typestore     # ~0.2 s: only when a hash is asked for
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+@functools.cache
+def type_hash(type_name: str) -> str:
+    """The ``RIHS01_`` type description hash of a Jazzy message type (rosbags computes it)."""
+    try:
+        return _jazzy_store().hash_rihs01(type_name)
+    except KeyError:
+        raise LookupError(f"no Jazzy message type {type_name}") from None
+
+
+def type_hashes() -> dict[str, str]:
+    """``type_hash`` of every type in ``DEFINITIONS``."""
+    return {name: type_hash(name) for name in DEFINITIONS}
+

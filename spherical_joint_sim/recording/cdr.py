@@ -1,0 +1,101 @@
+"""CDR of the sample messages as whole MCAP Message records, vectorised (one numpy row per message).
+
+The three sample messages (``WrenchStamped``, ``PoseStamped``, ``Vector3Stamped``) have a fixed
+layout once the frame id is fixed: 4-byte CDR header, ``sec``, ``nanosec``, the frame id string, the
+padding that aligns the float64s to 8, and 3, 6 or 7 float64s. A structured numpy dtype covering
+the MCAP record header too lets the recorder build a block of records in one pass, and lets the
+reader decode them back the same way. Kept by hand for a measured reason: ``cdr_payloads`` costs
+0.14 us a message (blocks of 4096 samples), rosbags' ``serialize_cdr`` 4.4-5.0 us (message object
+already built) and ``mcap_ros2``'s ``Writer.write_message`` 36 us (from a dict, file write
+included), 2-core test machine. Tests check these bytes against ``mcap_ros2`` and ``rosbags``.
+"""
+from __future__ import annotations
+
+import functools
+import struct
+
+import numpy as np
+from mcap.opcode import Opcode
+
+from ..interface import topics as T
+
+__all__ = ["cdr_payloads", "message_records", "RECORD_HEADER", "MESSAGE_HEAD"]
+
+#: Bytes of an MCAP Message record before its payload: opcode, length, channel, sequence,
+#: log time, publish time.
+RECORD_HEADER = 1 + 8 + 2 + 4 + 8 + 8
+#: The Message record's body before its payload (channel, sequence, log time, publish time).
+MESSAGE_HEAD = RECORD_HEADER - 9
+
+
+@functools.lru_cache(maxsize=64)
+def _record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
+    """Packed dtype of one MCAP Message record holding a CDR ``*Stamped`` message."""
+    frame = frame_id.encode() + b"\0"
+    pad = -(12 + len(frame)) % 8                # float64s align to 8 after the 4-byte CDR header
+    parts = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+             ("log_time", "<u8"), ("publish_time", "<u8"), ("encapsulation", "<u4"),
+             ("sec", "<i4"), ("nanosec", "<u4"), ("frame_len", "<u4"), ("frame", f"S{len(frame)}")]
+    if pad:
+        parts.append(("pad", f"V{pad}"))
+    parts.append(("values", "<f8", (n_values,)))
+    return np.dtype(parts), frame
+
+
+def message_records(channel: int, frame_id: str, stamps: np.ndarray, log_times: np.ndarray,
+                    values: np.ndarray) -> np.ndarray:
+    """(N, record size) uint8: one MCAP Message record (CDR ``*Stamped`` payload) per row."""
+    dtype, frame = _record_dtype(frame_id, values.shape[1])
+    if len(stamps) == 1:                        # numpy field by field costs ~25 us for one row
+        return _message_record_row(channel, frame_id, int(stamps[0]), int(log_times[0]),
+                                   values[0].tolist())
+    rec = np.zeros(len(stamps), dtype=dtype)
+    rec["opcode"] = Opcode.MESSAGE
+    rec["length"] = dtype.itemsize - 9
+    rec["channel"] = channel
+    rec["log_time"] = log_times
+    rec["publish_time"] = log_times
+    rec["encapsulation"] = 0x0100               # bytes 00 01 00 00: CDR little endian
+    sec, rec["nanosec"] = T.split_stamp(stamps)
+    if len(sec) and (sec.min() < -2**31 or sec.max() >= 2**31):
+        raise ValueError(f"header stamp out of int32 seconds range on channel {channel}")
+    rec["sec"] = sec
+    rec["frame_len"] = len(frame)
+    rec["frame"] = frame
+    rec["values"] = values
+    return rec.view(np.uint8).reshape(len(stamps), dtype.itemsize)
+
+
+@functools.lru_cache(maxsize=64)
+def _record_struct(frame_id: str, n_values: int) -> struct.Struct:
+    """The layout of ``_record_dtype`` as a ``struct.Struct``."""
+    dtype, frame = _record_dtype(frame_id, n_values)
+    pad = -(12 + len(frame)) % 8
+    layout = struct.Struct(f"<BQHIQQIiII{len(frame)}s{pad}x{n_values}d")
+    assert layout.size == dtype.itemsize
+    return layout
+
+
+def cdr_payloads(samples) -> dict[str, np.ndarray]:
+    """Per sample topic, (N, size) uint8 CDR messages of a block: the payloads of the recorder's
+    MCAP Message records (one serialization for the wire and the file; publishing bytes skips
+    rclpy's per-message conversion, ~1.5 us instead of ~14 us a message)."""
+    stamps = T.stamp_ns(samples.t)
+    values = T.message_values(samples)
+    return {topic: message_records(0, T.TOPICS[topic].frame_id, stamps, stamps,
+                                   values[topic])[:, RECORD_HEADER:]
+            for topic in T.SAMPLE_TOPICS}
+
+
+def _message_record_row(channel: int, frame_id: str, stamp: int, log_time: int,
+                        values: list[float]) -> np.ndarray:
+    """``message_records`` for one message, with ``struct`` (same bytes, tested)."""
+    layout = _record_struct(frame_id, len(values))
+    sec, nanosec = T.stamp_fields(stamp)
+    if not -2**31 <= sec < 2**31:
+        raise ValueError(f"header stamp out of int32 seconds range on channel {channel}")
+    frame = frame_id.encode() + b"\0"
+    data = layout.pack(Opcode.MESSAGE, layout.size - 9, channel, 0, log_time, log_time, 0x0100,
+                       sec, nanosec, len(frame), frame, *values)
+    return np.frombuffer(data, dtype=np.uint8).reshape(1, layout.size)
+

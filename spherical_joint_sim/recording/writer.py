@@ -1,0 +1,268 @@
+"""``McapRecorder``: a run's samples streamed into an MCAP file as rosbag2 Jazzy's mcap storage
+plugin writes it.
+
+The record layout follows rosbag2: profile ``ros2``, schemas ``ros2msg`` with the full definition
+text, ``cdr`` messages with log time = publish time = simulation time, channel metadata
+``offered_qos_profiles`` (rosbag2 metadata version 9 YAML) and ``topic_type_hash``, ``rosbag2``
+metadata records at open and close, then summary, statistics and chunk indexes (``mcapfile``).
+The run's parameters go into the metadata record ``spherical_joint_sim`` (key ``parameters``, JSON).
+"""
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+import yaml
+
+from ..core.samples import Samples
+from ..interface import topics as T
+from ..interface.msgdefs import DEFINITIONS, type_hash
+from .cdr import RECORD_HEADER, cdr_payloads, message_records
+from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, ROS_DISTRO,
+                     ROSBAG2_METADATA_VERSION)
+from .mcapfile import ChunkedFile
+from .qos import qos_to_data, qos_to_yaml
+
+__all__ = ["McapRecorder", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_DURATION", "METADATA_NAME"]
+
+#: A chunk is closed once it holds this many bytes (plus at most one sample's messages) ...
+DEFAULT_CHUNK_SIZE = 256 * 1024
+#: ... or spans this much simulation time [s]: at 1 kHz a chunk is 0.5 s = 500 samples, ~210 kB.
+DEFAULT_CHUNK_DURATION = 0.5
+INFINITE_NS = T.INFINITE_NS
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"parameter value {value!r} of type {type(value).__name__} is not JSON")
+
+
+class McapRecorder:
+    """Streams ``Samples`` into an MCAP file that rosbag2 Jazzy, Foxglove and rosbags read.
+
+    ``topics`` maps the recorded basenames (a subset of ``topics.RECORDED_TOPICS``) to the
+    fully qualified names written in the file; default ``/wrench``, ``/ball_pose``,
+    ``/socket_pose``, ``/excitation``. With ``excitation_from_samples=False`` the excitation topic
+    is recorded only through ``write_excitation`` (the node's input as received).
+
+    A chunk is written when it reaches ``chunk_size`` bytes (it may exceed that by less than one
+    sample) or spans ``chunk_duration`` seconds of log time, at sample boundaries. ``close()`` is
+    idempotent; called from a signal handler during ``write`` it takes effect when ``write``
+    returns. Calls from several threads are serialised by a lock.
+    """
+
+    def __init__(self, path, parameters: dict | None = None, *,
+                 chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 chunk_duration: float = DEFAULT_CHUNK_DURATION,
+                 topics: Mapping[str, str] | None = None,
+                 excitation_from_samples: bool = True, fsync: bool = False):
+        self.path = Path(path)
+        names = dict(topics) if topics is not None else {b: "/" + b for b in T.RECORDED_TOPICS}
+        for base, name in names.items():
+            if base not in T.RECORDED_TOPICS:
+                raise ValueError(f"{self.path}: cannot record topic {base!r}; "
+                                 f"recordable topics are {T.RECORDED_TOPICS}")
+            if not name.startswith("/") or T.basename(name) != base:
+                raise ValueError(f"{self.path}: recorded name {name!r} for {base!r} must be fully "
+                                 f"qualified and end in /{base}")
+        if chunk_size <= 0 or chunk_duration <= 0:
+            raise ValueError(f"{self.path}: chunk_size and chunk_duration must be positive")
+        self._names = names
+        self._chunk_ns = int(round(chunk_duration * 1e9))
+        self._excitation_from_samples = excitation_from_samples
+        self._closed = False
+        self._lock = threading.RLock()
+        self._busy = False
+        self._close_pending = False
+        self._flushed = 0
+        self._file = ChunkedFile(self.path, "ros2", LIBRARY, chunk_size, fsync)
+        try:
+            project = {"format_version": "1", "package_version": PACKAGE_VERSION}
+            if parameters is not None:
+                project["parameters"] = json.dumps(parameters, default=_json_default)
+            self._file.add_metadata(METADATA_NAME, project)
+            schema_ids: dict[str, int] = {}
+            self._channels: dict[str, int] = {}
+            for base in T.RECORDED_TOPICS:
+                if base not in names:
+                    continue
+                spec = T.TOPICS[base]
+                if spec.type not in schema_ids:
+                    schema_ids[spec.type] = self._file.add_schema(
+                        spec.type, "ros2msg", DEFINITIONS[spec.type].encode())
+                self._channels[base] = self._file.add_channel(
+                    names[base], schema_ids[spec.type], "cdr",
+                    {"offered_qos_profiles": qos_to_yaml([spec.qos]),
+                     "topic_type_hash": type_hash(spec.type)})
+            # after the channels: a file cut off before close() still lists its topics here
+            self._file.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
+        except BaseException:
+            self._file.abandon()
+            raise
+
+    # -- state --
+    @property
+    def message_count(self) -> int:
+        """Messages accepted so far."""
+        return self._file.message_count
+
+    @property
+    def flushed_message_count(self) -> int:
+        """Messages in chunks already written to the file (what survives a SIGKILL)."""
+        return self._flushed
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    # -- writing --
+    def write(self, samples: Samples) -> dict[str, np.ndarray]:
+        """Record wrench, ball_pose, socket_pose (and excitation) of every sample of a block.
+
+        Returns what ``cdr_payloads(samples)`` would, cut from the records just written (the node
+        publishes these bytes: one serialization for the file and the wire)."""
+        self._check_open()
+        n = len(samples)
+        if n == 0:
+            return cdr_payloads(samples)
+        log_times = T.stamp_ns(samples.t)
+        if log_times[0] < 0 or (n > 1 and np.any(np.diff(log_times) < 0)):
+            raise ValueError(f"{self.path}: sample times must be >= 0 and non-decreasing "
+                             f"(block from t = {samples.t[0]} s)")
+        values = T.message_values(samples)
+        parts, layout, offset, payloads = [], [], 0, {}
+        for base in T.RECORDED_TOPICS:
+            if base not in self._channels or (base == T.EXCITATION
+                                              and not self._excitation_from_samples):
+                continue
+            block = message_records(self._channels[base], T.TOPICS[base].frame_id, log_times,
+                                     log_times, values[base])
+            parts.append(block)
+            payloads[base] = block[:, RECORD_HEADER:]
+            layout.append((self._channels[base], offset))
+            offset += block.shape[1]
+        if parts:
+            self._append(np.hstack(parts), log_times, layout)
+        if all(base in payloads for base in T.SAMPLE_TOPICS):
+            return {base: payloads[base] for base in T.SAMPLE_TOPICS}
+        return cdr_payloads(samples)
+
+    def write_excitation(self, log_time_ns: int, vector, *, stamp_ns: int | None = None,
+                         frame_id: str = T.WORLD_FRAME) -> None:
+        """Record one geometry_msgs/Vector3Stamped on the excitation topic (e.g. the node's input
+        as received): log time and stamp in integer nanoseconds (stamp defaults to log time)."""
+        self._check_open()
+        if T.EXCITATION not in self._channels:
+            raise ValueError(f"{self.path}: the excitation topic is not recorded")
+        log = np.array([int(log_time_ns)], dtype=np.int64)
+        if log[0] < 0:
+            raise ValueError(f"{self.path}: negative log time {log_time_ns} ns")
+        stamp = log if stamp_ns is None else np.array([int(stamp_ns)], dtype=np.int64)
+        value = np.asarray(vector, dtype=np.float64).reshape(1, 3)
+        block = message_records(self._channels[T.EXCITATION], frame_id, stamp, log, value)
+        self._append(block, log, [(self._channels[T.EXCITATION], 0)])
+
+    def _append(self, block: np.ndarray, log_times: np.ndarray, layout) -> None:
+        with self._lock:
+            self._check_open()
+            self._busy = True
+            try:
+                self._append_chunked(block, log_times, layout)
+            finally:
+                self._busy = False
+            if self._close_pending:
+                self.close()
+
+    def _append_chunked(self, block: np.ndarray, log_times: np.ndarray, layout) -> None:
+        """Add rows to chunks, finishing each at the size or time bound (at row boundaries)."""
+        f, n, i = self._file, len(block), 0
+        row = block.shape[1]
+        while i < n:
+            if not f.chunk_bytes:
+                f.chunk_start_time = int(log_times[i])
+            room = max(1, -(-(f.chunk_size - f.chunk_bytes) // row))
+            until = int(np.searchsorted(log_times, f.chunk_start_time + self._chunk_ns,
+                                        side="right"))
+            j = min(n, i + room, max(until, i + 1))
+            f.add_records(block[i:j], log_times[i:j], layout)
+            i = j
+            if (i < n or f.chunk_bytes >= f.chunk_size
+                    or int(log_times[i - 1]) - f.chunk_start_time >= self._chunk_ns):
+                f.finish_chunk()
+                self._flushed = f.message_count
+
+    def flush(self) -> None:
+        """Write the open chunk now (smaller chunks; use for a pause in the data)."""
+        with self._lock:
+            self._check_open()
+            self._busy = True
+            try:
+                self._file.finish_chunk()
+                self._flushed = self._file.message_count
+            finally:
+                self._busy = False
+            if self._close_pending:
+                self.close()
+
+    def close(self) -> None:
+        """Finish the file: last chunk, final rosbag2 metadata, summary and footer. Idempotent."""
+        with self._lock:                        # re-entrant: a signal handler in write() gets it
+            if self._closed:
+                return
+            if self._busy:                      # called from a signal handler inside write()
+                self._close_pending = True
+                return
+            self._closed = True
+            f = self._file
+            try:
+                f.finish_chunk()
+                self._flushed = f.message_count
+                f.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
+                f.close()
+            finally:
+                f.abandon()
+
+    def _check_open(self) -> None:
+        if self._closed or self._close_pending:
+            raise ValueError(f"MCAP recording {self.path} is closed")
+
+    def __enter__(self) -> "McapRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- rosbag2 bag metadata --
+    def _rosbag2_metadata(self) -> str:
+        """rosbag2 BagMetadata (version 9) as its ``rosbag2`` metadata record holds it."""
+        f = self._file
+        counts = f.channel_counts
+        start = f.start_time if f.start_time is not None else INFINITE_NS
+        duration = (f.end_time - start) if f.start_time is not None else 0
+        total = f.message_count
+        topics = []
+        for base, channel in self._channels.items():
+            spec = T.TOPICS[base]
+            topics.append({"topic_metadata": {
+                "name": self._names[base], "type": spec.type, "serialization_format": "cdr",
+                "offered_qos_profiles": [qos_to_data(spec.qos)],
+                "type_description_hash": type_hash(spec.type)},
+                "message_count": counts.get(channel, 0)})
+        meta = {"version": ROSBAG2_METADATA_VERSION, "storage_identifier": "mcap",
+                "duration": {"nanoseconds": duration},
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "message_count": total, "topics_with_message_count": topics,
+                "compression_format": "", "compression_mode": "",
+                "relative_file_paths": [self.path.name],
+                "files": [{"path": self.path.name,
+                           "starting_time": {"nanoseconds_since_epoch": start},
+                           "duration": {"nanoseconds": duration}, "message_count": total}],
+                "custom_data": {}, "ros_distro": ROS_DISTRO}
+        return yaml.safe_dump(meta, sort_keys=False)
+
