@@ -623,3 +623,167 @@ def test_rosbag2_metadata_written_at_open_lists_the_topics(tmp_path):
     meta = yaml.safe_load(scan.metadata["rosbag2"]["serialized_metadata"])
     names = {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]}
     assert names == {f"/{t}" for t in T.RECORDED_TOPICS}
+
+
+# --- streaming and windowed read-back -------------------------------------------------------------
+def _fields(run):
+    return {f.name: getattr(run, f.name) for f in dataclasses.fields(run)
+            if isinstance(getattr(run, f.name), np.ndarray)}
+
+
+def _assert_window_is_slice(path, start, end):
+    full = R.read_run(path)
+    part = R.read_run(path, start=start, end=end)
+    keep = np.ones(len(full), dtype=bool)
+    if start is not None:
+        keep &= full.t >= start
+    if end is not None:
+        keep &= full.t <= end
+    assert len(part) == keep.sum()
+    for name, value in _fields(full).items():
+        np.testing.assert_array_equal(getattr(part, name), value[keep], err_msg=name)
+    assert part.parameters == full.parameters
+    assert part.force_frame == (full.force_frame if len(part) else None)   # none read: unknown
+    return full, part
+
+
+@pytest.mark.parametrize("window", [(0.5, 1.2), (0.005, 0.005), (None, 0.0101), (2.9, None),
+                                    (1.23456, 2.5), (10.0, 20.0), (0.0, 0.001)])
+def test_windowed_read_is_the_slice_of_the_full_read(recorded, window):
+    path, _ = recorded
+    full, part = _assert_window_is_slice(path, *window)
+    if window == (0.5, 1.2):
+        assert len(part) == 701 and part.topics["/ball_pose"] == 701
+
+
+def test_windowed_read_skips_chunks(recorded, monkeypatch):
+    """Only the chunks the chunk index places in the window are read."""
+    from spherical_joint_sim.recording import reader
+    path, _ = recorded
+    read = []
+    original = reader.Scan._indexed_chunk
+
+    def counting(self, f, index, before):
+        read.append(index.chunk_start_offset)
+        return original(self, f, index, before)
+
+    monkeypatch.setattr(reader.Scan, "_indexed_chunk", counting)
+    R.read_run(path)
+    n_all = len(read)
+    read.clear()
+    R.read_run(path, start=1.0, end=1.05)
+    assert n_all > 6 and 1 <= len(read) <= 3
+
+
+def test_windowed_read_of_a_held_input(tmp_path):
+    """A sparse input held from before the window: the window still equals the full read's
+    slice (the chunk with the last input before the window is read too)."""
+    s = synthetic_samples(2000)
+    path = tmp_path / "held.mcap"
+    stamps = T.stamp_ns(s.t)
+    with R.McapRecorder(path, excitation_from_samples=False, chunk_size=8 * 1024) as rec:
+        for k in range(0, 2000, 100):
+            if k < 1000:
+                rec.write_excitation(int(stamps[k]), [float(k), 0.0, 0.0])
+            rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[k:k + 100]
+                                                for f in dataclasses.fields(s)}))
+    full, part = _assert_window_is_slice(path, 1.5, 1.8)
+    assert np.all(part.excitation[:, 0] == 900.0)
+    cut = tmp_path / "held_cut.mcap"                      # and without a summary
+    cut.write_bytes(path.read_bytes()[:-4000])
+    _assert_window_is_slice(cut, 1.5, 1.6)
+
+
+def test_windowed_read_without_summary(recorded, tmp_path):
+    path, _ = recorded
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:chunks[-2].chunk_start_offset + chunks[-2].chunk_length + 5])
+    full, part = _assert_window_is_slice(cut, 0.8, 1.9)
+    assert full.truncated and part.truncated and len(part) == 1101
+
+
+def test_window_errors_name_the_file(recorded):
+    path, _ = recorded
+    with pytest.raises(ValueError, match=r"run\.mcap: window start 2\.0 s is after its end"):
+        R.read_run(path, start=2.0, end=1.0)
+    with pytest.raises(ValueError, match=r"run\.mcap: window end must be a finite number"):
+        R.read_run(path, end=float("nan"))
+
+
+def test_foreign_layout_reads_via_rosbags(tmp_path):
+    """Big-endian CDR and a frame id that changes from message to message do not fit the
+    vectorised layout: those messages are decoded by rosbags, with the same result."""
+    s = synthetic_samples(120)
+    bag = tmp_path / "bag"
+    stamps = T.stamp_ns(s.t)
+    values = T.message_values(s)
+    Time = JAZZY.types["builtin_interfaces/msg/Time"]
+    Header = JAZZY.types["std_msgs/msg/Header"]
+    V3 = JAZZY.types["geometry_msgs/msg/Vector3"]
+    Pose = JAZZY.types["geometry_msgs/msg/Pose"]
+    Point = JAZZY.types["geometry_msgs/msg/Point"]
+    Quat = JAZZY.types["geometry_msgs/msg/Quaternion"]
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {base: writer.add_connection(f"/{base}", T.TOPICS[base].type, typestore=JAZZY)
+                 for base in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)}
+        for i in range(len(s)):
+            sec, nsec = divmod(int(stamps[i]), 10**9)
+            w = values[T.WRENCH][i]
+            wrench = JAZZY.types[T.WRENCH_STAMPED](Header(Time(sec, nsec), "socket"), JAZZY.types[
+                "geometry_msgs/msg/Wrench"](V3(*w[:3]), V3(*w[3:])))
+            writer.write(conns[T.WRENCH], int(stamps[i]),
+                         JAZZY.serialize_cdr(wrench, T.WRENCH_STAMPED, little_endian=False))
+            for base in (T.BALL_POSE, T.SOCKET_POSE):
+                v = values[base][i]
+                frame = "world" if base == T.SOCKET_POSE else "w" * (1 + i % 5)
+                pose = JAZZY.types[T.POSE_STAMPED](Header(Time(sec, nsec), frame),
+                                                   Pose(Point(*v[:3]), Quat(*v[3:])))
+                writer.write(conns[base], int(stamps[i]),
+                             JAZZY.serialize_cdr(pose, T.POSE_STAMPED))
+    (path,) = bag.glob("*.mcap")
+    from spherical_joint_sim.recording import run as run_module
+    slow = []
+    original = run_module._Series._slow
+
+    def counting(self, data, offsets):
+        slow.append((self.info.topic, len(offsets)))
+        return original(self, data, offsets)
+
+    run_module._Series._slow = counting
+    try:
+        run = R.read_run(path)
+    finally:
+        run_module._Series._slow = original
+    assert {topic for topic, _ in slow} == {"/wrench", "/ball_pose"}
+    assert sum(n for topic, n in slow if topic == "/wrench") == len(s)
+    assert not run.truncated and len(run) == len(s)
+    np.testing.assert_array_equal(run.ball_position, s.ball_position)
+    np.testing.assert_array_equal(run.socket_position, s.socket_position)
+    np.testing.assert_allclose(run.force, s.force, atol=1e-12)
+    np.testing.assert_allclose(run.torque, s.torque, atol=1e-15)
+
+
+def test_read_run_memory_is_the_result_plus_a_chunk(tmp_path):
+    """Streaming read-back: the peak of traced allocations stays near the arrays returned."""
+    block = synthetic_samples(5000, dt=1e-4)
+    path = tmp_path / "long.mcap"
+    with R.McapRecorder(path) as rec:
+        for k in range(40):                               # 200 000 samples, ~97 MB
+            rec.write(dataclasses.replace(block, t=block.t + k * 0.5))
+    tracemalloc.start()
+    try:
+        run = R.read_run(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    owners = {}
+    for a in _fields(run).values():
+        while isinstance(a.base, np.ndarray):
+            a = a.base
+        owners[id(a)] = a.nbytes
+    result = sum(owners.values())                          # ~40 MB (the old reader: 3.2x file)
+    assert len(run) == 200_000
+    assert peak < 1.5 * result + 4e6 and peak < 0.6 * path.stat().st_size, (peak, result)

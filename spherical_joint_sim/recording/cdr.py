@@ -19,18 +19,26 @@ from mcap.opcode import Opcode
 
 from ..interface import topics as T
 
-__all__ = ["cdr_payloads", "message_records", "RECORD_HEADER", "MESSAGE_HEAD"]
+__all__ = ["cdr_payloads", "message_records", "record_dtype", "RECORD_HEADER", "MESSAGE_HEAD",
+           "FRAME_LEN_OFFSET"]
 
 #: Bytes of an MCAP Message record before its payload: opcode, length, channel, sequence,
 #: log time, publish time.
 RECORD_HEADER = 1 + 8 + 2 + 4 + 8 + 8
 #: The Message record's body before its payload (channel, sequence, log time, publish time).
 MESSAGE_HEAD = RECORD_HEADER - 9
+#: Offset of the frame id's length (uint32) in a ``*Stamped`` record: CDR header, sec, nanosec.
+FRAME_LEN_OFFSET = RECORD_HEADER + 4 + 4 + 4
+
+
+def record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
+    """Packed dtype of one MCAP Message record holding a little-endian CDR ``*Stamped`` message
+    (header, then ``n_values`` float64s) with this frame id; and the frame id's CDR bytes."""
+    return _record_dtype(frame_id, n_values)
 
 
 @functools.lru_cache(maxsize=64)
 def _record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
-    """Packed dtype of one MCAP Message record holding a CDR ``*Stamped`` message."""
     frame = frame_id.encode() + b"\0"
     pad = -(12 + len(frame)) % 8                # float64s align to 8 after the 4-byte CDR header
     parts = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),

@@ -1,31 +1,49 @@
-"""Reading an MCAP file's records: a linear scan that works without summary or footer.
+"""Reading an MCAP file chunk by chunk, in bounded memory, with or without its summary.
 
-``Scan`` walks the file with mcap's ``StreamReader`` (whole records; chunks CRC-checked here) and
-stops cleanly at a torn or missing tail, so a recording cut off by a crash reads up to its last
-complete chunk. ``iter_messages`` and ``read_channels`` are its public faces; ``run.read_run``
-turns the sample topics into arrays.
+``Scan`` frames the records itself (``mcap``'s record classes parse the small ones: schemas,
+channels, metadata, indexes), so that a chunk's message records are located from its message
+indexes as numpy arrays instead of one Python object per message:
+
+- a complete file is read through its summary: schemas, channels, statistics, then the chunks the
+  chunk index lists (only those overlapping a time window, if one is asked for). A chunk that is
+  damaged (CRC mismatch, bad compression, records that do not tile it) is skipped and reported in
+  ``Scan.lost`` with the number of messages its message indexes list; the rest is read;
+- a file without summary (cut off by a crash or a full disk) is scanned linearly and read up to
+  the last complete chunk; a damaged chunk whose record framing is intact is skipped the same way.
+
+``iter_messages`` and ``read_channels`` are the message-level faces; ``run.read_run`` decodes the
+sample topics vectorised from the chunks.
 """
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
+import numpy as np
 import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import (Channel, ChunkIndex, Metadata, MetadataIndex, Schema, Statistics)
 
 from ..interface import topics as T
 from .cdr import MESSAGE_HEAD
+from .mcapfile import MAGIC
 from .qos import qos_from_yaml
 
-__all__ = ["ChannelInfo", "RawMessage", "Scan", "iter_messages", "read_channels"]
+__all__ = ["ChannelInfo", "RawMessage", "ChunkData", "LostChunk", "Scan", "iter_messages",
+           "read_channels"]
+
+_HEAD = struct.Struct("<BQ")                    # opcode, record length
+_CHUNK_HEAD = struct.Struct("<QQQI")            # start, end, uncompressed size, uncompressed crc
+_FOOTER = struct.Struct("<BQQQI")               # opcode, length, summary start, offsets start, crc
+_PARSE_ERRORS = (McapError, EOFError, ValueError, struct.error, UnicodeDecodeError, IndexError,
+                 KeyError, OverflowError)
 
 
 @dataclass(frozen=True)
@@ -50,11 +68,105 @@ class RawMessage:
     data: bytes             # CDR as recorded
 
 
-class Scan:
-    """Linear scan of an MCAP file that stops cleanly at a torn or missing tail.
+@dataclass
+class ChunkData:
+    """The (uncompressed) records of one chunk, or of a run of messages outside chunks."""
 
-    mcap's ``StreamReader`` delivers whole records (chunks CRC-checked here); message records
-    inside chunks are sliced directly, other records are parsed by mcap's record classes.
+    data: bytes | memoryview = field(repr=False)
+    start_time: int                             # [ns] log times of its messages
+    end_time: int
+    file_offset: int                            # of the chunk record (-1: loose messages)
+    #: message record offsets in ``data`` per channel id, in file order
+    messages: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+    #: read only for the last message of a held topic before the window
+    before_window: bool = False
+
+
+@dataclass(frozen=True)
+class LostChunk:
+    """A chunk that could not be read: where, when, how many messages, why."""
+
+    file_offset: int
+    start_time: int                             # [ns], from the chunk record or index
+    end_time: int
+    messages: int | None                        # from its message indexes (None: unknown)
+    reason: str
+
+
+def _parse(opcode: int, body: bytes):
+    cls = {Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata,
+           Opcode.STATISTICS: Statistics, Opcode.CHUNK_INDEX: ChunkIndex,
+           Opcode.METADATA_INDEX: MetadataIndex}.get(opcode)
+    return None if cls is None else cls.read(ReadDataStream(BytesIO(body)))
+
+
+def _records(buf: bytes, pos: int = 0, end: int | None = None) -> Iterator[tuple[int, int, int]]:
+    """(opcode, body start, body end) of the records framed in ``buf[pos:end]``."""
+    end = len(buf) if end is None else end
+    while pos < end:
+        opcode, length = _HEAD.unpack_from(buf, pos)
+        body = pos + 9
+        pos = body + length
+        if pos > end:
+            raise ValueError("record overruns its section")
+        yield opcode, body, pos
+
+
+def _message_index(body: bytes) -> tuple[int, np.ndarray]:
+    """(channel id, (n, 2) uint64 log time / offset) of a MessageIndex record body."""
+    channel, length = struct.unpack_from("<HI", body, 0)
+    if 6 + length > len(body) or length % 16:
+        raise ValueError("bad message index")
+    return channel, np.frombuffer(body, dtype="<u8", count=length // 8, offset=6).reshape(-1, 2)
+
+
+def _chunk_records(body: bytes) -> tuple[int, int, bytes]:
+    """(start time, end time, uncompressed records) of a Chunk record body, CRC checked."""
+    start, end, size, crc = _CHUNK_HEAD.unpack_from(body, 0)
+    (n,) = struct.unpack_from("<I", body, 28)
+    compression = bytes(body[32:32 + n]).decode()
+    (length,) = struct.unpack_from("<Q", body, 32 + n)
+    first = 40 + n
+    if first + length > len(body):
+        raise ValueError("chunk records overrun the chunk")
+    data = body[first:first + length]
+    if compression == "zstd":
+        import zstandard
+        data = zstandard.decompress(data, size)
+    elif compression == "lz4":
+        import lz4.frame
+        data = lz4.frame.decompress(data)
+    elif compression:
+        raise ValueError(f"unknown chunk compression {compression!r}")
+    if len(data) != size and compression:
+        raise ValueError("chunk decompresses to the wrong size")
+    if crc and zlib.crc32(data) != crc:
+        raise ValueError("chunk CRC mismatch")
+    return start, end, data
+
+
+def _tiled(data: bytes, offsets: np.ndarray) -> bool:
+    """Do message records at ``offsets`` (sorted) tile ``data`` exactly (no other records)?"""
+    if len(offsets) == 0:
+        return len(data) == 0
+    size = len(data)
+    if offsets[0] != 0 or offsets[-1] + 9 > size:
+        return False
+    raw = np.frombuffer(data, dtype=np.uint8)
+    if np.any(raw[offsets] != Opcode.MESSAGE):
+        return False
+    lengths = raw[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
+    if np.any(lengths > size):
+        return False
+    ends = offsets.astype(np.uint64) + np.uint64(9) + lengths
+    return bool(np.array_equal(ends[:-1], offsets[1:].astype(np.uint64)) and ends[-1] == size)
+
+
+class Scan:
+    """One recording, read chunk by chunk (see the module docstring).
+
+    ``channels``, ``schemas``, ``metadata``, ``statistics`` and ``lost`` fill in as the chunks are
+    read; ``complete`` is True when the file has its summary and footer.
     """
 
     def __init__(self, path):
@@ -62,8 +174,11 @@ class Scan:
         self.channels: dict[int, ChannelInfo] = {}
         self.schemas: dict[int, Schema] = {}
         self.metadata: dict[str, dict[str, str]] = {}
+        self.statistics: Statistics | None = None
         self.complete = False
+        self.lost: list[LostChunk] = []
 
+    # -- records --
     def _channel(self, channel: Channel) -> None:
         schema = self.schemas.get(channel.schema_id)
         try:
@@ -86,81 +201,300 @@ class Scan:
                 self._channel(record)
         elif isinstance(record, Metadata):
             self.metadata[record.name] = dict(record.metadata)
-        elif isinstance(record, Footer):
-            self.complete = True
+        elif isinstance(record, Statistics):
+            self.statistics = record
 
-    def _chunk_messages(self, chunk: Chunk) -> list[tuple[int, int, int, bytes]]:
-        if chunk.compression == "":
-            data = chunk.data
-            if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-                raise ValueError("chunk CRC mismatch")
-        else:                                   # lz4/zstd chunks of other writers
-            return [(m.channel_id, m.log_time, m.publish_time, m.data)
-                    for m in self._records_of(breakup_chunk(chunk, validate_crc=True))]
-        out, view, pos, end = [], memoryview(data), 0, len(data)
-        unpack = struct.unpack_from
-        while pos < end:
-            opcode, length = unpack("<BQ", data, pos)
-            body = pos + 9
-            pos = body + length
-            if pos > end:
-                raise ValueError("record overruns its chunk")
+    def _walk(self, data: bytes) -> dict[int, np.ndarray]:
+        """Message offsets per channel by walking the chunk's records (schemas and channels
+        inside the chunk, as libmcap writes them, are taken on the way)."""
+        found: dict[int, list[int]] = {}
+        for opcode, body, end in _records(data):
             if opcode == Opcode.MESSAGE:
-                channel, _, log_time, publish_time = unpack("<HIQQ", data, body)
-                out.append((channel, log_time, publish_time, bytes(view[body + MESSAGE_HEAD:pos])))
+                (channel,) = struct.unpack_from("<H", data, body)
+                found.setdefault(channel, []).append(body - 9)
             elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
-                reader = ReadDataStream(BytesIO(data[body:pos]))
-                self._take(Schema.read(reader) if opcode == Opcode.SCHEMA
-                           else Channel.read(reader))
-        return out
+                self._take(_parse(opcode, data[body:end]))
+        return {c: np.array(v, dtype=np.int64) for c, v in found.items()}
 
-    def _records_of(self, records) -> list[Message]:
-        messages = []
-        for record in records:
-            if isinstance(record, Message):
-                messages.append(record)
-            else:
+    def _locate(self, data, index: dict[int, np.ndarray] | None,
+                trusted: bool = False) -> dict[int, np.ndarray]:
+        """Message offsets per channel: from the message indexes when they are ``trusted`` (the
+        summary lists them, and every channel) or tile the chunk, else by walking it. The
+        decoder checks each record it is pointed at."""
+        if index:
+            offsets = {c: np.sort(e[:, 1].astype(np.int64)) for c, e in index.items()}
+            if trusted and all(c in self.channels for c in offsets):
+                return offsets
+            if _tiled(data, np.sort(np.concatenate(list(offsets.values())))):
+                return offsets
+        return self._walk(data)
+
+    def _check_channels(self, messages: dict[int, np.ndarray]) -> None:
+        for channel in messages:
+            if channel not in self.channels:
+                raise ValueError(f"{self.path}: message on unknown channel {channel}")
+
+    # -- the file --
+    def _open(self):
+        try:
+            return open(self.path, "rb")
+        except OSError as exc:
+            raise FileNotFoundError(f"cannot open recording {self.path}: {exc}") from None
+
+    def _read_summary(self, f, size: int) -> list[ChunkIndex] | None:
+        """Schemas, channels, statistics and metadata from the summary; the chunk indexes.
+        None when the file has no (valid) summary."""
+        if size < 2 * len(MAGIC) + _FOOTER.size:
+            return None
+        f.seek(size - len(MAGIC) - _FOOTER.size)
+        tail = f.read(_FOOTER.size + len(MAGIC))
+        if tail[-len(MAGIC):] != MAGIC:
+            return None
+        opcode, length, start, offsets_start, crc = _FOOTER.unpack_from(tail)
+        footer = size - len(MAGIC) - _FOOTER.size
+        if opcode != Opcode.FOOTER or length != 20 or not 0 < start <= footer:
+            return None
+        f.seek(start)
+        summary = f.read(footer - start)
+        if crc and zlib.crc32(tail[:_FOOTER.size - 4], zlib.crc32(summary)) != crc:
+            return None
+        end = (offsets_start if start <= offsets_start <= footer else footer) - start
+        chunks, metadata = [], []
+        try:
+            parsed = [(op, _parse(op, summary[a:b])) for op, a, b in _records(summary, 0, end)]
+        except _PARSE_ERRORS:
+            return None
+        for opcode, record in parsed:
+            if isinstance(record, ChunkIndex):
+                chunks.append(record)
+            elif isinstance(record, MetadataIndex):
+                metadata.append(record)
+            elif record is not None:
                 self._take(record)
-        return messages
+        for index in metadata:
+            f.seek(index.offset)
+            data = f.read(index.length)
+            try:
+                (opcode, body, end), = _records(data)
+                if opcode == Opcode.METADATA:
+                    self._take(_parse(opcode, data[body:end]))
+            except (*_PARSE_ERRORS, TypeError):
+                pass                                # a damaged metadata record: skipped
+        stats = self.statistics
+        if stats is None or (stats.message_count and not chunks) or (stats.metadata_count
+                                                                      and not metadata):
+            return None                             # not all indexed: scan linearly
+        return sorted(chunks, key=lambda c: c.chunk_start_offset)
 
+    def _indexed_chunk(self, f, index: ChunkIndex, before: bool) -> ChunkData | None:
+        """One chunk read through its chunk index; None (and ``lost``) when it is damaged."""
+        messages = None
+        entries: dict[int, np.ndarray] = {}
+        try:
+            if index.message_index_offsets:
+                first = min(index.message_index_offsets.values())
+                f.seek(first)
+                block = f.read(index.message_index_length)
+                for opcode, body, end in _records(block):
+                    if opcode == Opcode.MESSAGE_INDEX:
+                        channel, e = _message_index(block[body:end])
+                        entries[channel] = e
+                messages = sum(len(e) for e in entries.values())
+        except _PARSE_ERRORS:
+            entries = {}
+        try:
+            f.seek(index.chunk_start_offset)
+            data = f.read(index.chunk_length)
+            (opcode, body, end), = _records(data)
+            if opcode != Opcode.CHUNK:
+                raise ValueError("no chunk at the offset its index gives")
+            start, stop, records = _chunk_records(memoryview(data)[body:end])
+            located = self._locate(records, entries or None, trusted=True)
+        except (*_PARSE_ERRORS, ImportError) as exc:
+            self.lost.append(LostChunk(index.chunk_start_offset, index.message_start_time,
+                                       index.message_end_time, messages, _reason(exc)))
+            return None
+        self._check_channels(located)
+        return ChunkData(records, start, stop, index.chunk_start_offset, located, before)
+
+    def chunks(self, start: int | None = None, end: int | None = None,
+               held: Callable[[ChannelInfo], bool] | None = None) -> Iterator[ChunkData]:
+        """The chunks with messages in [start, end] log time [ns] (all when None), in file
+        order. With ``held``, also, for each channel it selects, the last chunk before
+        ``start`` holding a message of it (flagged ``before_window``)."""
+        lo = -1 if start is None else start
+        hi = 2**64 if end is None else end
+        with self._open() as f:
+            size = os.fstat(f.fileno()).st_size
+            head = f.read(len(MAGIC))
+            if head != MAGIC:
+                raise ValueError(f"{self.path} is not an MCAP file: it does not start with the "
+                                 f"MCAP magic")
+            indexes = self._read_summary(f, size)
+            if indexes is not None:
+                self.complete = True
+                inside = [i for i in indexes if i.message_end_time >= lo and
+                          i.message_start_time <= hi]
+                extra: dict[int, ChunkIndex] = {}
+                if held is not None and start is not None:
+                    wanted = {c for c, info in self.channels.items() if held(info)}
+                    for i in indexes:
+                        if i.message_end_time < lo:
+                            for c in wanted & set(i.message_index_offsets):
+                                extra[c] = i
+                inside_ids = {id(i) for i in inside}
+                before = {id(i): i for i in extra.values() if id(i) not in inside_ids}
+                for i in sorted([*before.values(), *inside], key=lambda c: c.chunk_start_offset):
+                    chunk = self._indexed_chunk(f, i, id(i) in before)
+                    if chunk is not None:
+                        yield chunk
+                return
+            f.seek(len(MAGIC))
+            yield from self._linear(f, size, lo, hi, held if start is not None else None)
+
+    def _linear(self, f, size: int, lo: int, hi: int, held) -> Iterator[ChunkData]:
+        """Scan records from the current position; stop cleanly at a torn or missing tail."""
+        pos = f.tell()
+        first = True
+        pending: list = []          # [chunk record offset, start, end, records | exc, entries]
+        loose = bytearray()
+        loose_times: list[int] = []
+        kept: dict[int, ChunkData] = {}              # held channel -> last chunk before lo
+
+        def finish():
+            """The pending chunk (its message indexes are all read): as ChunkData or lost."""
+            if not pending:
+                return None
+            offset, start, stop, records, entries = pending
+            pending.clear()
+            if isinstance(records, Exception):
+                self.lost.append(LostChunk(offset, start, stop,
+                                           sum(len(e) for e in entries.values()) if entries
+                                           else None, _reason(records)))
+                return None
+            try:
+                located = self._locate(records, entries or None)
+            except _PARSE_ERRORS as exc:
+                self.lost.append(LostChunk(offset, start, stop, sum(
+                    len(e) for e in entries.values()) if entries else None, _reason(exc)))
+                return None
+            self._check_channels(located)
+            chunk = ChunkData(records, start, stop, offset, located)
+            if stop < lo:
+                if held is not None:
+                    for c in located:
+                        if c in self.channels and held(self.channels[c]):
+                            kept[c] = chunk
+                return None
+            if start > hi:
+                return None
+            out = []
+            for before in {id(k): k for k in kept.values()}.values():
+                out.append(ChunkData(before.data, before.start_time, before.end_time,
+                                     before.file_offset, before.messages, True))
+            kept.clear()
+            out.append(chunk)
+            return out
+
+        def flush_loose():
+            if not loose:
+                return None
+            data = bytes(loose)
+            loose.clear()
+            times = loose_times[:]
+            loose_times.clear()
+            located = self._walk(data)
+            self._check_channels(located)
+            return [ChunkData(data, min(times), max(times), -1, located)]
+
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                break                                   # end of file (or torn record head)
+            opcode, length = _HEAD.unpack(head)
+            if length > size - pos - 9:
+                if first:
+                    raise ValueError(f"{self.path} is not an MCAP file: first record overruns "
+                                     f"the file")
+                break                                   # torn tail: keep what came before
+            if first and opcode != Opcode.HEADER:
+                raise ValueError(f"{self.path} is not an MCAP file: no header record")
+            first = False
+            if opcode == Opcode.CHUNK and length >= _CHUNK_HEAD.size:
+                for out in (finish(), flush_loose()):
+                    yield from out or ()
+                times = f.read(16)
+                start, stop = struct.unpack("<QQ", times)
+                if (stop < lo and held is None) or start > hi:
+                    f.seek(length - 16, os.SEEK_CUR)    # outside the window: not read
+                else:
+                    body = times + f.read(length - 16)
+                    try:
+                        _, _, records = _chunk_records(memoryview(body))
+                        pending[:] = [pos, start, stop, records, {}]
+                    except (*_PARSE_ERRORS, ImportError) as exc:
+                        pending[:] = [pos, start, stop, exc, {}]
+            elif opcode == Opcode.MESSAGE_INDEX:
+                body = f.read(length)
+                if pending:
+                    try:
+                        channel, entries = _message_index(body)
+                        pending[4][channel] = entries
+                    except _PARSE_ERRORS:
+                        pass
+            elif opcode == Opcode.MESSAGE:
+                yield from finish() or ()
+                body = f.read(length)
+                if len(body) >= MESSAGE_HEAD:
+                    (log,) = struct.unpack_from("<Q", body, 6)
+                    if lo <= log <= hi:
+                        loose += head + body
+                        loose_times.append(log)
+            else:
+                for out in (finish(), flush_loose()):
+                    yield from out or ()
+                body = f.read(length)
+                if opcode == Opcode.FOOTER:
+                    self.complete = True
+                elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA,
+                                Opcode.STATISTICS):
+                    try:
+                        self._take(_parse(opcode, body))
+                    except _PARSE_ERRORS:
+                        break                           # a damaged record: stop here
+            pos += 9 + length
+        # A chunk is trusted only once the record after its indexes has begun: at a torn
+        # tail, its indexes may be cut; the chunk itself is whole, so walk it instead.
+        if pending and not isinstance(pending[3], Exception):
+            pending[4] = {}
+        for out in (finish(), flush_loose()):
+            yield from out or ()
+
+    # -- messages --
     def records(self) -> Iterator[tuple[int, int, int, bytes]]:
         """(channel id, log time, publish time, data) in file order; schemas, channels and
         metadata are collected on the way."""
-        try:
-            stream = open(self.path, "rb")
-        except OSError as exc:
-            raise FileNotFoundError(f"cannot open recording {self.path}: {exc}") from None
-        with stream:
-            records = StreamReader(stream, emit_chunks=True, validate_crcs=False,
-                                   record_size_limit=2**31).records
-            first = True
-            while True:
-                try:
-                    record = next(records)
-                    if isinstance(record, Chunk):
-                        batch = self._chunk_messages(record)
-                    elif isinstance(record, Message):
-                        batch = [(record.channel_id, record.log_time, record.publish_time,
-                                  record.data)]
-                    else:
-                        self._take(record)
-                        batch = []
-                except StopIteration:
-                    return
-                except (McapError, EOFError, ValueError, struct.error, UnicodeDecodeError) as exc:
-                    if first:
-                        raise ValueError(f"{self.path} is not an MCAP file: {exc!r}") from None
-                    return                      # torn tail: keep what came before
-                first = False
-                for message in batch:
-                    if message[0] not in self.channels:
-                        raise ValueError(f"{self.path}: message on unknown channel {message[0]}")
-                    yield message
+        for chunk in self.chunks():
+            yield from _messages_of(chunk)
+
+
+def _reason(exc: BaseException) -> str:
+    return str(exc) or type(exc).__name__
+
+
+def _messages_of(chunk: ChunkData) -> Iterator[tuple[int, int, int, bytes]]:
+    data = chunk.data
+    order = sorted((int(o), c) for c, offsets in chunk.messages.items() for o in offsets)
+    for offset, channel in order:
+        _, length, _, _, log_time, publish_time = struct.unpack_from("<BQHIQQ", data, offset)
+        yield (channel, log_time, publish_time,
+               bytes(data[offset + 9 + MESSAGE_HEAD:offset + 9 + length]))
 
 
 def iter_messages(path, topics=None) -> Iterator[RawMessage]:
     """Raw messages of a recording in file order, optionally only those whose topic or basename is
-    in ``topics``. Works on files without summary (stops at the last complete chunk)."""
+    in ``topics``. Works on files without summary (stops at the last complete chunk) and skips
+    damaged chunks (``Scan.lost``)."""
     scan = Scan(path)
     wanted = None if topics is None else set(topics)
     for channel, log_time, publish_time, data in scan.records():
@@ -170,9 +504,12 @@ def iter_messages(path, topics=None) -> Iterator[RawMessage]:
 
 
 def read_channels(path) -> dict[int, ChannelInfo]:
-    """The channels of a recording (from the data section, so truncated files work too)."""
+    """The channels of a recording (from the summary, or from the data section of a cut-off
+    file)."""
     scan = Scan(path)
-    for _ in scan.records():
+    with scan._open() as f:
+        if f.read(len(MAGIC)) == MAGIC and scan._read_summary(f, os.fstat(f.fileno()).st_size):
+            return scan.channels
+    for _ in scan.chunks():
         pass
     return scan.channels
-
