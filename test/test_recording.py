@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
+import io
 import json
 import os
 import signal
@@ -787,3 +789,130 @@ def test_read_run_memory_is_the_result_plus_a_chunk(tmp_path):
     result = sum(owners.values())                          # ~40 MB (the old reader: 3.2x file)
     assert len(run) == 200_000
     assert peak < 1.5 * result + 4e6 and peak < 0.6 * path.stat().st_size, (peak, result)
+
+
+# --- full disks and damaged files ----------------------------------------------------------------
+class FullDisk(io.FileIO):
+    """A file on a disk with ``room`` bytes: writes are cut there, then fail with ENOSPC. With
+    ``stuck``, every write fails after the first failure (truncating frees nothing)."""
+
+    def __init__(self, path, room: int, stuck: bool = False):
+        super().__init__(path, "w")
+        self.room, self.stuck, self.failed = room, stuck, False
+
+    def write(self, data):
+        left = self.room - self.tell()
+        if (self.failed and self.stuck) or left <= 0:
+            self.failed = True
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return super().write(bytes(data[:left]))
+
+
+def test_first_chunks_are_small_and_grow(tmp_path):
+    path = tmp_path / "grow.mcap"
+    with R.McapRecorder(path) as rec:
+        rec.write(synthetic_samples(3000, dt=1e-4))         # 10 kHz: size-bound chunks
+    with open(path, "rb") as f:
+        sizes = [c.uncompressed_size for c in make_reader(f).get_summary().chunk_indexes]
+    row = 4 * 121                                             # one sample's four records
+    for k, size in enumerate(sizes[:-1]):
+        bound = min(R.DEFAULT_CHUNK_SIZE, R.DEFAULT_FIRST_CHUNK_SIZE * 2**k)
+        assert bound <= size < bound + row, (k, size)
+    assert sizes[0] < 17 * 1024 and max(sizes) <= R.DEFAULT_CHUNK_SIZE + row
+
+
+def test_disk_smaller_than_one_chunk_keeps_a_readable_file(tmp_path):
+    """ENOSPC on a 200 kB disk: one clear error naming the file, the complete chunks kept and
+    the file finished with a summary in the room the cut-off chunk freed; close() is quiet."""
+    path = tmp_path / "full.mcap"
+    s = synthetic_samples(20_000, dt=1e-4)
+    rec = R.McapRecorder(path, PARAMS, stream=FullDisk(path, 200_000))
+    errors = []
+    for k in range(0, 20_000, 500):
+        try:
+            rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[k:k + 500]
+                                                for f in dataclasses.fields(s)}))
+        except OSError as exc:
+            errors.append(exc)
+            break
+    assert len(errors) == 1 and errors[0].errno == errno.ENOSPC
+    assert "full.mcap" in str(errors[0]) and "with summary" in str(errors[0])
+    rec.close()
+    rec.close()
+    with pytest.raises(ValueError, match=r"full\.mcap is closed after a write error"):
+        rec.write(synthetic_samples(3))
+    assert path.stat().st_size <= 200_000
+    run = R.read_run(path)
+    kept = rec.flushed_message_count // 4
+    assert not run.truncated and kept >= 200 and len(run) == kept
+    np.testing.assert_array_equal(run.ball_position, s.ball_position[:kept])
+    assert run.parameters == PARAMS
+    with open(path, "rb") as f:                               # mcap's indexed reader too
+        assert make_reader(f).get_summary().statistics.message_count == 4 * kept
+
+
+def test_write_error_without_room_for_the_summary(tmp_path):
+    path = tmp_path / "stuck.mcap"
+    rec = R.McapRecorder(path, stream=FullDisk(path, 100_000, stuck=True))
+    with pytest.raises(OSError, match=r"stuck\.mcap: No space left on device; recording closed, "
+                                      r"kept \d+ messages in \d+ chunks \(no room"):
+        for k in range(100):
+            rec.write(synthetic_samples(500, start=500 * k))
+    rec.close()
+    run = R.read_run(path)
+    assert run.truncated and len(run) == rec.flushed_message_count // 4 > 0
+    np.testing.assert_array_equal(run.ball_position,
+                                  synthetic_samples(500).ball_position[:len(run)])
+
+
+def test_write_error_in_close_is_reported_once(tmp_path):
+    path = tmp_path / "late.mcap"
+    stream = FullDisk(path, 10**9)
+    rec = R.McapRecorder(path, stream=stream)
+    rec.write(synthetic_samples(100))
+    stream.room = stream.tell() + 1000                       # the last chunk does not fit
+    with pytest.raises(OSError, match=r"late\.mcap: No space left"):
+        rec.close()
+    rec.close()
+    assert R.read_run(path).lost == ()
+
+
+@pytest.fixture(scope="module")
+def ten_chunks(tmp_path_factory):
+    path = tmp_path_factory.mktemp("damage") / "ten.mcap"
+    s = synthetic_samples(5001)
+    with R.McapRecorder(path, first_chunk_size=R.DEFAULT_CHUNK_SIZE) as rec:
+        rec.write(s)
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) == 10
+    return path, s, chunks
+
+
+def test_flipped_bit_loses_one_chunk_and_says_so(ten_chunks, tmp_path):
+    """One flipped bit in chunk 2 of 10 of a complete file: the other nine chunks are read and
+    the damage is reported (the reader used to stop there: 501 of 5001 samples)."""
+    path, s, chunks = ten_chunks
+    data = bytearray(path.read_bytes())
+    c = chunks[1]
+    data[c.chunk_start_offset + c.chunk_length // 2] ^= 0x10
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    run = R.read_run(bad)
+    lost_samples = {k for k in range(5001)
+                    if c.message_start_time <= k * 1_000_000 <= c.message_end_time}
+    keep = np.array([k not in lost_samples for k in range(5001)])
+    assert not run.truncated and len(run) == keep.sum() == 4500
+    assert run.lost_chunks == 1 and run.lost_messages == 4 * len(lost_samples)
+    (lost,) = run.lost
+    assert lost.file_offset == c.chunk_start_offset and "CRC" in lost.reason
+    assert (lost.start_time, lost.end_time) == (c.message_start_time, c.message_end_time)
+    np.testing.assert_array_equal(run.ball_position, s.ball_position[keep])
+    np.testing.assert_allclose(run.force, s.force[keep], atol=1e-12)
+    assert sum(1 for _ in R.iter_messages(bad)) == 4 * 4500
+    # the same damage in a file cut off before its summary
+    cut = tmp_path / "flipped_cut.mcap"
+    cut.write_bytes(bytes(data[:chunks[-1].chunk_start_offset]))
+    run = R.read_run(cut)
+    assert run.truncated and run.lost_chunks == 1 and run.lost_messages == 2004
+    assert len(run) == 4500 - 492

@@ -35,14 +35,71 @@ def record_bytes(record) -> bytes:
     return builder.end()
 
 
-class ChunkedFile:
-    """An MCAP file written record by record: chunks, indexes and summary, no buffering."""
+class _FdSink:
+    """The file at ``path``, written with ``os.write`` (no buffering)."""
 
-    def __init__(self, path: Path, profile: str, library: str, chunk_size: int, fsync: bool):
+    def __init__(self, path: Path):
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+
+    def write(self, view) -> int:
+        return os.write(self.fd, view)
+
+    def sync(self) -> None:
+        os.fsync(self.fd)
+
+    def truncate(self, size: int) -> None:
+        os.ftruncate(self.fd, size)
+        os.lseek(self.fd, size, os.SEEK_SET)
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+class _StreamSink:
+    """A binary file object opened for writing (``write``, ``flush``, ``truncate``, ``close``)."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, view) -> int:
+        n = self.stream.write(view)
+        self.stream.flush()
+        return len(view) if n is None else n
+
+    def sync(self) -> None:
+        self.stream.flush()
+        if hasattr(self.stream, "fileno"):
+            os.fsync(self.stream.fileno())
+
+    def truncate(self, size: int) -> None:
+        self.stream.flush()
+        self.stream.truncate(size)
+        self.stream.seek(size)
+
+    def close(self) -> None:
+        self.stream.close()
+
+
+class ChunkedFile:
+    """An MCAP file written record by record: chunks, indexes and summary, no buffering.
+
+    Chunk ``k`` (from 0) is closed at ``min(chunk_size, first_chunk_size * 2**k)`` bytes, so the
+    first chunks reach the disk early (a disk with room for less than one full chunk still gets a
+    readable file). ``offset`` and the statistics only count what was written whole: after a
+    write error, ``salvage()`` cuts the file back to its last whole record and tries to finish it.
+    """
+
+    def __init__(self, path: Path, profile: str, library: str, chunk_size: int, fsync: bool,
+                 first_chunk_size: int | None = None, stream=None):
         self.path = path
         self.chunk_size = int(chunk_size)
+        self.first_chunk_size = int(min(first_chunk_size or chunk_size, chunk_size))
         self._fsync = fsync
-        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            self._sink = _StreamSink(stream) if stream is not None else _FdSink(path)
+        except OSError as exc:
+            raise OSError(exc.errno, f"cannot create MCAP file {path}: {exc.strerror}") from None
+        self._open = True
         self.offset = 0
         self.schemas: list[Schema] = []
         self.channels: list[Channel] = []
@@ -54,24 +111,37 @@ class ChunkedFile:
         self.end_time = 0
         self._chunk: list[bytes] = []
         self.chunk_bytes = 0
-        self._chunk_times: list[np.ndarray] = []
         self._chunk_index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
         self.chunk_start_time = 0
         self._chunk_end_time = 0
         self._chunk_min_time: int | None = None
         self._chunk_indexes = bytearray()       # serialized ChunkIndex records (summary)
         self._metadata_indexes = bytearray()
+        self._commit()
         self._emit(MAGIC + record_bytes(Header(profile=profile, library=library)))
 
+    @property
+    def chunk_limit(self) -> int:
+        """The size bound of the open chunk [bytes]."""
+        if self.chunk_count >= 32:
+            return self.chunk_size
+        return min(self.chunk_size, self.first_chunk_size << self.chunk_count)
+
+    def _commit(self) -> None:
+        self._committed = (self.message_count, dict(self.channel_counts), self.start_time,
+                           self.end_time)
+
     def _emit(self, data: bytes, sync: bool = False) -> None:
+        """Write ``data`` whole, or raise (``offset`` then still ends at the last whole record)."""
         view = memoryview(data)
         try:
             while view:
-                view = view[os.write(self._fd, view):]
+                view = view[self._sink.write(view):]
             if sync and self._fsync:
-                os.fsync(self._fd)
+                self._sink.sync()
         except OSError as exc:
-            raise OSError(exc.errno, f"writing MCAP file {self.path}: {exc.strerror}") from None
+            raise OSError(exc.errno, f"writing MCAP file {self.path}: "
+                                     f"{exc.strerror or exc}") from None
         self.offset += len(data)
 
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
@@ -89,10 +159,10 @@ class ChunkedFile:
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         record = record_bytes(Metadata(name=name, metadata=data))
-        self._metadata_indexes += record_bytes(MetadataIndex(offset=self.offset, length=len(record),
-                                                        name=name))
-        self.metadata_count += 1
+        index = record_bytes(MetadataIndex(offset=self.offset, length=len(record), name=name))
         self._emit(record, sync=True)
+        self._metadata_indexes += index
+        self.metadata_count += 1
 
     def add_records(self, block: np.ndarray, log_times: np.ndarray,
                     layout: list[tuple[int, int]]) -> None:
@@ -140,18 +210,17 @@ class ChunkedFile:
             position += len(record)
             indexes.append(record)
         index_bytes = b"".join(indexes)
-        self._chunk_indexes += record_bytes(ChunkIndex(
+        chunk_index = record_bytes(ChunkIndex(
             message_start_time=self._chunk_min_time, message_end_time=self._chunk_end_time,
             chunk_start_offset=chunk_offset, chunk_length=len(chunk),
             message_index_offsets=index_offsets, message_index_length=len(index_bytes),
             compression="", compressed_size=len(data), uncompressed_size=len(data)))
         self._emit(chunk + index_bytes, sync=True)
+        self._chunk_indexes += chunk_index
         self.chunk_count += 1
+        self._commit()
         self._chunk.clear()
-        self._chunk_index.clear()
-        self.chunk_bytes = 0
-        self._chunk_end_time = 0
-        self._chunk_min_time = None
+        self._drop_open_chunk()
 
     def close(self) -> None:
         """Last chunk, data end, summary (schemas, channels, statistics, indexes), footer."""
@@ -182,12 +251,44 @@ class ChunkedFile:
         footer = record_bytes(Footer(summary_start=summary_start,
                                 summary_offset_start=summary_offset_start, summary_crc=crc))
         self._emit(bytes(summary) + footer + MAGIC, sync=True)
-        os.close(self._fd)
-        self._fd = -1
+        self.abandon()
+
+    def _drop_open_chunk(self) -> None:
+        self._chunk.clear()
+        self._chunk_index.clear()
+        self.chunk_bytes = 0
+        self._chunk_end_time = 0
+        self._chunk_min_time = None
+
+    def salvage(self) -> bool:
+        """After a write error: drop the open chunk and whatever part of a record reached the
+        file, then try to write data end, summary and footer for what is on disk. True when the
+        file is complete; False when even that did not fit (the file then ends at its last whole
+        record, which ``read_run`` reads). Never raises."""
+        if not self._open:
+            return False
+        self._drop_open_chunk()
+        (self.message_count, self.channel_counts, self.start_time,
+         self.end_time) = self._committed[0], dict(self._committed[1]), *self._committed[2:]
+        good = self.offset
+        try:
+            self._sink.truncate(good)
+            self.close()
+            return True
+        except OSError:
+            try:
+                self._sink.truncate(good)
+            except OSError:
+                pass
+            self.abandon()
+            return False
 
     def abandon(self) -> None:
-        """Close the descriptor without a summary (the file stays readable by ``read_run``)."""
-        if self._fd >= 0:
-            os.close(self._fd)
-            self._fd = -1
+        """Close the file without a summary (the file stays readable by ``read_run``)."""
+        if self._open:
+            self._open = False
+            try:
+                self._sink.close()
+            except OSError:
+                pass
 

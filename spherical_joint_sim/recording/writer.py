@@ -26,12 +26,16 @@ from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, ROS_DISTRO,
 from .mcapfile import ChunkedFile
 from .qos import qos_to_data, qos_to_yaml
 
-__all__ = ["McapRecorder", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_DURATION", "METADATA_NAME"]
+__all__ = ["McapRecorder", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_DURATION",
+           "DEFAULT_FIRST_CHUNK_SIZE", "METADATA_NAME"]
 
 #: A chunk is closed once it holds this many bytes (plus at most one sample's messages) ...
 DEFAULT_CHUNK_SIZE = 256 * 1024
 #: ... or spans this much simulation time [s]: at 1 kHz a chunk is 0.5 s = 500 samples, ~210 kB.
 DEFAULT_CHUNK_DURATION = 0.5
+#: The first chunk's size bound [bytes]; each next chunk's doubles up to ``chunk_size`` (16, 32,
+#: 64, 128, 256 KiB): a disk that holds less than one full chunk still gets a readable file.
+DEFAULT_FIRST_CHUNK_SIZE = 16 * 1024
 INFINITE_NS = T.INFINITE_NS
 
 
@@ -51,17 +55,25 @@ class McapRecorder:
     ``/socket_pose``, ``/excitation``. With ``excitation_from_samples=False`` the excitation topic
     is recorded only through ``write_excitation`` (the node's input as received).
 
-    A chunk is written when it reaches ``chunk_size`` bytes (it may exceed that by less than one
-    sample) or spans ``chunk_duration`` seconds of log time, at sample boundaries. ``close()`` is
+    A chunk is written when it reaches its size bound (it may exceed it by less than one sample;
+    ``first_chunk_size`` for the first chunk, doubling with each chunk up to ``chunk_size``) or
+    spans ``chunk_duration`` seconds of log time, at sample boundaries. ``close()`` is
     idempotent; called from a signal handler during ``write`` it takes effect when ``write``
     returns. Calls from several threads are serialised by a lock.
+
+    A write error (a full disk) closes the recording: the part of a chunk that reached the file
+    is cut off again, a summary is written if it fits, and one ``OSError`` naming the file says
+    what is kept (``error`` keeps it). Later ``write`` calls raise ``ValueError`` (closed);
+    ``close()`` does not raise again. ``stream``: write to this binary file object instead of
+    opening ``path`` (its ``write``, ``flush``, ``truncate`` and ``close`` are used).
     """
 
     def __init__(self, path, parameters: dict | None = None, *,
                  chunk_size: int = DEFAULT_CHUNK_SIZE,
                  chunk_duration: float = DEFAULT_CHUNK_DURATION,
                  topics: Mapping[str, str] | None = None,
-                 excitation_from_samples: bool = True, fsync: bool = False):
+                 excitation_from_samples: bool = True, fsync: bool = False,
+                 first_chunk_size: int = DEFAULT_FIRST_CHUNK_SIZE, stream=None):
         self.path = Path(path)
         names = dict(topics) if topics is not None else {b: "/" + b for b in T.RECORDED_TOPICS}
         for base, name in names.items():
@@ -71,8 +83,9 @@ class McapRecorder:
             if not name.startswith("/") or T.basename(name) != base:
                 raise ValueError(f"{self.path}: recorded name {name!r} for {base!r} must be fully "
                                  f"qualified and end in /{base}")
-        if chunk_size <= 0 or chunk_duration <= 0:
-            raise ValueError(f"{self.path}: chunk_size and chunk_duration must be positive")
+        if chunk_size <= 0 or chunk_duration <= 0 or first_chunk_size <= 0:
+            raise ValueError(f"{self.path}: chunk_size, first_chunk_size and chunk_duration must "
+                             f"be positive")
         self._names = names
         self._chunk_ns = int(round(chunk_duration * 1e9))
         self._excitation_from_samples = excitation_from_samples
@@ -81,7 +94,9 @@ class McapRecorder:
         self._busy = False
         self._close_pending = False
         self._flushed = 0
-        self._file = ChunkedFile(self.path, "ros2", LIBRARY, chunk_size, fsync)
+        self.error: OSError | None = None
+        self._file = ChunkedFile(self.path, "ros2", LIBRARY, chunk_size, fsync,
+                                 first_chunk_size=first_chunk_size, stream=stream)
         try:
             project = {"format_version": "1", "package_version": PACKAGE_VERSION}
             if parameters is not None:
@@ -174,10 +189,25 @@ class McapRecorder:
             self._busy = True
             try:
                 self._append_chunked(block, log_times, layout)
+            except OSError as exc:
+                self._fail(exc)
             finally:
                 self._busy = False
             if self._close_pending:
                 self.close()
+
+    def _fail(self, exc: OSError) -> None:
+        """A write failed: keep what is on disk (finished if there is room), raise one error."""
+        self._closed = True
+        self._close_pending = False
+        f = self._file
+        complete = f.salvage()
+        self._flushed = f.message_count
+        kept = (f"kept {f.message_count} messages in {f.chunk_count} chunks"
+                + (", with summary" if complete else
+                   " (no room for the summary: read_run reads them)"))
+        self.error = OSError(exc.errno, f"{exc.strerror or exc}; recording closed, {kept}")
+        raise self.error from None
 
     def _append_chunked(self, block: np.ndarray, log_times: np.ndarray, layout) -> None:
         """Add rows to chunks, finishing each at the size or time bound (at row boundaries)."""
@@ -186,13 +216,14 @@ class McapRecorder:
         while i < n:
             if not f.chunk_bytes:
                 f.chunk_start_time = int(log_times[i])
-            room = max(1, -(-(f.chunk_size - f.chunk_bytes) // row))
+            limit = f.chunk_limit
+            room = max(1, -(-(limit - f.chunk_bytes) // row))
             until = int(np.searchsorted(log_times, f.chunk_start_time + self._chunk_ns,
                                         side="right"))
             j = min(n, i + room, max(until, i + 1))
             f.add_records(block[i:j], log_times[i:j], layout)
             i = j
-            if (i < n or f.chunk_bytes >= f.chunk_size
+            if (i < n or f.chunk_bytes >= limit
                     or int(log_times[i - 1]) - f.chunk_start_time >= self._chunk_ns):
                 f.finish_chunk()
                 self._flushed = f.message_count
@@ -205,6 +236,8 @@ class McapRecorder:
             try:
                 self._file.finish_chunk()
                 self._flushed = self._file.message_count
+            except OSError as exc:
+                self._fail(exc)
             finally:
                 self._busy = False
             if self._close_pending:
@@ -225,10 +258,15 @@ class McapRecorder:
                 self._flushed = f.message_count
                 f.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
                 f.close()
+            except OSError as exc:
+                self._fail(exc)
             finally:
                 f.abandon()
 
     def _check_open(self) -> None:
+        if self.error is not None:
+            raise ValueError(f"MCAP recording {self.path} is closed after a write error: "
+                             f"{self.error.strerror}")
         if self._closed or self._close_pending:
             raise ValueError(f"MCAP recording {self.path} is closed")
 
