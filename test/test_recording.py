@@ -916,3 +916,23 @@ def test_flipped_bit_loses_one_chunk_and_says_so(ten_chunks, tmp_path):
     run = R.read_run(cut)
     assert run.truncated and run.lost_chunks == 1 and run.lost_messages == 2004
     assert len(run) == 4500 - 492
+
+
+@pytest.mark.parametrize("cut", [False, True])
+def test_malformed_qos_is_named(tmp_path, cut):
+    """Bad offered_qos_profiles: an error naming the file, the topic and the metadata, with or
+    without the summary (it used to be "no */ball_pose topic; topics: none" without)."""
+    from spherical_joint_sim.recording import writer
+    path = tmp_path / "qos.mcap"
+    original = writer.qos_to_yaml
+    writer.qos_to_yaml = lambda profiles: "- history: [unclosed"
+    try:
+        with R.McapRecorder(path) as rec:
+            rec.write(synthetic_samples(10))
+            rec.flush()
+            if cut:
+                (tmp_path / "cut.mcap").write_bytes(path.read_bytes())
+    finally:
+        writer.qos_to_yaml = original
+    with pytest.raises(ValueError, match=r"\.mcap: topic /wrench: bad offered_qos_profiles"):
+        R.read_run(tmp_path / "cut.mcap" if cut else path)

@@ -42,6 +42,7 @@ __all__ = ["ChannelInfo", "RawMessage", "ChunkData", "LostChunk", "Scan", "iter_
 _HEAD = struct.Struct("<BQ")                    # opcode, record length
 _CHUNK_HEAD = struct.Struct("<QQQI")            # start, end, uncompressed size, uncompressed crc
 _FOOTER = struct.Struct("<BQQQI")               # opcode, length, summary start, offsets start, crc
+_LOOSE_BLOCK = 1 << 20                          # messages outside chunks are decoded per MiB
 _PARSE_ERRORS = (McapError, EOFError, ValueError, struct.error, UnicodeDecodeError, IndexError,
                  KeyError, OverflowError)
 
@@ -145,21 +146,37 @@ def _chunk_records(body: bytes) -> tuple[int, int, bytes]:
     return start, end, data
 
 
-def _tiled(data: bytes, offsets: np.ndarray) -> bool:
-    """Do message records at ``offsets`` (sorted) tile ``data`` exactly (no other records)?"""
-    if len(offsets) == 0:
-        return len(data) == 0
+def _lengths(raw: np.ndarray, data, offsets: np.ndarray) -> np.ndarray:
+    """The uint64 record lengths at ``offsets`` (a strided view when they are evenly spaced)."""
+    steps = np.diff(offsets)
+    if len(steps) and steps[0] > 0 and np.all(steps == steps[0]):
+        return np.ndarray((len(offsets),), dtype="<u8", buffer=data, offset=int(offsets[0]) + 1,
+                          strides=(int(steps[0]),))
+    return raw[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
+
+
+def _tiled(data, offsets: dict[int, np.ndarray]) -> bool:
+    """Do the message records at ``offsets`` (per channel, sorted) tile ``data`` exactly, with
+    no other record between them?"""
     size = len(data)
-    if offsets[0] != 0 or offsets[-1] + 9 > size:
+    if not offsets:
+        return size == 0
+    if any(o[0] < 0 or o[-1] + 9 > size for o in offsets.values() if len(o)):
         return False
     raw = np.frombuffer(data, dtype=np.uint8)
-    if np.any(raw[offsets] != Opcode.MESSAGE):
-        return False
-    lengths = raw[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
-    if np.any(lengths > size):
-        return False
-    ends = offsets.astype(np.uint64) + np.uint64(9) + lengths
-    return bool(np.array_equal(ends[:-1], offsets[1:].astype(np.uint64)) and ends[-1] == size)
+    starts, ends = [], []
+    for o in offsets.values():
+        if np.any(raw[o] != Opcode.MESSAGE):
+            return False
+        lengths = _lengths(raw, data, o)
+        if np.any(lengths > size):
+            return False
+        starts.append(o.astype(np.uint64))
+        ends.append(starts[-1] + np.uint64(9) + lengths)
+    starts, ends = np.concatenate(starts), np.concatenate(ends)
+    order = np.argsort(starts, kind="stable")
+    starts, ends = starts[order], ends[order]
+    return bool(starts[0] == 0 and ends[-1] == size and np.array_equal(ends[:-1], starts[1:]))
 
 
 class Scan:
@@ -225,7 +242,7 @@ class Scan:
             offsets = {c: np.sort(e[:, 1].astype(np.int64)) for c, e in index.items()}
             if trusted and all(c in self.channels for c in offsets):
                 return offsets
-            if _tiled(data, np.sort(np.concatenate(list(offsets.values())))):
+            if _tiled(data, offsets):
                 return offsets
         return self._walk(data)
 
@@ -442,14 +459,16 @@ class Scan:
                         pending[4][channel] = entries
                     except _PARSE_ERRORS:
                         pass
-            elif opcode == Opcode.MESSAGE:
+            elif opcode == Opcode.MESSAGE:                 # outside chunks (other writers)
                 yield from finish() or ()
                 body = f.read(length)
                 if len(body) >= MESSAGE_HEAD:
                     (log,) = struct.unpack_from("<Q", body, 6)
-                    if lo <= log <= hi:
+                    if log <= hi:                       # earlier ones: held topics need them
                         loose += head + body
                         loose_times.append(log)
+                if len(loose) >= _LOOSE_BLOCK:
+                    yield from flush_loose() or ()
             else:
                 for out in (finish(), flush_loose()):
                     yield from out or ()
@@ -459,9 +478,10 @@ class Scan:
                 elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA,
                                 Opcode.STATISTICS):
                     try:
-                        self._take(_parse(opcode, body))
+                        record = _parse(opcode, body)
                     except _PARSE_ERRORS:
                         break                           # a damaged record: stop here
+                    self._take(record)                  # bad QoS text: a clear error
             pos += 9 + length
         # A chunk is trusted only once the record after its indexes has begun: at a torn
         # tail, its indexes may be cut; the chunk itself is whole, so walk it instead.

@@ -168,7 +168,7 @@ def _template(dtype: np.dtype, frame_bytes: bytes, channel: int) -> np.ndarray:
 
 class _Series:
     """One channel's decoded messages, gathered chunk by chunk into arrays preallocated from
-    the file's statistics (or in parts, concatenated at the end, when the count is unknown)."""
+    the file's statistics (or grown by doubling when the count is unknown)."""
 
     def __init__(self, scan: Scan, info: ChannelInfo, expected: str, role: str,
                  capacity: int | None):
@@ -185,7 +185,6 @@ class _Series:
         # per-sample topics are matched by stamp, held ones by log time: keep what is needed
         self.keep_logs = role != "sample"
         self.keep_stamps = role != "held"
-        self.parts: list[tuple] = []
         self.frame = None
         self.count = 0                              # messages decoded so far
         self.n = 0                                  # messages kept
@@ -221,17 +220,10 @@ class _Series:
             return
         self.frame = frame
         sel = (lambda a: a) if keep is None else (lambda a: a[keep])
-        if self.full is not None and self.n + k <= len(self.full[2]):
-            logs_out, stamps_out, values_out = (None if a is None else a[self.n:self.n + k]
-                                                for a in self.full)
-        else:
-            if self.full is not None:                   # more than the statistics said
-                self.parts.append(tuple(None if a is None else a[:self.n] for a in self.full))
-                self.full = None
-            logs_out = np.empty(k, dtype=np.int64) if self.keep_logs else None
-            stamps_out = np.empty(k, dtype=np.int64) if self.keep_stamps else None
-            values_out = np.empty((k, self.width))
-            self.parts.append((logs_out, stamps_out, values_out))
+        if self.full is None or self.n + k > len(self.full[2]):
+            self._grow(self.n + k)
+        logs_out, stamps_out, values_out = (None if a is None else a[self.n:self.n + k]
+                                            for a in self.full)
         if logs_out is not None:
             logs_out[:] = sel(logs)
         if stamps_out is not None:
@@ -241,8 +233,20 @@ class _Series:
             else:
                 stamps_out[:] = sel(stamps)
         values_out[:] = sel(values)
+        self.n += k
+
+    def _grow(self, needed: int) -> None:
+        """Room for ``needed`` messages: double (the old arrays are freed, large arrays are
+        mapped memory, so the process gives it back)."""
+        capacity = max(needed, 2 * (0 if self.full is None else len(self.full[2])), 65536)
+        new = (np.empty(capacity, dtype=np.int64) if self.keep_logs else None,
+               np.empty(capacity, dtype=np.int64) if self.keep_stamps else None,
+               np.empty((capacity, self.width)))
         if self.full is not None:
-            self.n += k
+            for old, fresh in zip(self.full, new):
+                if old is not None:
+                    fresh[:self.n] = old[:self.n]
+        self.full = new
 
     def _slow(self, data, offsets: np.ndarray):
         """One message at a time with rosbags (foreign layouts)."""
@@ -280,20 +284,11 @@ class _Series:
         topics, log times for held ones, both for the base; None for what was not kept)."""
         if self.error is not None:
             raise ValueError(self.error)
-        parts = self.parts
-        if self.full is not None:
-            parts = parts + [tuple(None if a is None else a[:self.n] for a in self.full)]
-        self.parts, self.full = [], None
-        if not parts:
-            parts = [(np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64),
-                      np.empty((0, self.width)))]
-
-        def join(i):
-            if parts[0][i] is None:
-                return None
-            return parts[0][i] if len(parts) == 1 else np.concatenate([p[i] for p in parts])
-
-        logs, stamps, values = join(0), join(1), join(2)
+        if self.full is None:
+            self.full = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64),
+                         np.empty((0, self.width)))
+        logs, stamps, values = (None if a is None else a[:self.n] for a in self.full)
+        self.full = None
         if logs is not None and len(logs) > 1 and np.any(logs[1:] < logs[:-1]):
             order = np.argsort(logs, kind="stable")
             logs, values = logs[order], values[order]
