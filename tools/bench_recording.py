@@ -100,7 +100,8 @@ def read_only(path: Path, start, end) -> int:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=100_000)
-    ap.add_argument("--block", type=int, default=4096, help="samples per write (simulate's block size)")
+    ap.add_argument("--block", type=int, default=4096,
+                    help="samples per write (simulate's block size)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per figure (best is printed)")
     ap.add_argument("--make", type=Path, help="only write a recording of --samples (10 kHz) here")
     ap.add_argument("--read-only", type=Path, help="only time read_run of this recording")

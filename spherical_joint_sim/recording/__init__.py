@@ -21,5 +21,5 @@ from .writer import (DEFAULT_CHUNK_DURATION, DEFAULT_CHUNK_SIZE, DEFAULT_FIRST_C
 
 __all__ = ["McapRecorder", "RecordedRun", "read_run", "read_channels", "iter_messages",
            "ChannelInfo", "RawMessage", "cdr_payloads", "qos_to_yaml", "qos_from_yaml",
-           "qos_to_data", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_DURATION", "DEFAULT_FIRST_CHUNK_SIZE",
-           "METADATA_NAME", "INFINITE_NS", "LIBRARY"]
+           "qos_to_data", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_DURATION",
+           "DEFAULT_FIRST_CHUNK_SIZE", "METADATA_NAME", "INFINITE_NS", "LIBRARY"]

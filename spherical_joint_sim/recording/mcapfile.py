@@ -193,9 +193,11 @@ class ChunkedFile:
         if not self._chunk:
             return
         data = b"".join(self._chunk)
-        chunk = record_bytes(Chunk(compression="", data=data, message_start_time=self._chunk_min_time,
-                              message_end_time=self._chunk_end_time,
-                              uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data)))
+        chunk = record_bytes(Chunk(compression="", data=data,
+                                   message_start_time=self._chunk_min_time,
+                                   message_end_time=self._chunk_end_time,
+                                   uncompressed_crc=zlib.crc32(data),
+                                   uncompressed_size=len(data)))
         chunk_offset = self.offset
         index_offsets, indexes = {}, []
         position = chunk_offset + len(chunk)
