@@ -909,7 +909,9 @@ def test_flipped_bit_loses_one_chunk_and_says_so(ten_chunks, tmp_path):
     assert (lost.start_time, lost.end_time) == (c.message_start_time, c.message_end_time)
     np.testing.assert_array_equal(run.ball_position, s.ball_position[keep])
     np.testing.assert_allclose(run.force, s.force[keep], atol=1e-12)
-    assert sum(1 for _ in R.iter_messages(bad)) == 4 * 4500
+    lost = []
+    assert sum(1 for _ in R.iter_messages(bad, lost=lost)) == 4 * 4500
+    assert lost == list(run.lost)
     # the same damage in a file cut off before its summary
     cut = tmp_path / "flipped_cut.mcap"
     cut.write_bytes(bytes(data[:chunks[-1].chunk_start_offset]))

@@ -511,11 +511,14 @@ def _messages_of(chunk: ChunkData) -> Iterator[tuple[int, int, int, bytes]]:
                bytes(data[offset + 9 + MESSAGE_HEAD:offset + 9 + length]))
 
 
-def iter_messages(path, topics=None) -> Iterator[RawMessage]:
+def iter_messages(path, topics=None, *, lost: list | None = None) -> Iterator[RawMessage]:
     """Raw messages of a recording in file order, optionally only those whose topic or basename is
     in ``topics``. Works on files without summary (stops at the last complete chunk) and skips
-    damaged chunks (``Scan.lost``)."""
+    damaged chunks: each one is appended to ``lost`` (a list, if given) as a ``LostChunk`` when
+    the reader reaches it, so that a caller can warn (e.g. replay)."""
     scan = Scan(path)
+    if lost is not None:
+        scan.lost = lost
     wanted = None if topics is None else set(topics)
     for channel, log_time, publish_time, data in scan.records():
         info = scan.channels[channel]
