@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
+import io
 import json
 import os
 import signal
@@ -20,12 +22,15 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from recording_helpers import synthetic_samples
-from spherical_joint_sim.recording import recording as R
+from spherical_joint_sim import recording as R
 from spherical_joint_sim.interface import topics as T
-from spherical_joint_sim.interface.msgdefs import DEFINITIONS, TYPE_HASHES, full_text, msg_files_in
+from spherical_joint_sim.interface.msgdefs import DEFINITIONS, full_text, msg_files_in, type_hashes
+from spherical_joint_sim.recording.mcapfile import ChunkedFile
+from spherical_joint_sim.recording.reader import Scan
+from spherical_joint_sim.recording.synthetic import synthetic_samples
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
+TYPE_HASHES = type_hashes()
 PARAMS = {"model": {"dimension": "spatial", "contact_law": "kelvin_voigt"},
           "joint": {"clearance": 1.0e-3, "friction_coefficient": 0.1},
           "excitation": {"direction": [1.0, 0.0, 0.0], "frequency": 800.0}}
@@ -140,6 +145,38 @@ def test_embedded_definitions_match_installed_msg_files():
         description = json.loads((share / f"{type_name}.json").read_text())
         hashes = {h["type_name"]: h["hash_string"] for h in description["type_hashes"]}
         assert hashes[type_name] == TYPE_HASHES[type_name]
+
+
+#: The topic_type_hash values rosbag2 Jazzy writes (from the installed type descriptions); the
+#: package gets them from rosbags at run time.
+ROSBAG2_TYPE_HASHES = {
+    "geometry_msgs/msg/WrenchStamped":
+        "RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77",
+    "geometry_msgs/msg/PoseStamped":
+        "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    "geometry_msgs/msg/Vector3Stamped":
+        "RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a",
+    "rosgraph_msgs/msg/Clock":
+        "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564",
+}
+
+
+def test_type_hashes_from_rosbags_are_rosbag2s():
+    assert type_hashes() == ROSBAG2_TYPE_HASHES
+    assert set(ROSBAG2_TYPE_HASHES) == set(DEFINITIONS) >= {T.TOPICS[b].type
+                                                           for b in T.RECORDED_TOPICS}
+
+
+def test_embedded_definitions_define_the_jazzy_types():
+    """Without a ROS install: each embedded full text parses (rosbags) to types whose RIHS01 hash
+    (over every field's name and type, dependencies included) is the Jazzy typestore's."""
+    from rosbags.typesys import get_types_from_msg
+    for type_name, text in DEFINITIONS.items():
+        store = get_typestore(Stores.EMPTY)
+        store.register(get_types_from_msg(text, type_name))
+        assert store.hash_rihs01(type_name) == JAZZY.hash_rihs01(type_name), type_name
+        assert store.generate_msgdef(type_name, ros_version=2) == JAZZY.generate_msgdef(
+            type_name, ros_version=2), type_name
 
 
 def test_definition_layout_is_rosbag2s():
@@ -499,13 +536,13 @@ def test_sigkill_mid_recording_recovers_flushed_chunks(tmp_path, subprocess_env,
 def test_close_is_idempotent_and_deferred_inside_write(tmp_path, monkeypatch):
     path = tmp_path / "sig.mcap"
     rec = R.McapRecorder(path)
-    original = R._ChunkedFile.add_records
+    original = ChunkedFile.add_records
 
     def interrupted(self, *args):                     # a signal handler calling close() mid-write
         original(self, *args)
         rec.close()
 
-    monkeypatch.setattr(R._ChunkedFile, "add_records", interrupted)
+    monkeypatch.setattr(ChunkedFile, "add_records", interrupted)
     rec.write(synthetic_samples(30))
     assert rec.closed
     rec.close()
@@ -583,8 +620,321 @@ def test_rosbag2_metadata_written_at_open_lists_the_topics(tmp_path):
         rec.flush()
         cut = tmp_path / "cut.mcap"
         cut.write_bytes(path.read_bytes())
-    scan = R._Scan(cut)
+    scan = Scan(cut)
     list(scan.records())                            # metadata records are collected on the way
     meta = yaml.safe_load(scan.metadata["rosbag2"]["serialized_metadata"])
     names = {t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]}
     assert names == {f"/{t}" for t in T.RECORDED_TOPICS}
+
+
+# --- streaming and windowed read-back -------------------------------------------------------------
+def _fields(run):
+    return {f.name: getattr(run, f.name) for f in dataclasses.fields(run)
+            if isinstance(getattr(run, f.name), np.ndarray)}
+
+
+def _assert_window_is_slice(path, start, end):
+    full = R.read_run(path)
+    part = R.read_run(path, start=start, end=end)
+    keep = np.ones(len(full), dtype=bool)
+    if start is not None:
+        keep &= full.t >= start
+    if end is not None:
+        keep &= full.t <= end
+    assert len(part) == keep.sum()
+    for name, value in _fields(full).items():
+        np.testing.assert_array_equal(getattr(part, name), value[keep], err_msg=name)
+    assert part.parameters == full.parameters
+    assert part.force_frame == (full.force_frame if len(part) else None)   # none read: unknown
+    return full, part
+
+
+@pytest.mark.parametrize("window", [(0.5, 1.2), (0.005, 0.005), (None, 0.0101), (2.9, None),
+                                    (1.23456, 2.5), (10.0, 20.0), (0.0, 0.001)])
+def test_windowed_read_is_the_slice_of_the_full_read(recorded, window):
+    path, _ = recorded
+    full, part = _assert_window_is_slice(path, *window)
+    if window == (0.5, 1.2):
+        assert len(part) == 701 and part.topics["/ball_pose"] == 701
+
+
+def test_windowed_read_skips_chunks(recorded, monkeypatch):
+    """Only the chunks the chunk index places in the window are read."""
+    from spherical_joint_sim.recording import reader
+    path, _ = recorded
+    read = []
+    original = reader.Scan._indexed_chunk
+
+    def counting(self, f, index, before):
+        read.append(index.chunk_start_offset)
+        return original(self, f, index, before)
+
+    monkeypatch.setattr(reader.Scan, "_indexed_chunk", counting)
+    R.read_run(path)
+    n_all = len(read)
+    read.clear()
+    R.read_run(path, start=1.0, end=1.05)
+    assert n_all > 6 and 1 <= len(read) <= 3
+
+
+def test_windowed_read_of_a_held_input(tmp_path):
+    """A sparse input held from before the window: the window still equals the full read's
+    slice (the chunk with the last input before the window is read too)."""
+    s = synthetic_samples(2000)
+    path = tmp_path / "held.mcap"
+    stamps = T.stamp_ns(s.t)
+    with R.McapRecorder(path, excitation_from_samples=False, chunk_size=8 * 1024) as rec:
+        for k in range(0, 2000, 100):
+            if k < 1000:
+                rec.write_excitation(int(stamps[k]), [float(k), 0.0, 0.0])
+            rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[k:k + 100]
+                                                for f in dataclasses.fields(s)}))
+    full, part = _assert_window_is_slice(path, 1.5, 1.8)
+    assert np.all(part.excitation[:, 0] == 900.0)
+    cut = tmp_path / "held_cut.mcap"                      # and without a summary
+    cut.write_bytes(path.read_bytes()[:-4000])
+    _assert_window_is_slice(cut, 1.5, 1.6)
+
+
+def test_windowed_read_without_summary(recorded, tmp_path):
+    path, _ = recorded
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:chunks[-2].chunk_start_offset + chunks[-2].chunk_length + 5])
+    full, part = _assert_window_is_slice(cut, 0.8, 1.9)
+    assert full.truncated and part.truncated and len(part) == 1101
+
+
+def test_window_errors_name_the_file(recorded):
+    path, _ = recorded
+    with pytest.raises(ValueError, match=r"run\.mcap: window start 2\.0 s is after its end"):
+        R.read_run(path, start=2.0, end=1.0)
+    with pytest.raises(ValueError, match=r"run\.mcap: window end must be a finite number"):
+        R.read_run(path, end=float("nan"))
+
+
+def test_foreign_layout_reads_via_rosbags(tmp_path):
+    """Big-endian CDR and a frame id that changes from message to message do not fit the
+    vectorised layout: those messages are decoded by rosbags, with the same result."""
+    s = synthetic_samples(120)
+    bag = tmp_path / "bag"
+    stamps = T.stamp_ns(s.t)
+    values = T.message_values(s)
+    Time = JAZZY.types["builtin_interfaces/msg/Time"]
+    Header = JAZZY.types["std_msgs/msg/Header"]
+    V3 = JAZZY.types["geometry_msgs/msg/Vector3"]
+    Pose = JAZZY.types["geometry_msgs/msg/Pose"]
+    Point = JAZZY.types["geometry_msgs/msg/Point"]
+    Quat = JAZZY.types["geometry_msgs/msg/Quaternion"]
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {base: writer.add_connection(f"/{base}", T.TOPICS[base].type, typestore=JAZZY)
+                 for base in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)}
+        for i in range(len(s)):
+            sec, nsec = divmod(int(stamps[i]), 10**9)
+            w = values[T.WRENCH][i]
+            wrench = JAZZY.types[T.WRENCH_STAMPED](Header(Time(sec, nsec), "socket"), JAZZY.types[
+                "geometry_msgs/msg/Wrench"](V3(*w[:3]), V3(*w[3:])))
+            writer.write(conns[T.WRENCH], int(stamps[i]),
+                         JAZZY.serialize_cdr(wrench, T.WRENCH_STAMPED, little_endian=False))
+            for base in (T.BALL_POSE, T.SOCKET_POSE):
+                v = values[base][i]
+                frame = "world" if base == T.SOCKET_POSE else "w" * (1 + i % 5)
+                pose = JAZZY.types[T.POSE_STAMPED](Header(Time(sec, nsec), frame),
+                                                   Pose(Point(*v[:3]), Quat(*v[3:])))
+                writer.write(conns[base], int(stamps[i]),
+                             JAZZY.serialize_cdr(pose, T.POSE_STAMPED))
+    (path,) = bag.glob("*.mcap")
+    from spherical_joint_sim.recording import run as run_module
+    slow = []
+    original = run_module._Series._slow
+
+    def counting(self, data, offsets):
+        slow.append((self.info.topic, len(offsets)))
+        return original(self, data, offsets)
+
+    run_module._Series._slow = counting
+    try:
+        run = R.read_run(path)
+    finally:
+        run_module._Series._slow = original
+    assert {topic for topic, _ in slow} == {"/wrench", "/ball_pose"}
+    assert sum(n for topic, n in slow if topic == "/wrench") == len(s)
+    assert not run.truncated and len(run) == len(s)
+    np.testing.assert_array_equal(run.ball_position, s.ball_position)
+    np.testing.assert_array_equal(run.socket_position, s.socket_position)
+    np.testing.assert_allclose(run.force, s.force, atol=1e-12)
+    np.testing.assert_allclose(run.torque, s.torque, atol=1e-15)
+
+
+def test_read_run_memory_is_the_result_plus_a_chunk(tmp_path):
+    """Streaming read-back: the peak of traced allocations stays near the arrays returned."""
+    block = synthetic_samples(5000, dt=1e-4)
+    path = tmp_path / "long.mcap"
+    with R.McapRecorder(path) as rec:
+        for k in range(40):                               # 200 000 samples, ~97 MB
+            rec.write(dataclasses.replace(block, t=block.t + k * 0.5))
+    tracemalloc.start()
+    try:
+        run = R.read_run(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    owners = {}
+    for a in _fields(run).values():
+        while isinstance(a.base, np.ndarray):
+            a = a.base
+        owners[id(a)] = a.nbytes
+    result = sum(owners.values())                          # ~40 MB (the old reader: 3.2x file)
+    assert len(run) == 200_000
+    assert peak < 1.5 * result + 4e6 and peak < 0.6 * path.stat().st_size, (peak, result)
+
+
+# --- full disks and damaged files ----------------------------------------------------------------
+class FullDisk(io.FileIO):
+    """A file on a disk with ``room`` bytes: writes are cut there, then fail with ENOSPC. With
+    ``stuck``, every write fails after the first failure (truncating frees nothing)."""
+
+    def __init__(self, path, room: int, stuck: bool = False):
+        super().__init__(path, "w")
+        self.room, self.stuck, self.failed = room, stuck, False
+
+    def write(self, data):
+        left = self.room - self.tell()
+        if (self.failed and self.stuck) or left <= 0:
+            self.failed = True
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return super().write(bytes(data[:left]))
+
+
+def test_first_chunks_are_small_and_grow(tmp_path):
+    path = tmp_path / "grow.mcap"
+    with R.McapRecorder(path) as rec:
+        rec.write(synthetic_samples(3000, dt=1e-4))         # 10 kHz: size-bound chunks
+    with open(path, "rb") as f:
+        sizes = [c.uncompressed_size for c in make_reader(f).get_summary().chunk_indexes]
+    row = 4 * 121                                             # one sample's four records
+    for k, size in enumerate(sizes[:-1]):
+        bound = min(R.DEFAULT_CHUNK_SIZE, R.DEFAULT_FIRST_CHUNK_SIZE * 2**k)
+        assert bound <= size < bound + row, (k, size)
+    assert sizes[0] < 17 * 1024 and max(sizes) <= R.DEFAULT_CHUNK_SIZE + row
+
+
+def test_disk_smaller_than_one_chunk_keeps_a_readable_file(tmp_path):
+    """ENOSPC on a 200 kB disk: one clear error naming the file, the complete chunks kept and
+    the file finished with a summary in the room the cut-off chunk freed; close() is quiet."""
+    path = tmp_path / "full.mcap"
+    s = synthetic_samples(20_000, dt=1e-4)
+    rec = R.McapRecorder(path, PARAMS, stream=FullDisk(path, 200_000))
+    errors = []
+    for k in range(0, 20_000, 500):
+        try:
+            rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[k:k + 500]
+                                                for f in dataclasses.fields(s)}))
+        except OSError as exc:
+            errors.append(exc)
+            break
+    assert len(errors) == 1 and errors[0].errno == errno.ENOSPC
+    assert "full.mcap" in str(errors[0]) and "with summary" in str(errors[0])
+    rec.close()
+    rec.close()
+    with pytest.raises(ValueError, match=r"full\.mcap is closed after a write error"):
+        rec.write(synthetic_samples(3))
+    assert path.stat().st_size <= 200_000
+    run = R.read_run(path)
+    kept = rec.flushed_message_count // 4
+    assert not run.truncated and kept >= 200 and len(run) == kept
+    np.testing.assert_array_equal(run.ball_position, s.ball_position[:kept])
+    assert run.parameters == PARAMS
+    with open(path, "rb") as f:                               # mcap's indexed reader too
+        assert make_reader(f).get_summary().statistics.message_count == 4 * kept
+
+
+def test_write_error_without_room_for_the_summary(tmp_path):
+    path = tmp_path / "stuck.mcap"
+    rec = R.McapRecorder(path, stream=FullDisk(path, 100_000, stuck=True))
+    with pytest.raises(OSError, match=r"stuck\.mcap: No space left on device; recording closed, "
+                                      r"kept \d+ messages in \d+ chunks \(no room"):
+        for k in range(100):
+            rec.write(synthetic_samples(500, start=500 * k))
+    rec.close()
+    run = R.read_run(path)
+    assert run.truncated and len(run) == rec.flushed_message_count // 4 > 0
+    np.testing.assert_array_equal(run.ball_position,
+                                  synthetic_samples(500).ball_position[:len(run)])
+
+
+def test_write_error_in_close_is_reported_once(tmp_path):
+    path = tmp_path / "late.mcap"
+    stream = FullDisk(path, 10**9)
+    rec = R.McapRecorder(path, stream=stream)
+    rec.write(synthetic_samples(100))
+    stream.room = stream.tell() + 1000                       # the last chunk does not fit
+    with pytest.raises(OSError, match=r"late\.mcap: No space left"):
+        rec.close()
+    rec.close()
+    assert R.read_run(path).lost == ()
+
+
+@pytest.fixture(scope="module")
+def ten_chunks(tmp_path_factory):
+    path = tmp_path_factory.mktemp("damage") / "ten.mcap"
+    s = synthetic_samples(5001)
+    with R.McapRecorder(path, first_chunk_size=R.DEFAULT_CHUNK_SIZE) as rec:
+        rec.write(s)
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) == 10
+    return path, s, chunks
+
+
+def test_flipped_bit_loses_one_chunk_and_says_so(ten_chunks, tmp_path):
+    """One flipped bit in chunk 2 of 10 of a complete file: the other nine chunks are read and
+    the damage is reported (the reader used to stop there: 501 of 5001 samples)."""
+    path, s, chunks = ten_chunks
+    data = bytearray(path.read_bytes())
+    c = chunks[1]
+    data[c.chunk_start_offset + c.chunk_length // 2] ^= 0x10
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    run = R.read_run(bad)
+    lost_samples = {k for k in range(5001)
+                    if c.message_start_time <= k * 1_000_000 <= c.message_end_time}
+    keep = np.array([k not in lost_samples for k in range(5001)])
+    assert not run.truncated and len(run) == keep.sum() == 4500
+    assert run.lost_chunks == 1 and run.lost_messages == 4 * len(lost_samples)
+    (lost,) = run.lost
+    assert lost.file_offset == c.chunk_start_offset and "CRC" in lost.reason
+    assert (lost.start_time, lost.end_time) == (c.message_start_time, c.message_end_time)
+    np.testing.assert_array_equal(run.ball_position, s.ball_position[keep])
+    np.testing.assert_allclose(run.force, s.force[keep], atol=1e-12)
+    lost = []
+    assert sum(1 for _ in R.iter_messages(bad, lost=lost)) == 4 * 4500
+    assert lost == list(run.lost)
+    # the same damage in a file cut off before its summary
+    cut = tmp_path / "flipped_cut.mcap"
+    cut.write_bytes(bytes(data[:chunks[-1].chunk_start_offset]))
+    run = R.read_run(cut)
+    assert run.truncated and run.lost_chunks == 1 and run.lost_messages == 2004
+    assert len(run) == 4500 - 492
+
+
+@pytest.mark.parametrize("cut", [False, True])
+def test_malformed_qos_is_named(tmp_path, cut):
+    """Bad offered_qos_profiles: an error naming the file, the topic and the metadata, with or
+    without the summary (it used to be "no */ball_pose topic; topics: none" without)."""
+    from spherical_joint_sim.recording import writer
+    path = tmp_path / "qos.mcap"
+    original = writer.qos_to_yaml
+    writer.qos_to_yaml = lambda profiles: "- history: [unclosed"
+    try:
+        with R.McapRecorder(path) as rec:
+            rec.write(synthetic_samples(10))
+            rec.flush()
+            if cut:
+                (tmp_path / "cut.mcap").write_bytes(path.read_bytes())
+    finally:
+        writer.qos_to_yaml = original
+    with pytest.raises(ValueError, match=r"\.mcap: topic /wrench: bad offered_qos_profiles"):
+        R.read_run(tmp_path / "cut.mcap" if cut else path)
