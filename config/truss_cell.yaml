@@ -54,3 +54,4 @@ spherical_joint_sim:
       marker_rate: 10.0               # [Hz] markers for Foxglove's 3D panel / RViz (0 = off)
       qos_reliability: reliable       # reliable | best_effort (sample topics and markers)
       world_frame: ''                 # '' = 'world' under the node's namespace (e.g. cell1/world)
+      socket_frame: ''                # '' = 'socket' under the node's namespace (the wrench's frame)

@@ -938,3 +938,23 @@ def test_malformed_qos_is_named(tmp_path, cut):
         writer.qos_to_yaml = original
     with pytest.raises(ValueError, match=r"\.mcap: topic /wrench: bad offered_qos_profiles"):
         R.read_run(tmp_path / "cut.mcap" if cut else path)
+
+
+def test_frames_of_a_namespaced_cell_are_recorded_and_read_back(tmp_path):
+    """Two cells on one graph must not share frame ids: the recorder writes the frames it is given
+    (and returns the payloads the node publishes with them); readers decode them."""
+    frames = T.sample_frames("cell1/world", "cell1/socket")
+    samples = synthetic_samples(20)
+    path = tmp_path / "cell1.mcap"
+    with R.McapRecorder(path, frames=frames) as rec:
+        payloads = rec.write(samples)
+    assert all(bytes(payloads[t][0]) == bytes(R.cdr_payloads(samples, frames)[t][0]) for t in T.SAMPLE_TOPICS)
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([path], default_typestore=typestore) as reader:
+        seen = {}
+        for conn, _, raw in reader.messages():
+            seen.setdefault(conn.topic, reader.deserialize(raw, conn.msgtype).header.frame_id)
+    assert seen == {"/wrench": "cell1/socket", "/ball_pose": "cell1/world", "/socket_pose": "cell1/world",
+                    "/excitation": "cell1/world"}
+    run = R.read_run(path)
+    np.testing.assert_allclose(run.ball_position, samples.ball_position)

@@ -155,7 +155,10 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        "reliability of the sample topics (wrench, ball_pose, socket_pose) and markers: reliable or best_effort",
        choices=("reliable", "best_effort")),
     _p("node.world_frame", "str", "",
-       "frame_id of the markers ('' = 'world' prefixed by the node's namespace, e.g. cell1/world)"),
+       "frame_id of the poses, the excitation and the markers ('' = 'world' prefixed by the node's "
+       "namespace, e.g. cell1/world)"),
+    _p("node.socket_frame", "str", "",
+       "frame_id of the wrench, the socket's body axes ('' = 'socket' prefixed by the node's namespace)"),
 ]}
 
 

@@ -131,6 +131,12 @@ def join_stamp(stamp) -> int:
 
 
 # --- frames ------------------------------------------------------------------------------------
+def sample_frames(world: str = WORLD_FRAME, socket: str = SOCKET_FRAME) -> dict[str, str]:
+    """header.frame_id of each recorded topic: the wrench in the socket's frame, poses and the
+    excitation in the world frame (the node passes its namespaced frames, e.g. cell1/world)."""
+    return {WRENCH: socket, BALL_POSE: world, SOCKET_POSE: world, EXCITATION: world}
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product (np.cross costs ~70 us per call on small blocks)."""
     ax, ay, az = a[..., 0], a[..., 1], a[..., 2]

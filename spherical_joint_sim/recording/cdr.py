@@ -84,13 +84,15 @@ def _record_struct(frame_id: str, n_values: int) -> struct.Struct:
     return layout
 
 
-def cdr_payloads(samples) -> dict[str, np.ndarray]:
+def cdr_payloads(samples, frames: dict[str, str] | None = None) -> dict[str, np.ndarray]:
     """Per sample topic, (N, size) uint8 CDR messages of a block: the payloads of the recorder's
     MCAP Message records (one serialization for the wire and the file; publishing bytes skips
-    rclpy's per-message conversion, ~1.5 us instead of ~14 us a message)."""
+    rclpy's per-message conversion, ~1.5 us instead of ~14 us a message). ``frames``: the
+    header.frame_id per topic (``topics.sample_frames``; default the interface's own)."""
+    frames = frames or T.sample_frames()
     stamps = T.stamp_ns(samples.t)
     values = T.message_values(samples)
-    return {topic: message_records(0, T.TOPICS[topic].frame_id, stamps, stamps,
+    return {topic: message_records(0, frames[topic], stamps, stamps,
                                    values[topic])[:, RECORD_HEADER:]
             for topic in T.SAMPLE_TOPICS}
 

@@ -50,6 +50,8 @@ def _json_default(value):
 class McapRecorder:
     """Streams ``Samples`` into an MCAP file that rosbag2 Jazzy, Foxglove and rosbags read.
 
+    ``frames`` maps them to their header.frame_id (``topics.sample_frames``: the node passes its
+    namespaced frames).
     ``topics`` maps the recorded basenames (a subset of ``topics.RECORDED_TOPICS``) to the
     fully qualified names written in the file; default ``/wrench``, ``/ball_pose``,
     ``/socket_pose``, ``/excitation``. With ``excitation_from_samples=False`` the excitation topic
@@ -73,8 +75,10 @@ class McapRecorder:
                  chunk_duration: float = DEFAULT_CHUNK_DURATION,
                  topics: Mapping[str, str] | None = None,
                  excitation_from_samples: bool = True, fsync: bool = False,
-                 first_chunk_size: int = DEFAULT_FIRST_CHUNK_SIZE, stream=None):
+                 first_chunk_size: int = DEFAULT_FIRST_CHUNK_SIZE, stream=None,
+                 frames: Mapping[str, str] | None = None):
         self.path = Path(path)
+        self._frames = dict(frames) if frames is not None else T.sample_frames()
         names = dict(topics) if topics is not None else {b: "/" + b for b in T.RECORDED_TOPICS}
         for base, name in names.items():
             if base not in T.RECORDED_TOPICS:
@@ -156,7 +160,7 @@ class McapRecorder:
             if base not in self._channels or (base == T.EXCITATION
                                               and not self._excitation_from_samples):
                 continue
-            block = message_records(self._channels[base], T.TOPICS[base].frame_id, log_times,
+            block = message_records(self._channels[base], self._frames[base], log_times,
                                      log_times, values[base])
             parts.append(block)
             payloads[base] = block[:, RECORD_HEADER:]
@@ -166,10 +170,10 @@ class McapRecorder:
             self._append(np.hstack(parts), log_times, layout)
         if all(base in payloads for base in T.SAMPLE_TOPICS):
             return {base: payloads[base] for base in T.SAMPLE_TOPICS}
-        return cdr_payloads(samples)
+        return cdr_payloads(samples, self._frames)
 
     def write_excitation(self, log_time_ns: int, vector, *, stamp_ns: int | None = None,
-                         frame_id: str = T.WORLD_FRAME) -> None:
+                         frame_id: str | None = None) -> None:
         """Record one geometry_msgs/Vector3Stamped on the excitation topic (e.g. the node's input
         as received): log time and stamp in integer nanoseconds (stamp defaults to log time)."""
         self._check_open()
@@ -180,7 +184,8 @@ class McapRecorder:
             raise ValueError(f"{self.path}: negative log time {log_time_ns} ns")
         stamp = log if stamp_ns is None else np.array([int(stamp_ns)], dtype=np.int64)
         value = np.asarray(vector, dtype=np.float64).reshape(1, 3)
-        block = message_records(self._channels[T.EXCITATION], frame_id, stamp, log, value)
+        block = message_records(self._channels[T.EXCITATION], frame_id or self._frames[T.EXCITATION],
+                                stamp, log, value)
         self._append(block, log, [(self._channels[T.EXCITATION], 0)])
 
     def _append(self, block: np.ndarray, log_times: np.ndarray, layout) -> None:
