@@ -79,3 +79,54 @@ def test_too_few_samples(tmp_path, default_params_file, subprocess_env):
     cli(["simulate", "--params", default_params_file, "--duration", "0.01", "--out", path], subprocess_env)
     proc = cli(["analyze", path], subprocess_env, check=False)
     assert proc.returncode == 1 and "too few samples" in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory, default_params_file):
+    """The README's default recording (harmonic excitation, 1 s) as MCAP and as CSV."""
+    import os
+    env = dict(os.environ, PYTHONPATH=str(default_params_file.parents[1]))
+    out = tmp_path_factory.mktemp("default")
+    for name in ("run.mcap", "run.csv"):
+        cli(["simulate", "--params", default_params_file, "--duration", "1", "--out", out / name], env)
+    return out, env
+
+
+def test_default_recording_explains_why_no_mode(default_run, tmp_path):
+    out, env = default_run
+    png = tmp_path / "why.png"
+    text = cli(["analyze", out / "run.mcap", "--plot", png], env).stdout
+    assert "(no mode stable across orders)" in text
+    assert "why no mode was found:" in text
+    assert "narrow-band input" in text and "excitation.source: harmonic" in text
+    assert "--set excitation.source=arma" in text
+    assert png.stat().st_size > 5000
+    doc = json.loads(cli(["analyze", out / "run.mcap", "--json"], env).stdout)
+    assert doc["modes"] == [] and any("narrow-band" in r for r in doc["why_no_modes"])
+
+
+def test_reads_the_csv_of_simulate_and_a_window(default_run, default_params_file):
+    out, env = default_run
+    doc = json.loads(cli(["analyze", out / "run.csv", "--json", "--start", "0.2", "--end", "0.7"], env).stdout)
+    assert doc["n_samples_raw"] == 501                         # 0.2 <= t <= 0.7 at 1 kHz
+    assert any("CSV: no excitation column" in p for p in doc["preprocessing"])
+    assert any("window 0.2 .. 0.7 s" in p for p in doc["preprocessing"])
+    assert any("--params" in r for r in doc["why_no_modes"])  # a CSV has no clearance
+    with_params = json.loads(cli(["analyze", out / "run.csv", "--json", "--params", default_params_file],
+                                 env).stdout)
+    assert not any("contacts unknown" in r for r in with_params["why_no_modes"])
+    mcap = json.loads(cli(["analyze", out / "run.mcap", "--json", "--start", "0.2", "--end", "0.7"], env).stdout)
+    assert mcap["n_samples_raw"] == 501
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--start", "0.5", "--end", "0.2"], "--end 0.2 must be later than --start 0.5"),
+    (["--start", "nan"], "--start must be a finite time"),
+    (["--decimate", "x"], "--decimate"),
+    (["--params", "/nonexistent.yaml"], "--params /nonexistent.yaml"),
+])
+def test_bad_options_exit_2(default_run, args, match):
+    out, env = default_run
+    proc = cli(["analyze", out / "run.mcap", *args], env, check=False)
+    assert proc.returncode == 2 and match in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1

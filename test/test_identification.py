@@ -82,7 +82,7 @@ def test_poles_to_modes_drops_real_and_unstable_poles():
 def test_input_output_armax(base_driven):
     u, y, _ = base_driven
     res = ModalModel(y, u, DT).fit()
-    assert res.model.model == "armax"
+    assert res.model.structure == "armax"
     assert_modes(res.modes, damp_rel=0.02)
     assert res.decimation > 1 and any("decimated" in p for p in res.preprocessing)
     assert res.dt == pytest.approx(DT * res.decimation)
@@ -92,14 +92,14 @@ def test_input_output_with_measurement_noise(base_driven):
     u, y, rng = base_driven
     noisy = y + 0.05 * y.std() * rng.standard_normal(y.size)
     for model in ("armax", "arx"):
-        res = ModalModel(noisy, u, DT, model=model, max_order=20).fit()
+        res = ModalModel(noisy, u, DT, structure=model, max_order=20).fit()
         assert_modes(res.modes)
 
 
 def test_output_only_arma(force_driven):
     y, rng = force_driven
     res = ModalModel(y + 0.02 * y.std() * rng.standard_normal(y.size), None, DT).fit()
-    assert res.model.model == "arma"
+    assert res.model.structure == "arma"
     assert_modes(res.modes)
     d = res.to_dict()
     assert [m["frequency"] for m in d["modes"]] == sorted(m["frequency"] for m in d["modes"])
@@ -109,7 +109,7 @@ def test_output_only_arma(force_driven):
 def test_low_order_pure_ar_is_biased(force_driven):
     """The known pitfall that motivates the ARMA/ARMAX fit: AR(4) on ARMA(4,3) data."""
     y, _ = force_driven
-    res = ModalModel(y, None, DT, model="ar", max_order=4, min_stable=1, decimate=4).fit()
+    res = ModalModel(y, None, DT, structure="ar", max_order=4, min_stable=1, decimate=4).fit()
     c = res.channels[0]
     modes = c.candidates(4)
     errors = [min(abs(z / ZETA[i] - 1) for w, z, _ in modes if abs(w / OMEGA[i] - 1) < 0.1)
@@ -120,7 +120,7 @@ def test_low_order_pure_ar_is_biased(force_driven):
 def test_spurious_poles_rejected_by_stabilisation(base_driven):
     u, y, rng = base_driven
     noisy = y + 0.2 * y.std() * rng.standard_normal(y.size)
-    res = ModalModel(noisy, u, DT, model="arx", max_order=20).fit()
+    res = ModalModel(noisy, u, DT, structure="arx", max_order=20).fit()
     assert_modes(res.modes)
     # the stabilisation diagram holds more underdamped poles than the modes kept
     c = res.channels[0]
@@ -154,7 +154,7 @@ def test_summary_is_a_table(base_driven):
     ({"output": np.ones((10, 4))}, "shape"),
     ({"output": np.r_[np.nan, np.ones(10)]}, "non-finite"),
     ({"output": np.ones(10), "input": np.ones(9)}, "9 samples"),
-    ({"output": np.ones(10), "model": "arx"}, "needs an input"),
+    ({"output": np.ones(10), "structure": "arx"}, "needs an input"),
     ({"output": np.ones(10), "axis": "w"}, "axis"),
     ({"output": np.ones(10), "criterion": "x"}, "criterion"),
     ({"output": np.ones(10), "decimate": 0}, "decimate"),
@@ -170,7 +170,7 @@ def test_output_only_model_ignores_a_given_input(force_driven):
     """model='arma' with an input: output-only, as asked (a constant input is no error then)."""
     y, rng = force_driven
     noisy = y + 0.02 * y.std() * rng.standard_normal(y.size)
-    res = ModalModel(noisy, np.ones(y.size), DT, model="arma").fit()
+    res = ModalModel(noisy, np.ones(y.size), DT, structure="arma").fit()
     assert res.model.input is None
     assert_modes(res.modes)
 
@@ -186,3 +186,33 @@ def test_all_axes_share_one_decimation(force_driven):
     res = model.fit()
     assert {c.decimation for c in res.channels} == {min(factors)} == {res.decimation}
     assert {c.dt for c in res.channels} == {res.dt}
+
+
+def test_model_spectrum_matches_the_welch_spectrum(base_driven, force_driven):
+    """The identified model's output spectrum (what analyze --plot draws) agrees with the data's own
+    Welch spectrum: median ratio near 1 with and without input."""
+    u, y, rng = base_driven
+    for res in (ModalModel(y + 0.05 * y.std() * rng.standard_normal(y.size), u, DT).fit(),
+                ModalModel(force_driven[0], None, DT).fit()):
+        c = res.channels[0]
+        f, p = c.spectrum()
+        keep = f > 0
+        ratio = c.model_spectrum(f[keep]) / p[keep]
+        assert 0.8 < np.median(ratio) < 1.25, (res.model.structure, np.median(ratio))
+
+
+def test_why_no_modes_names_a_narrow_band_input():
+    from spherical_joint_sim.analysis.identification import why_no_modes
+    t = np.arange(4000) * DT
+    u = 1e-3 * np.sin(800.0 * t)
+    y = signal.lfilter([0.0, 0.1], [1.0, -1.6, 0.81], u) + 1e-9 * np.random.default_rng(1).standard_normal(t.size)
+    res = ModalModel(y, u, DT, decimate=1).fit()
+    reasons = why_no_modes(res, duration=2.0, contacts=500, contact_fraction=0.3,
+                           parameters={"excitation.source": "harmonic"})
+    assert any("narrow-band input" in r and "excitation.source=arma" in r and "800" in r[:200]
+               for r in reasons), reasons
+    assert any("short record" in r for r in reasons)                    # 4000 < 5000 samples
+    assert not any("few contacts" in r for r in reasons)
+    few = why_no_modes(res, contacts=3, contact_fraction=0.01, parameters={"ball.link_stiffness": 1e4,
+                                                                           "ball.mass": 0.05})
+    assert any("few contacts: 3" in r and "447.2" in r for r in few), few

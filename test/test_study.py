@@ -212,3 +212,34 @@ def test_contact_onsets_are_one_definition():
     pen = np.array([0.0, -1, 1, 2, -1, -1, 3, -1])
     assert contact_onsets(pen).tolist() == [0, 2, 6] and contact_count(pen) == 3
     assert sum(contact_onsets(b, bool(prev >= 0)).size for b, prev in ((pen[:3], -1.0), (pen[3:], pen[2]))) == 3
+
+
+def test_sweep_plot_panels_units_and_intervals(in_process, tmp_path):
+    """Axis label with the parameter table's unit, no panel without numbers, no interval below zero."""
+    from spherical_joint_sim.analysis.sweep import axis_label, plotted_metrics
+    assert axis_label("joint.clearance") == "joint.clearance [m]"
+    assert axis_label("joint.friction_coefficient") == "joint.friction_coefficient"
+    assert "frequency_1" in [m for m, _ in plotted_metrics(in_process)]
+    no_modes = Sweep(BASE, [Axis("joint.clearance", (5e-5, 1e-4, 2e-4))], runs=3, duration=0.2,
+                                  fixed={}, identify=None, function=oscillator_run).run(workers=1)
+    assert [m for m, _ in plotted_metrics(no_modes)] == ["peak_force", "rms_force", "contacts"]
+    write_outputs(no_modes, tmp_path)
+    assert (tmp_path / "sweep.png").stat().st_size > 5000
+    for res in (in_process, no_modes):
+        for p in res.points:
+            for m in ("peak_force", "rms_force", "contacts", "contact_fraction"):
+                assert p[f"{m}_ci_low"] >= 0.0 and p[f"{m}_ci_low"] <= p[f"{m}_mean"] <= p[f"{m}_ci_high"]
+
+
+def test_scheduler_without_dask_names_the_extra(monkeypatch, capsys, tmp_path, default_params_file):
+    """--scheduler without Dask: one line naming the extra, exit 2, nothing run."""
+    import builtins
+    from spherical_joint_sim.cli import main
+    real_import = builtins.__import__
+    monkeypatch.setattr(builtins, "__import__", lambda name, *a, **k: (_ for _ in ()).throw(
+        ImportError(name)) if name.startswith("distributed") else real_import(name, *a, **k))
+    code = main(["sweep", "--params", str(default_params_file), "--vary", "joint.clearance=1e-4,2e-4",
+                 "--runs", "1", "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"])
+    assert code == 2 and not (tmp_path / "points.csv").exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'spherical_joint_sim[cluster]'" in err[0] and "--scheduler" in err[0]

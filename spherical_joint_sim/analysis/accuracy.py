@@ -1,4 +1,6 @@
-"""Reference solutions and the error measures every benchmark and accuracy test uses.
+"""Accuracy: reference solutions, the error measures every benchmark and accuracy test uses, and the
+confidence intervals of the project's statistics (:func:`mean_interval`, used by the sweep and the
+contact patterns as well).
 
 * **Pointwise error** ``max_k |r_ball(t_k) - r_ref(t_k)| / clearance`` over a short horizon. The cell
   with impacts can be chaotic (a 1e-9 difference grew ~1000x within 50 ms on a stiff scene), so the
@@ -80,13 +82,40 @@ def onsets(samples: Samples) -> np.ndarray:
     return contact_onsets(samples.penetration)
 
 
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 0          # fixed: a sweep's table is the same on every executor and every rerun
+
+
+def mean_interval(values, level: float = 0.95, nonnegative: bool = False) -> tuple[float, float]:
+    """Confidence interval (low, high) of the mean of ``values`` (NaN, NaN with fewer than 2 values).
+
+    Default: Student t (``scipy.stats.t.interval`` with the standard error of the mean).
+    ``nonnegative``: for a quantity that cannot be negative (a force magnitude, a count, a frequency),
+    the bootstrap percentile interval (``scipy.stats.bootstrap``, method 'percentile',
+    ``BOOTSTRAP_RESAMPLES`` resamples, seed ``BOOTSTRAP_SEED``), which lies within the range of the
+    values and so never below zero. With few values (3-5) it is narrower than the t interval (it
+    undercovers); a t interval can extend below zero instead. Equal values give a zero-width interval.
+    """
+    v = np.asarray(values, dtype=float)
+    if v.size < 2:
+        return float("nan"), float("nan")
+    mean = float(v.mean())
+    if np.all(v == v[0]):
+        return mean, mean
+    if nonnegative:
+        res = stats.bootstrap((v,), np.mean, confidence_level=level, n_resamples=BOOTSTRAP_RESAMPLES,
+                              method="percentile", random_state=np.random.default_rng(BOOTSTRAP_SEED))
+        return float(res.confidence_interval.low), float(res.confidence_interval.high)
+    lo, hi = stats.t.interval(level, v.size - 1, loc=mean, scale=stats.sem(v))
+    return float(lo), float(hi)
+
+
 def _batch_ci(values: np.ndarray, level: float) -> tuple[float, float]:
+    """(mean, half-width of its Student t interval) of batch means."""
     values = np.asarray(values, dtype=float)
     mean = float(values.mean())
-    if values.size < 2:
-        return mean, float("nan")
-    half = stats.t.ppf(0.5 + level / 2, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size)
-    return mean, float(half)
+    lo, hi = mean_interval(values, level)
+    return mean, (hi - lo) / 2.0 if np.isfinite(hi) else float("nan")
 
 
 def statistics(samples: Samples, direction=None, skip: float = 0.0, batches: int = 10,

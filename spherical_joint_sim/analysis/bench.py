@@ -2,7 +2,7 @@
 
 Per run: wall time per simulated second (after a warm-up call, so numba compilation is excluded and
 reported apart), steps and rhs evaluations per simulated second, the pointwise error against the
-reference over the trusted horizon (``errors.reference``), and for full-length runs the deviation of
+reference over the trusted horizon (``accuracy.reference``), and for full-length runs the deviation of
 the long-run statistics (RMS / peak contact force, contacts per second, response spectrum) from the
 reference run's. Peers: SciPy ``solve_ivp`` (RK45, DOP853, Radau, LSODA) on ``model.rhs`` with the
 gap lambda as a terminal event and a restart at every contact change; Exudyn's
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import accuracy as errors
+from . import accuracy
 from ..integrators import IntegrationError
 from ..physics import TrussCellModel
 from ..core.scene import Scene
@@ -246,18 +246,18 @@ def run_exudyn(scene: Scene, h: float, duration: float, iteration_tolerance: flo
 
 # ---- the benchmark -------------------------------------------------------------------------------
 def _stats_deviation(samples, ref_stats, direction, skip) -> dict:
-    return errors.compare_statistics(errors.statistics(samples, direction, skip=skip), ref_stats)
+    return accuracy.compare_statistics(accuracy.statistics(samples, direction, skip=skip), ref_stats)
 
 
 def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, horizon: float,
                 quick: bool = False) -> tuple[list[Row], dict]:
-    scale = errors.length_scale(scene)
+    scale = accuracy.length_scale(scene)
     direction = scene["excitation.direction"]
     skip = min(0.05, 0.1 * duration)
-    log(f"[{name}] reference: two tolerances {errors.REFERENCE_TOLERANCES} over {duration} s")
-    ref = errors.reference(scene, duration, max_horizon=horizon)
+    log(f"[{name}] reference: two tolerances {accuracy.REFERENCE_TOLERANCES} over {duration} s")
+    ref = accuracy.reference(scene, duration, max_horizon=horizon)
     ref_long = ref.samples
-    ref_stats = errors.statistics(ref_long, direction, skip=skip)
+    ref_stats = accuracy.statistics(ref_long, direction, skip=skip)
     info = {"horizon": ref.horizon, "agreement": ref.agreement, "scale": scale,
             "statistics": {k: v for k, v in ref_stats.items() if k != "psd"}}
     log(f"[{name}] reference horizon {ref.horizon * 1e3:.0f} ms (tolerances agree to {ref.agreement:.1e})")
@@ -369,7 +369,7 @@ def scene_nd(scene: Scene) -> int:
     return 2 if scene.planar else 3
 
 
-def _peer_error(ts, P, ref: errors.Reference) -> float:
+def _peer_error(ts, P, ref: accuracy.Reference) -> float:
     """Pointwise error of a peer's ball positions (sampled at the output times) over the horizon."""
     nd = P.shape[1]
     rt = ref.samples.t

@@ -13,8 +13,10 @@ ratios with the impulse invariance relation (eq. 29)::
 
 Estimation is by linear least squares (ARX, as statsmodels' ``ARDL``); the MA part is estimated by the
 two-stage Hannan-Rissanen method (a long ARX/AR gives innovation estimates that enter as regressors),
-so a scan over 20 orders on 1e5 samples takes well under a second. statsmodels' ARIMA/SARIMAX ``exog``
-is regression with ARMA errors, not a transfer function, so it is not used here.
+so a scan over 20 orders on 1e5 samples takes well under a second. Why by hand: statsmodels has no
+transfer-function ARMAX (its ARIMA/SARIMAX ``exog`` is regression with ARMA errors), and its ``ARDL`` and
+``hannan_rissanen`` were 3-7x slower on the order scan; statsmodels is the tests' oracle, not a runtime
+dependency.
 
 Why not a low-order pure AR: a displacement sampled under white forcing is ARMA(2n, 2n-1), and an
 AR(2n) fitted to it biases the damping by tens of percent. We therefore fit ARMA/ARMAX models, scan
@@ -49,7 +51,7 @@ from ..core.arma import characteristic_roots
 __all__ = ["Mode", "ModalModel", "ModalResults", "poles_to_modes", "eq29"]
 
 AXES = {"x": 0, "y": 1, "z": 2}
-MODELS = ("auto", "arx", "armax", "ar", "arma")
+STRUCTURES = ("auto", "arx", "armax", "ar", "arma")
 CRITERIA = ("bic", "aic", "hqic")
 
 
@@ -134,6 +136,14 @@ def motion_band(y: np.ndarray, dt: float, band_db: float) -> float:
     floor = float(np.median(p[p.size // 2:]))
     above = np.nonzero(p >= max(p.max() * 10.0 ** (-band_db / 10.0), 10.0 * floor))[0]
     return float(f[above[-1]]) if above.size else float(f[-1])   # flat spectrum: the whole band
+
+
+def welch_psd(y: np.ndarray, dt: float, nperseg: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided Welch PSD (f [Hz], PSD [units^2/Hz]) of the centred series; segments of ``nperseg``
+    samples (default: an eighth of the record, 64..4096), Hann window, 50 % overlap."""
+    y = np.asarray(y, dtype=float)
+    n = nperseg or int(np.clip(y.size // 8, 64, 4096))
+    return signal.welch(y - y.mean(), fs=1.0 / dt, nperseg=int(min(n, y.size)))
 
 
 def smooth_factor(q: int) -> int:
@@ -228,7 +238,9 @@ class ModalModel:
     input : same length, socket (prescribed) or base (dynamic) displacement F_t [m], or None for
         output-only identification (pure ARMA on the output).
     dt : sample interval [s] of the series.
-    model : ``auto`` (``armax`` with an input, ``arma`` without), ``arx``, ``armax``, ``ar``, ``arma``.
+    structure : model structure: ``auto`` (``armax`` with an input, ``arma`` without), ``arx``,
+        ``armax``, ``ar``, ``arma``. Kept as ``ModalModel.structure``; a results object keeps its
+        model as ``ModalResults.model`` (so ``results.model.structure`` is e.g. ``"armax"``).
     axis : ``principal`` (default), ``x``, ``y``, ``z`` or ``all`` (per axis, modes merged).
     max_order : largest AR order 2n scanned (the smallest is 2).
     criterion : ``bic`` (default), ``aic`` or ``hqic`` for the order choice.
@@ -239,7 +251,7 @@ class ModalModel:
     max_damping : poles with a larger damping ratio are not reported as modes.
     """
 
-    def __init__(self, output, input=None, dt: float = 1.0, *, model: str = "auto",
+    def __init__(self, output, input=None, dt: float = 1.0, *, structure: str = "auto",
                  axis: str = "principal", max_order: int = 16, criterion: str = "bic",
                  decimate: str | int = "auto", max_frequency: float | None = None,
                  band_db: float = 40.0, min_stable: int = 3, freq_tol: float = 0.01,
@@ -251,15 +263,16 @@ class ModalModel:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive sample interval [s], got {dt}")
         self.dt = float(dt)
-        if model not in MODELS:
-            raise ValueError(f"model must be one of {MODELS}, got {model!r}")
-        if model == "auto":
-            model = "armax" if self.input is not None else "arma"
-        if model in ("arx", "armax") and self.input is None:
-            raise ValueError(f"model {model!r} needs an input series; use 'arma' or 'ar' for output-only data")
-        if model in ("ar", "arma"):
+        if structure not in STRUCTURES:
+            raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
+        if structure == "auto":
+            structure = "armax" if self.input is not None else "arma"
+        if structure in ("arx", "armax") and self.input is None:
+            raise ValueError(f"structure {structure!r} needs an input series; use 'arma' or 'ar' for "
+                             "output-only data")
+        if structure in ("ar", "arma"):
             self.input = None                       # output-only asked for: the input plays no part
-        self.model = model
+        self.structure = structure
         if axis not in ("principal", "all", *AXES):
             raise ValueError(f"axis must be 'principal', 'all', 'x', 'y' or 'z', got {axis!r}")
         if axis in AXES and AXES[axis] >= self.output.shape[1]:
@@ -363,8 +376,8 @@ class ModalModel:
         dt = self.dt * q
         band_edge = min(0.8 * 0.5 / dt, 1.6 * band if self.decimate == "auto" else np.inf)
         n = y.size
-        uses_u = self.model in ("arx", "armax")
-        uses_c = self.model in ("armax", "arma")
+        uses_u = self.structure in ("arx", "armax")
+        uses_c = self.structure in ("armax", "arma")
         long_order = min(max(2 * self.max_order, 20), max(n // 15, 4))   # Hannan-Rissanen stage 1
         per_order_params = (2 if uses_u else 1) + (1 if uses_c else 0)
         # at least ~8 samples per estimated parameter at the largest order
@@ -372,7 +385,7 @@ class ModalModel:
                         else n // (8 * per_order_params))
         if max_order < 2:
             raise ValueError(f"too few samples: {n} samples (after decimation by {q}) cannot support "
-                             f"even order 2 of a {self.model} model (need about {10 * (3 + long_order)})")
+                             f"even order 2 of a {self.structure} model (need about {10 * (3 + long_order)})")
         if max_order < self.max_order:
             notes.append(f"max_order lowered to {max_order} for {n} samples")
         uu = u if uses_u else None
@@ -380,7 +393,7 @@ class ModalModel:
         start = (long_order if uses_c else 0) + max_order   # same samples for every order (fair IC)
         fits = {na: _ls_fit(y, uu, e, na, na if uses_u else 0, (na - 1) if uses_c else 0, start)
                 for na in range(2, max_order + 1)}
-        return ChannelFit(label, notes, q, dt, n_raw, n, band_edge, fits, self)
+        return ChannelFit(label, notes, q, dt, n_raw, n, band_edge, fits, self, y, u)
 
 
 @dataclass
@@ -396,6 +409,32 @@ class ChannelFit:
     band_edge: float                  # [Hz] modes above are out of band
     fits: dict                        # order -> _Fit
     model: ModalModel
+    output: np.ndarray | None = None  # the fitted output series (centred, decimated) [m]
+    input: np.ndarray | None = None   # the fitted input series, None for output-only fits [m]
+
+    def spectrum(self, nperseg: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Welch PSD of the fitted output: (f [Hz], PSD [m^2/Hz]), one-sided, Hann, 50 % overlap."""
+        return welch_psd(self.output, self.dt, nperseg)
+
+    def model_spectrum(self, f: np.ndarray, na: int | None = None) -> np.ndarray:
+        """One-sided output PSD [m^2/Hz] of the fitted model at order na (default: the chosen one) at f [Hz].
+
+        ARMA/AR: sigma^2 |C/A|^2 2 dt. ARX/ARMAX: the same noise part plus |B/A|^2 times the Welch PSD
+        of the fitted input. The responses are ``scipy.signal.freqz``'s. (statsmodels'
+        ``arma_periodogram`` is not used: it returns |h|^2 / sqrt(2 pi), which put the model 2.5x above
+        the Welch spectrum of its own data.)
+        """
+        fit = self.fits[self.order if na is None else na]
+        w = 2.0 * np.pi * np.asarray(f, dtype=float) * self.dt          # [rad/sample]
+        a = np.r_[1.0, -fit.ar]
+        _, h = signal.freqz(np.r_[1.0, fit.c], a, worN=w)
+        psd = np.abs(h) ** 2 * fit.sigma2 * 2.0 * self.dt
+        if fit.nb and self.input is not None:
+            # b_j multiplies F_{t-j}, j = 0..nb-1: B(z) = b_0 + b_1 z^-1 + ...
+            _, g = signal.freqz(fit.b, a, worN=w)
+            fu, pu = welch_psd(self.input, self.dt)
+            psd = psd + np.abs(g) ** 2 * np.interp(f, fu, pu)
+        return psd
 
     def criterion(self, fit: _Fit) -> float:
         n = fit.nobs
@@ -526,7 +565,7 @@ class ModalResults:
 
     def to_dict(self) -> dict:
         return {"modes": [m.to_dict() for m in self.modes],
-                "model": self.model.model, "order": int(self.order), "criterion": self.model.criterion,
+                "structure": self.model.structure, "order": int(self.order), "criterion": self.model.criterion,
                 "dt": self.dt, "decimation": int(self.decimation), "n_samples": int(self.n_samples),
                 "n_samples_raw": int(self.n_samples_raw), "preprocessing": self.preprocessing,
                 "rejected": [{"frequency": m.frequency, "damping_ratio": m.damping_ratio,
@@ -535,7 +574,7 @@ class ModalResults:
     def summary(self) -> str:
         """Table of modes and the preprocessing, as a string."""
         m = self.model
-        lines = [f"Modal identification: {m.model.upper()} model, order {self.order} by {m.criterion.upper()}"
+        lines = [f"Modal identification: {m.structure.upper()} model, order {self.order} by {m.criterion.upper()}"
                  f" (scanned 2..{max(max(c.fits) for c in self.channels)})",
                  f"samples: {self.n_samples_raw} -> {self.n_samples} (decimation {self.decimation}), "
                  f"dt = {self.dt:.6g} s",
@@ -622,3 +661,80 @@ def identify_record(record, *, use_input: bool | None = None, **options) -> Moda
     for c in results.channels:
         c.preprocessing[:0] = notes
     return results
+
+
+# ---------------------------------------------------------------------------------------------
+# when nothing is found: why, and what to do
+# ---------------------------------------------------------------------------------------------
+NARROW_BAND = 0.8          # share of the power within +-10 % of the peak frequency
+SHORT_RECORD = 5000        # samples after decimation (on the default scene with ARMA input, 1 s and
+                           # 3 s at 1 kHz found no stable mode, 10 s did)
+FEW_CONTACTS = 20
+
+
+def band_concentration(y: np.ndarray, dt: float) -> tuple[float, float]:
+    """(share of the Welch power within +-10 % of the peak frequency, the power centroid of that band
+    [rad/s], finer than the Welch bins)."""
+    f, p = welch_psd(y, dt)
+    if p.size < 3 or not np.any(p[1:] > 0):
+        return 0.0, float("nan")
+    k = int(np.argmax(p[1:]) + 1)
+    near = np.abs(f - f[k]) <= 0.1 * f[k]
+    centre = float(np.sum(f[near] * p[near]) / np.sum(p[near]))     # power centroid of the peak
+    return float(p[near].sum() / p[1:].sum()), 2 * np.pi * centre
+
+
+def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float | None = None,
+                 duration: float | None = None, contacts: int | None = None,
+                 contact_fraction: float | None = None, parameters: dict | None = None) -> list[str]:
+    """Likely reasons (each with what to do) that no mode stabilised; never empty.
+
+    Checks, in order: a narrow-band input (or, output-only, a narrow-band response), a short record,
+    too few contacts (or permanent contact), and otherwise the candidates that moved with the order.
+    """
+    p = parameters or {}
+    out = []
+    ch = results.channels[0] if results is not None else None
+    series, what = (None, "")
+    if ch is not None and ch.input is not None:
+        series, what, sdt = ch.input, "input: the excitation", ch.dt
+    elif input_series is not None and dt:
+        series, what, sdt = np.asarray(input_series, dtype=float), "input: the excitation", dt
+    elif ch is not None:
+        series, what, sdt = ch.output, "response (output only): the ball displacement", ch.dt
+    if series is not None and np.ptp(series) > 0:
+        share, w = band_concentration(series, sdt)
+        if share >= NARROW_BAND:
+            src = p.get("excitation.source")
+            source = f" (excitation.source: {src})" if src else ""
+            out.append(f"narrow-band {what}{source} has {share:.0%} of its power within +-10 % of "
+                       f"{w:.4g} rad/s. A sine-driven response is periodic: the fitted poles sit at the "
+                       "forcing frequency and its harmonics and move with the order, so no natural "
+                       "frequency stands out. Do: excite broadband (--set excitation.source=arma when "
+                       "simulating, or an ARMA/noise input on the node's excitation topic), or analyse "
+                       "a free decay (excitation.source: none with ball.initial_velocity).")
+    if results is not None and results.n_samples < SHORT_RECORD:
+        span = f"{duration:.3g} s, " if duration else ""
+        out.append(f"short record: {span}{results.n_samples} samples after decimation (the order scan "
+                   f"rarely stabilises below about {SHORT_RECORD}). Do: record longer (e.g. --duration 10) "
+                   "or analyse a longer window.")
+    if contacts is not None:
+        ks, m = p.get("ball.link_stiffness"), p.get("ball.mass")
+        link = f" (sqrt(Ks/m) = {np.sqrt(ks / m):.4g} rad/s)" if ks and m else ""
+        if contacts < FEW_CONTACTS and (contact_fraction is None or contact_fraction < 0.9):
+            out.append(f"few contacts: {contacts} in the record. The joint's contact dynamics are hardly "
+                       f"excited; without contacts the ball is a linear oscillator on its link{link}. Do: "
+                       "a larger excitation amplitude or a smaller clearance.")
+        elif contact_fraction is not None and contact_fraction >= 0.9:
+            out.append(f"permanent contact: in contact {contact_fraction:.0%} of the time; ball and socket "
+                       "move together, the response follows the input.")
+    elif parameters is None:
+        out.append("contacts unknown: the file carries no joint.clearance (a CSV); pass --params FILE "
+                   "to count them.")
+    if not out and results is not None:
+        rej = [r for c in results.channels for r in c.rejected]
+        near = ", ".join(f"{r.frequency:.4g} rad/s ({r.stable_orders} orders)" for r in rej[:4]) or "none"
+        out.append(f"the candidate poles moved with the model order (candidates: {near}; "
+                   f"{results.model.min_stable} consecutive orders needed). Do: a larger --max-order, "
+                   "another --structure (arma, arx), or a longer record.")
+    return out

@@ -1,16 +1,20 @@
-"""Stochastic parametric study: Monte Carlo runs per grid point (the paper's Figs. 6-8 method).
+"""Sweeps: Monte Carlo runs per grid point of varied parameters (the paper's stochastic study, Figs. 6-8).
 
-Each grid point (a set of dotted-name values, DESIGN.md) is run ``runs`` times, every run with its own
-seed ``derive_seed(base_seed, point, run)``; a seed drives both the ARMA excitation and the random
-friction mu = mu_c + D R(u) (eq. 26) through :func:`spherical_joint_sim.core.arma.rng_streams`. Per run we
-keep the peak and RMS contact force |F| (contact + friction on the ball, over all output samples),
-the number of contacts (onsets: penetration crossing to >= 0), the contact fraction, and the first
-identified mode (eq. 27-29). Per point: mean, standard deviation and the 95 % confidence interval of
-the mean (Student t) over the runs.
+One name for one feature: this module, the :class:`Sweep` specification and its :class:`SweepResult`,
+and the ``spherical-joint-sim sweep`` command.
+
+Each grid point (a set of dotted-name parameter values, the names of ``docs/parameters.md``) is run
+``runs`` times, every run with its own seed ``derive_seed(base_seed, point, run)``; a seed drives both
+the ARMA excitation and the random friction mu = mu_c + D R(u) (eq. 26) through
+:func:`spherical_joint_sim.core.arma.rng_streams`. Per run we keep the peak and RMS contact force |F|
+(contact + friction on the ball, over all output samples), the number of contacts (onsets: penetration
+crossing to >= 0), the contact fraction, and the first identified mode (eq. 27-29). Per point: mean,
+standard deviation and the 95 % interval of the mean over the runs: every metric is non-negative, so it
+is the bootstrap percentile interval (never below zero; :func:`summarize`).
 
 Runs are independent tasks ``(parameters, seed, duration)`` executed by local worker processes
-(``ProcessPoolExecutor``, spawn) or on a Dask distributed cluster; a run's result depends only on its
-task, so every executor gives the same numbers bit for bit.
+(``ProcessPoolExecutor``, spawn) or on a Dask distributed cluster (the ``cluster`` extra); a run's
+result depends only on its task, so every executor gives the same numbers bit for bit.
 """
 from __future__ import annotations
 
@@ -206,6 +210,18 @@ def _chunks(tasks: list[Task], size: int) -> list[list[Task]]:
     return [tasks[i:i + size] for i in range(0, len(tasks), size)]
 
 
+CLUSTER_HINT = "pip install 'spherical_joint_sim[cluster]'"
+
+
+def dask_client():
+    """``(distributed.Client, distributed.as_completed)``, or an ImportError naming the extra."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ImportError(f"--scheduler needs Dask distributed, which is not installed: {CLUSTER_HINT}") from None
+    return Client, as_completed
+
+
 def execute(tasks: list[Task], function=None, identify=None, *, workers: int | None = None,
             scheduler: str | None = None, progress: bool = False, chunk: int = 1) -> list[dict]:
     """Run every task; results in task order whatever the executor.
@@ -223,7 +239,7 @@ def execute(tasks: list[Task], function=None, identify=None, *, workers: int | N
     chunks = _chunks(tasks, max(1, int(chunk)))
     results: list[list[dict] | None] = [None] * len(chunks)
     if scheduler:
-        from distributed import Client, as_completed
+        Client, as_completed = dask_client()
         with Client(scheduler) as client:
             futures = [client.submit(_run_chunk, c, function, identify, pure=False) for c in chunks]
             index = {f.key: i for i, f in enumerate(futures)}
@@ -251,17 +267,19 @@ def execute(tasks: list[Task], function=None, identify=None, *, workers: int | N
 # ---------------------------------------------------------------------------------------------
 # aggregation
 # ---------------------------------------------------------------------------------------------
-def summarize(values: Iterable[float]) -> dict[str, float]:
-    """mean, std (ddof 1), 95 % t-interval of the mean, count of finite values."""
-    from scipy import stats
+def summarize(values: Iterable[float], nonnegative: bool = False) -> dict[str, float]:
+    """mean, std (ddof 1), 95 % interval of the mean, count of finite values.
+
+    The interval is Student t, or with ``nonnegative`` the bootstrap percentile interval that cannot
+    extend below zero (:func:`spherical_joint_sim.analysis.accuracy.mean_interval`)."""
+    from .accuracy import mean_interval
     v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
     n = v.size
     if n == 0:
         return {"mean": math.nan, "std": math.nan, "ci_low": math.nan, "ci_high": math.nan, "n": 0}
-    mean = float(v.mean())
-    std = float(v.std(ddof=1)) if n > 1 else math.nan
-    half = float(stats.t.ppf(0.975, n - 1) * std / math.sqrt(n)) if n > 1 else math.nan
-    return {"mean": mean, "std": std, "ci_low": mean - half, "ci_high": mean + half, "n": n}
+    lo, hi = mean_interval(v, 0.95, nonnegative)
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if n > 1 else math.nan,
+            "ci_low": lo, "ci_high": hi, "n": n}
 
 
 @dataclass
@@ -295,7 +313,7 @@ def aggregate(axes: list[Axis], rows: list[dict]) -> list[dict]:
         mine = by_point[p]
         point = {"point": p, **{a.name: mine[0][a.name] for a in axes}, "runs": len(mine)}
         for m in METRICS:
-            s = summarize(r[m] for r in mine)
+            s = summarize((r[m] for r in mine), nonnegative=True)     # every metric is >= 0
             point.update({f"{m}_{k}": s[k] for k in ("mean", "std", "ci_low", "ci_high")})
             if m in ("frequency_1", "damping_1"):
                 point[f"{m}_n"] = s["n"]
@@ -385,25 +403,48 @@ PLOTTED = (("peak_force", "peak contact force [N]"), ("rms_force", "RMS contact 
            ("contacts", "contacts per run"), ("frequency_1", "first identified mode [rad/s]"))
 
 
+def axis_label(name: str) -> str:
+    """``name [unit]`` from the parameter table (no unit: the name alone)."""
+    from ..core.parameters import PARAMETERS
+    spec = PARAMETERS.get(name)
+    unit = getattr(spec, "unit", "") if spec is not None else ""
+    return f"{name} [{unit}]" if unit else name
+
+
+def plotted_metrics(result: SweepResult) -> list[tuple[str, str]]:
+    """The panels that have numbers: a metric with no finite mean at any point (e.g. the mode with
+    ``--no-modes``) gets no panel."""
+    return [(m, label) for m, label in PLOTTED
+            if any(np.isfinite(p.get(f"{m}_mean", math.nan)) for p in result.points)]
+
+
 def plot_sweep(result: SweepResult, path) -> None:
-    """Mean and 95 % interval of each metric against the first varied parameter (a line per
-    combination of the others)."""
+    """Mean and 95 % bootstrap percentile interval of each metric against the first varied parameter
+    (a line per combination of the others); one panel per metric that has numbers."""
+    from matplotlib.ticker import MaxNLocator
     from .plots import pyplot
     plt = pyplot()
     if not result.axes:
         return
     x_axis, others = result.axes[0], result.axes[1:]
-    fig, axs = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    panels = plotted_metrics(result)
+    if not panels:
+        return
+    ncols = len(panels) if len(panels) <= 3 else 2         # 1-3 panels in a row, 4 in a square
+    nrows = -(-len(panels) // ncols)
+    fig, axs = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 3.6 * nrows + 0.6), sharex=True,
+                            squeeze=False)
     groups: dict[tuple, list[dict]] = {}
     for p in result.points:
         groups.setdefault(tuple(p[a.name] for a in others), []).append(p)
-    for ax, (metric, label) in zip(axs.flat, PLOTTED):
+    flat = list(axs.flat)
+    for ax, (metric, label) in zip(flat, panels):
         for key, pts in groups.items():
             x = np.array([p[x_axis.name] for p in pts])
             m = np.array([p[f"{metric}_mean"] for p in pts])
             lo = np.array([p[f"{metric}_ci_low"] for p in pts])
             hi = np.array([p[f"{metric}_ci_high"] for p in pts])
-            name = ", ".join(f"{a.name}={v:.3g}" for a, v in zip(others, key)) or "mean"
+            name = ", ".join(f"{a.name} = {v:.3g}" for a, v in zip(others, key)) or "mean"
             line, = ax.plot(x, m, "o-", ms=3, label=name)
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
         if metric == "frequency_1":
@@ -412,14 +453,24 @@ def plot_sweep(result: SweepResult, path) -> None:
                 ax.annotate(f"{name} = {value:.0f}", (0.01, value), xycoords=("axes fraction", "data"),
                             fontsize=7, va="bottom")
         ax.set_ylabel(label)
+        if metric != "frequency_1":              # forces and counts from zero; frequencies autoscaled
+            ax.set_ylim(bottom=0.0)
+        else:
+            ax.margins(y=0.15)
         if x_axis.log:
             ax.set_xscale("log")
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(6))
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
         ax.grid(True, alpha=0.3)
-    for ax in axs[1]:
-        ax.set_xlabel(x_axis.name)
-    axs[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{result.config.get('runs')} runs x {result.config.get('duration')} s per point "
-                 f"(mean, 95 % interval of the mean)", fontsize=9)
+    for ax in flat[len(panels):]:
+        ax.remove()
+    for ax in axs[-1]:
+        ax.set_xlabel(axis_label(x_axis.name))
+    if len(groups) > 1:
+        flat[0].legend(fontsize=7)
+    fig.suptitle(f"{result.config.get('runs')} runs x {result.config.get('duration')} s per point: mean and "
+                 f"95 % bootstrap percentile interval of the mean", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -1,4 +1,8 @@
-"""``spherical-joint-sim analyze run.mcap``: natural frequencies and damping ratios (eq. 27-29)."""
+"""``spherical-joint-sim analyze run.{mcap,csv}``: natural frequencies and damping ratios (eq. 27-29).
+
+When no mode stabilises the command says why (narrow-band input, short record, few contacts) and what
+to do, instead of an empty table.
+"""
 from __future__ import annotations
 
 import argparse
@@ -6,18 +10,28 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 HELP = "ARMA eigenvalue analysis of a recording: natural frequencies [rad/s, Hz] and damping ratios"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("path", help="MCAP recording with ball_pose (and excitation/socket_pose)")
+    parser.add_argument("path", help="MCAP recording (ball_pose, excitation/socket_pose) or the CSV of simulate")
     parser.add_argument("--json", action="store_true", help="print a JSON document instead of a table")
     parser.add_argument("--plot", metavar="FILE.png", help="draw the response spectrum with the modes")
+    parser.add_argument("--start", type=float, default=None, metavar="S",
+                        help="analyse from this time on [s, the file's time axis] (start <= t)")
+    parser.add_argument("--end", type=float, default=None, metavar="S",
+                        help="analyse up to this time [s] (t <= end)")
+    parser.add_argument("--params", metavar="FILE", default=None,
+                        help="parameters file of the run (a CSV carries none: clearance and theory)")
     parser.add_argument("--axis", default="principal", choices=["principal", "x", "y", "z", "all"],
                         help="project onto the principal direction (default), take one axis, or fit all")
     parser.add_argument("--max-order", type=int, default=16, help="largest AR order scanned (default 16)")
-    parser.add_argument("--model", default="auto", choices=["auto", "arx", "armax", "ar", "arma"],
-                        help="auto: ARMAX with the excitation as input, ARMA on the output without one")
+    parser.add_argument("--structure", "--model", dest="structure", default="auto",
+                        choices=["auto", "arx", "armax", "ar", "arma"],
+                        help="model structure; auto: ARMAX with the excitation as input, ARMA on the "
+                             "output without one")
     parser.add_argument("--output-only", action="store_true", help="ignore the excitation series")
     parser.add_argument("--criterion", default="bic", choices=["bic", "aic", "hqic"])
     parser.add_argument("--decimate", default="auto", help="'auto', 1 (off) or an integer factor")
@@ -30,46 +44,92 @@ def _fail(message: str, code: int = 1) -> int:
     return code
 
 
+def load_parameters(path) -> dict:
+    """Flat dotted-name values of a parameters file (ParameterError on a bad one)."""
+    from ..core.scene import Scene
+    return Scene.from_yaml(path).to_parameters()
+
+
 def run(args: argparse.Namespace) -> int:
     path = Path(args.path)
     if not path.is_file():
         return _fail(f"{path}: no such file", 2)
-    from ..analysis.identification import identify_record
-    from ..recording import read_run
-
-    try:
-        rec = read_run(path)
-    except Exception as exc:                       # a damaged or foreign file: say which and why
-        return _fail(f"{path}: cannot read the recording: {exc}")
-    if rec.ball_position is None or len(rec.t) == 0:
-        return _fail(f"{path}: no ball_pose messages (topics: {', '.join(sorted(rec.topics)) or 'none'})")
-    if len(rec.t) < 64:
-        return _fail(f"{path}: too few samples: {len(rec.t)} ball_pose messages, need at least 64")
+    for name in ("start", "end"):
+        value = getattr(args, name)
+        if value is not None and not np.isfinite(value):
+            return _fail(f"--{name} must be a finite time [s], got {value}", 2)
+    if args.start is not None and args.end is not None and not args.end > args.start:
+        return _fail(f"--end {args.end:g} must be later than --start {args.start:g}", 2)
     decimate = args.decimate if args.decimate == "auto" else _int(args.decimate)
     if decimate is None:
         return _fail(f"--decimate must be 'auto' or an integer >= 1, got {args.decimate!r}", 2)
+    params = None
+    if args.params:
+        from ..core.scene import ParameterError
+        try:
+            params = load_parameters(args.params)
+        except (ParameterError, OSError) as exc:
+            return _fail(f"--params {args.params}: {exc}", 2)
+    from ..analysis.identification import identify_record, why_no_modes
+    from ..analysis.runs import clearance_of, load_run
+
     try:
-        res = identify_record(rec, use_input=False if args.output_only else None, model=args.model,
-                              axis=args.axis, max_order=args.max_order, criterion=args.criterion,
-                              decimate=decimate, max_frequency=args.max_frequency)
+        rec = load_run(path, args.start, args.end)
+    except Exception as exc:                       # a damaged or foreign file: say which and why
+        return _fail(f"{path}: cannot read the recording: {exc}")
+    if rec.ball_position is None or len(rec.t) == 0:
+        if args.start is not None or args.end is not None:
+            return _fail(f"{path}: no samples in the window --start {args.start} --end {args.end}")
+        return _fail(f"{path}: no ball_pose messages")
+    if len(rec.t) < 64:
+        return _fail(f"{path}: too few samples: {len(rec.t)} ball_pose messages, need at least 64")
+    params = params or rec.parameters
+    record = rec if rec.excitation is not None else _with_socket_as_input(rec)
+    try:
+        res = identify_record(record, use_input=False if args.output_only else None,
+                              structure=args.structure, axis=args.axis, max_order=args.max_order,
+                              criterion=args.criterion, decimate=decimate, max_frequency=args.max_frequency)
     except ValueError as exc:
         return _fail(f"{path}: {exc}")
-    if getattr(rec, "truncated", False):
-        for c in res.channels:
+    for c in res.channels:
+        c.preprocessing[:0] = list(rec.notes)
+        if rec.truncated:
             c.preprocessing.insert(0, "recording is truncated (no summary section); read up to the damage")
+    duration = float(rec.t[-1] - rec.t[0]) if len(rec.t) > 1 else 0.0
+    reasons = []
+    if not res.modes:
+        contacts = fraction = None
+        clearance = clearance_of(rec, params)
+        if clearance is not None and rec.socket_position is not None:
+            from ..core.samples import contact_onsets
+            pen = np.linalg.norm(rec.ball_position - rec.socket_position, axis=1) - clearance
+            contacts, fraction = int(contact_onsets(pen).size), float(np.mean(pen >= 0.0))
+        reasons = why_no_modes(res, duration=duration, contacts=contacts, contact_fraction=fraction,
+                               parameters=params if params is not None else None)
     if args.plot:
-        plot_spectrum(res, args.plot)
+        plot_spectrum(res, args.plot, reasons)
     if args.json:
-        doc = {"file": str(path), **res.to_dict()}
+        doc = {"file": str(path), **res.to_dict(), "why_no_modes": reasons}
         if args.plot:
             doc["plot"] = str(args.plot)
         print(json.dumps(doc, indent=2))
     else:
         print(f"{path}")
         print(res.summary())
+        if reasons:
+            print("why no mode was found:")
+            for r in reasons:
+                print(f"  - {r}")
         if args.plot:
             print(f"spectrum plot: {args.plot}")
     return 0
+
+
+def _with_socket_as_input(rec):
+    """A CSV has no excitation column: the socket position is the input (the excitation itself for a
+    prescribed socket)."""
+    from dataclasses import replace
+    return replace(rec, excitation=rec.socket_position)
 
 
 def _int(text: str) -> int | None:
@@ -80,29 +140,49 @@ def _int(text: str) -> int | None:
     return value if value >= 1 else None
 
 
-def plot_spectrum(res, out: str) -> None:
-    """Welch spectrum of the series that were fitted (the model's own projection of its uniform,
-    trimmed output) with the identified modes marked."""
+def plot_spectrum(res, out: str, reasons: list[str] | None = None) -> None:
+    """Welch spectrum of the fitted series with the identified model's spectrum and the modes.
+
+    Each mode is a dashed vertical line numbered at the top of the axes; the numbers' frequency and
+    damping go into the legend (no text over the curves). Without a mode the plot says so."""
     from ..analysis.plots import pyplot
     plt = pyplot()
-    from scipy import signal
-
-    dt = res.model.dt
-    series = {label: y for label, y, _, _ in res.model._channels()}
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for label, s in series.items():
-        f, p = signal.welch(s - s.mean(), fs=1.0 / dt, nperseg=int(min(len(s), 4096)))
-        ax.semilogy(f[1:], p[1:], lw=1, label=f"ball displacement ({label})")
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    top = 0.0
+    for i, c in enumerate(res.channels):
+        f, p = c.spectrum()
+        keep = f > 0
+        ax.semilogy(f[keep], p[keep], lw=1.2, color=f"C{2 * i}", label=f"ball displacement ({c.label}), Welch")
+        model = c.model_spectrum(f[keep])
+        ax.semilogy(f[keep], model, lw=1.0, ls="-.", color=f"C{2 * i + 1}",
+                    label=f"{c.model.structure.upper()}({c.order}) model spectrum ({c.label})")
+        top = max(top, f[-1])
+    ymin, ymax = ax.get_ylim()
     for i, m in enumerate(res.modes, 1):
-        ax.axvline(m.frequency_hz, color="C3", ls="--", lw=0.8)
-        ax.annotate(f"{i}: {m.frequency_hz:.4g} Hz, zeta {m.damping_ratio:.3f}", (m.frequency_hz, 0.95),
-                    xycoords=("data", "axes fraction"), rotation=90, va="top", ha="right", fontsize=7)
-    top = max([m.frequency_hz for m in res.modes] + [0.0])
-    ax.set_xlim(0, min(0.5 / dt, max(3.0 * top, 0.5 / (res.decimation * dt))))
+        ax.axvline(m.frequency_hz, color="C3", ls="--", lw=0.9,
+                   label=f"mode {i}: {m.frequency:.4g} rad/s ({m.frequency_hz:.4g} Hz), zeta {m.damping_ratio:.3f}")
+        ax.annotate(str(i), (m.frequency_hz, 1.0), xycoords=("data", "axes fraction"), xytext=(0, 2),
+                    textcoords="offset points", ha="center", va="bottom", fontsize=8, color="C3")
+    bottom = 0.0
+    if not res.modes:                     # said below the axes, where it cannot hide a curve
+        text = "No mode stable across orders"
+        if reasons:
+            text += ": " + "; ".join(r.split(". ")[0] for r in reasons[:2])
+        text = _wrap(text + ". See the analyze output for what to do.", 110)
+        bottom = 0.035 * (text.count("\n") + 2)
+        fig.text(0.5, 0.01, text, ha="center", va="bottom", fontsize=8, color="C3")
+    ax.set_xlim(0, top)
     ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel("PSD [m^2/Hz]")
-    ax.set_title(f"{res.model.model.upper()} order {res.order}, decimation {res.decimation}")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    ax.set_ylabel("PSD of the ball displacement [m$^2$/Hz]")
+    ax.set_title(f"modal identification: {res.model.structure.upper()} order {res.order} by "
+                 f"{res.model.criterion.upper()}, dt {res.dt:.3g} s (decimation {res.decimation})", fontsize=9)
+    ax.grid(True, which="both", alpha=0.25)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout(rect=(0, bottom, 1, 1))
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def _wrap(text: str, width: int) -> str:
+    import textwrap
+    return "\n".join(textwrap.wrap(text, width))

@@ -1,10 +1,10 @@
-"""``spherical-joint-sim sweep``: Monte Carlo runs over a parameter grid (paper Figs. 6-8)."""
+"""``spherical-joint-sim sweep``: a sweep, Monte Carlo runs over a parameter grid (paper Figs. 6-8)."""
 from __future__ import annotations
 
 import argparse
 import sys
 
-HELP = "stochastic parametric study: N seeded runs per grid point, statistics table, CSV/JSON/PNG"
+HELP = "sweep: N seeded runs per grid point of varied parameters, statistics table, CSV/JSON/PNG"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None, help="base seed (default: excitation.seed)")
     parser.add_argument("--no-modes", action="store_true", help="skip the per-run modal identification")
     parser.add_argument("--max-order", type=int, default=12, help="largest AR order of the identification")
-    parser.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler (needs the 'cluster' extra)")
     parser.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
     parser.add_argument("--progress", choices=["auto", "on", "off"], default="auto",
                         help="progress bar on stderr (auto: when stderr is a terminal)")
@@ -42,7 +42,10 @@ def run(args: argparse.Namespace) -> int:
         sweep = Sweep(scene.to_parameters(), axes, runs=args.runs, duration=args.duration,
                       base_seed=args.seed, fixed=fixed, identify=identify)
         sweep.validate()
-    except (ParameterError, ValueError, OSError) as exc:
+        if args.scheduler:
+            from ..analysis.sweep import dask_client
+            dask_client()
+    except (ParameterError, ValueError, OSError, ImportError) as exc:
         print(f"spherical-joint-sim sweep: {exc}", file=sys.stderr)
         return 2
     progress = {"on": True, "off": False}.get(args.progress, sys.stderr.isatty())
@@ -52,11 +55,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(sweep.tasks)} runs ({len(result.points)} points x {args.runs}) of {args.duration} s "
           f"in {result.elapsed:.1f} s wall ({result.config['executor']})")
     head = " ".join(f"{n:>16}" for n in names)
-    print(f"{head} {'peak F [N]':>12} {'+-95%':>9} {'RMS F [N]':>11} {'contacts':>9} {'omega1 [rad/s]':>15}")
+    print(f"{head} {'peak F [N]':>12} {'95 % interval':>17} {'RMS F [N]':>11} {'contacts':>9} "
+          f"{'omega1 [rad/s]':>15}")
     for p in result.points:
         vals = " ".join(f"{p[n]:16.6g}" for n in names)
-        half = (p["peak_force_ci_high"] - p["peak_force_ci_low"]) / 2
-        print(f"{vals} {p['peak_force_mean']:12.4g} {half:9.2g} {p['rms_force_mean']:11.4g} "
+        ci = f"{p['peak_force_ci_low']:.4g}..{p['peak_force_ci_high']:.4g}"
+        print(f"{vals} {p['peak_force_mean']:12.4g} {ci:>17} {p['rms_force_mean']:11.4g} "
               f"{p['contacts_mean']:9.1f} {p['frequency_1_mean']:15.5g}")
+    print("(95 % intervals: bootstrap percentile over the runs)")
     print("wrote " + ", ".join(paths.values()))
     return 0
