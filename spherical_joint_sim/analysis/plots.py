@@ -15,20 +15,65 @@ def pyplot():
     return plt
 
 
-def contact_pattern(samples: Samples, scene: Scene, path) -> None:
-    """Fig. 4 style: relative displacement |r2 - r1| against the clearance, and the joint force."""
+def contact_pattern(samples: Samples, scene: Scene, path, zoom: int = 4) -> None:
+    """Fig. 4 style plot of a simulated run (``simulate --plot``): see :func:`draw_contact_pattern`."""
+    title = (f"contact pattern: clearance {scene['joint.clearance'] * 1e3:g} mm, "
+             f"{scene['excitation.source']} excitation, mu {scene['joint.friction_coefficient']:g}")
+    draw_contact_pattern(samples.t, samples.ball_position, samples.socket_position, samples.force,
+                         scene["joint.clearance"], path, title, zoom)
+
+
+def _zoom_window(t, inside, zoom: int) -> tuple[float, float]:
+    """A window holding ``zoom`` consecutive contacts from the middle of the run (whole run if fewer)."""
+    from ..core.samples import contact_onsets
+    on = contact_onsets(np.where(inside, 0.0, -1.0))
+    if on.size <= zoom:
+        return float(t[0]), float(t[-1])
+    k = max(0, on.size // 2 - zoom // 2)
+    first, last = on[k], on[min(k + zoom, on.size - 1)]
+    pad = max(2, (last - first) // (4 * zoom))
+    return float(t[max(first - pad, 0)]), float(t[min(last + pad, t.size - 1)])
+
+
+def draw_contact_pattern(t, ball, socket, force, clearance: float, path, title: str = "contact pattern",
+                         zoom: int = 4) -> None:
+    """The paper's Fig. 4: relative displacement U = |r2 - r1| against the clearance over the run, and a
+    zoom on ``zoom`` consecutive contacts (contact intervals shaded) with the joint force, so that
+    single impacts can be seen."""
     plt = pyplot()
-    rel = np.linalg.norm(samples.ball_position - samples.socket_position, axis=1)
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
-    ax1.plot(samples.t * 1e3, rel * 1e3, lw=0.8, label="|r2 - r1|")
-    ax1.axhline(scene["joint.clearance"] * 1e3, color="r", ls="--", lw=0.8, label="clearance")
-    ax1.set_ylabel("relative displacement [mm]")
-    ax1.legend(loc="upper right")
-    ax2.plot(samples.t * 1e3, np.linalg.norm(samples.force, axis=1), lw=0.8)
+    t = np.asarray(t, dtype=float)
+    rel = np.linalg.norm(np.asarray(ball) - (0.0 if socket is None else np.asarray(socket)), axis=1)
+    inside = rel >= clearance
+    a, b = _zoom_window(t, inside, zoom)
+    fig = plt.figure(figsize=(10, 7))
+    grid = fig.add_gridspec(3, 1, height_ratios=(1.0, 1.3, 0.9))
+    ax0 = fig.add_subplot(grid[0])
+    ax0.plot(t * 1e3, rel * 1e3, lw=0.5, color="C0", label="U = |r2 - r1|")
+    ax0.axhline(clearance * 1e3, color="C3", ls="--", lw=0.9, label=f"clearance {clearance * 1e3:.3g} mm")
+    ax0.axvspan(a * 1e3, b * 1e3, color="k", alpha=0.1, lw=0, label="zoomed below")
+    ax0.set_ylabel("U [mm]")
+    ax0.set_xlabel("t [ms]")
+    ax0.set_xlim(t[0] * 1e3, t[-1] * 1e3)
+    ax0.legend(loc="upper right", fontsize=7, ncol=3)
+    ax1 = fig.add_subplot(grid[1])
+    ax2 = fig.add_subplot(grid[2], sharex=ax1)
+    sel = (t >= a) & (t <= b)
+    ts = t[sel] * 1e3
+    ax1.plot(ts, rel[sel] * 1e3, "-", lw=1.0, ms=2, color="C0", marker="." if sel.sum() < 400 else None)
+    ax1.axhline(clearance * 1e3, color="C3", ls="--", lw=0.9)
+    from .patterns import contact_intervals
+    starts, ends = contact_intervals(inside[sel])
+    for s0, e0 in zip(starts, ends):
+        for ax in (ax1, ax2):
+            ax.axvspan(ts[s0], ts[min(e0, ts.size - 1)], color="C3", alpha=0.12, lw=0)
+    ax1.set_ylabel("U [mm]")
+    ax1.set_title(f"zoom: {len(starts)} contact interval(s) shaded (U >= clearance)", fontsize=8)
+    if force is not None:
+        ax2.plot(ts, np.linalg.norm(np.asarray(force), axis=1)[sel], lw=1.0, color="C2")
     ax2.set_ylabel("|joint force| [N]")
     ax2.set_xlabel("t [ms]")
-    fig.suptitle(f"contact pattern: clearance {scene['joint.clearance'] * 1e3:g} mm, "
-                 f"{scene['excitation.source']} excitation, mu {scene['joint.friction_coefficient']:g}")
+    ax2.set_xlim(ts[0], ts[-1])
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
