@@ -448,10 +448,12 @@ def plot_sweep(result: SweepResult, path) -> None:
             line, = ax.plot(x, m, "o-", ms=3, label=name)
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
         if metric == "frequency_1":
-            for i, (name, value) in enumerate(result.config.get("references", {}).items()):
-                ax.axhline(value, color="k", ls=(0, (2, 2 + i)), lw=0.8)
-                ax.annotate(f"{name} = {value:.0f}", (0.01, value), xycoords=("axes fraction", "data"),
-                            fontsize=7, va="bottom")
+            refs = result.config.get("references", {})
+            for i, (name, value) in enumerate(refs.items()):      # named in the legend: close lines
+                ax.axhline(value, color=f"0.{2 + 2 * i}", ls=(0, (2, 1 + i)), lw=0.9,   # cannot collide
+                           label=f"{name} = {value:.0f} rad/s")
+            if refs:
+                ax.legend(fontsize=7, loc="best")
         ax.set_ylabel(label)
         if metric != "frequency_1":              # forces and counts from zero; frequencies autoscaled
             ax.set_ylim(bottom=0.0)
