@@ -403,11 +403,16 @@ PLOTTED = (("peak_force", "peak contact force [N]"), ("rms_force", "RMS contact 
            ("contacts", "contacts per run"), ("frequency_1", "first identified mode [rad/s]"))
 
 
-def axis_label(name: str) -> str:
-    """``name [unit]`` from the parameter table (no unit: the name alone)."""
+def unit_of(name: str) -> str:
+    """The parameter table's unit of a dotted name ('' for none or an unknown name)."""
     from ..core.parameters import PARAMETERS
     spec = PARAMETERS.get(name)
-    unit = getattr(spec, "unit", "") if spec is not None else ""
+    return getattr(spec, "unit", "") if spec is not None else ""
+
+
+def axis_label(name: str) -> str:
+    """``name [unit]`` from the parameter table (no unit: the name alone)."""
+    unit = unit_of(name)
     return f"{name} [{unit}]" if unit else name
 
 
@@ -444,7 +449,8 @@ def plot_sweep(result: SweepResult, path) -> None:
             m = np.array([p[f"{metric}_mean"] for p in pts])
             lo = np.array([p[f"{metric}_ci_low"] for p in pts])
             hi = np.array([p[f"{metric}_ci_high"] for p in pts])
-            name = ", ".join(f"{a.name} = {v:.3g}" for a, v in zip(others, key)) or "mean"
+            name = ", ".join(f"{a.name} = {v:.3g} {unit_of(a.name)}".rstrip()
+                             for a, v in zip(others, key)) or "mean"
             line, = ax.plot(x, m, "o-", ms=3, label=name)
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
         if metric == "frequency_1":
