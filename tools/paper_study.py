@@ -316,9 +316,22 @@ def frequency_sweep(base: Scene, figures: Path, runs: int, duration: float, work
         f"{w_ball:.4g}; runs with a mode per point (clearance ascending): {', '.join(str(x) for x in na)}",
         verdict(a, b, True) + f"; the low end is {low} (the bodies move together on both links); beyond, the "
         "ball is not excited without contacts and no mode is found")
-    row("8", "The higher modes (2nd-4th) follow the contact frequency and fall as the clearance grows",
-        "as above", "not measured: the sweep keeps the first mode only",
-        "not measured")
+    with2 = [p for p in r8.points if p["frequency_2_n"] >= 3]
+    if len(with2) >= 2:
+        lo_c, hi_c = with2[0], with2[-1]
+        a2 = (lo_c["frequency_2_mean"], lo_c["frequency_2_ci_low"], lo_c["frequency_2_ci_high"])
+        b2 = (hi_c["frequency_2_mean"], hi_c["frequency_2_ci_low"], hi_c["frequency_2_ci_high"])
+        c_lo = [p["contacts_mean"] / duration for p in (lo_c, hi_c)]
+        row("8", "The higher modes (2nd-4th) follow the contact frequency and fall as the clearance grows",
+            "as above (second identified mode; points where at least 3 runs gave one)",
+            f"omega_2 {tri(a2)} rad/s at {lo_c['joint.clearance']:.2g} m, {tri(b2)} rad/s at "
+            f"{hi_c['joint.clearance']:.2g} m; contacts per second there {c_lo[0]:.3g} and {c_lo[1]:.3g}; runs with "
+            f"a second mode per point: {', '.join(str(p['frequency_2_n']) for p in r8.points)}",
+            verdict(a2, b2, False) + " (the 3rd and 4th modes are not kept)")
+    else:
+        row("8", "The higher modes (2nd-4th) follow the contact frequency and fall as the clearance grows",
+            "as above", "a second mode in at least 3 runs at fewer than two clearances: "
+            + ", ".join(str(p["frequency_2_n"]) for p in r8.points), "not measured")
 
 
 def write_page(out: Path, command: str, elapsed: float, quick: bool, commit: str) -> None:

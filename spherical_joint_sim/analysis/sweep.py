@@ -8,7 +8,7 @@ Each grid point (a set of dotted-name parameter values, the names of ``docs/para
 the ARMA excitation and the random friction mu = mu_c + D R(u) (eq. 26) through
 :func:`spherical_joint_sim.core.arma.rng_streams`. Per run we keep the peak and RMS contact force |F|
 (contact + friction on the ball, over all output samples), the number of contacts (onsets: penetration
-crossing to >= 0), the contact fraction, and the first identified mode (eq. 27-29). Per point: mean,
+crossing to >= 0), the contact fraction, and the first two identified modes (eq. 27-29). Per point: mean,
 standard deviation and the 95 % interval of the mean over the runs: every metric is non-negative, so it
 is the bootstrap percentile interval (never below zero; :func:`summarize`).
 
@@ -35,7 +35,8 @@ from ..core.samples import contact_force, contact_onsets
 __all__ = ["Axis", "parse_vary", "derive_seed", "Task", "make_tasks", "run_metrics", "run_task",
            "Sweep", "SweepResult", "METRICS"]
 
-METRICS = ("peak_force", "rms_force", "contacts", "contact_fraction", "frequency_1", "damping_1")
+METRICS = ("peak_force", "rms_force", "contacts", "contact_fraction", "frequency_1", "damping_1",
+           "frequency_2")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -144,7 +145,7 @@ def run_metrics(samples, identify: Mapping[str, Any] | None = None) -> dict[str,
            "rms_force": float(np.sqrt(np.mean(f ** 2))) if f.size else math.nan,
            "contacts": float(contact_count(samples.penetration)),
            "contact_fraction": float(np.mean(np.asarray(samples.penetration) >= 0.0)),
-           "frequency_1": math.nan, "damping_1": math.nan}
+           "frequency_1": math.nan, "damping_1": math.nan, "frequency_2": math.nan}
     if identify is not None:
         from .identification import identify_record
         try:
@@ -153,6 +154,8 @@ def run_metrics(samples, identify: Mapping[str, Any] | None = None) -> dict[str,
             modes = []
         if modes:
             out["frequency_1"], out["damping_1"] = modes[0].frequency, modes[0].damping_ratio
+        if len(modes) > 1:
+            out["frequency_2"] = modes[1].frequency
     return out
 
 
@@ -296,7 +299,7 @@ class SweepResult:
         cols = ["point"] + [a.name for a in self.axes] + ["runs"]
         for m in METRICS:
             cols += [f"{m}_{s}" for s in ("mean", "std", "ci_low", "ci_high")]
-            if m in ("frequency_1", "damping_1"):
+            if m in ("frequency_1", "damping_1", "frequency_2"):
                 cols.append(f"{m}_n")
         return cols
 
@@ -315,7 +318,7 @@ def aggregate(axes: list[Axis], rows: list[dict]) -> list[dict]:
         for m in METRICS:
             s = summarize((r[m] for r in mine), nonnegative=True)     # every metric is >= 0
             point.update({f"{m}_{k}": s[k] for k in ("mean", "std", "ci_low", "ci_high")})
-            if m in ("frequency_1", "damping_1"):
+            if m in ("frequency_1", "damping_1", "frequency_2"):
                 point[f"{m}_n"] = s["n"]
         points.append(point)
     return points
