@@ -34,6 +34,8 @@ from spherical_joint_sim.analysis.sweep import Axis, Sweep, plot_sweep  # noqa: 
 from spherical_joint_sim.core.scene import Scene  # noqa: E402
 from spherical_joint_sim.simulation import simulate  # noqa: E402
 
+FIG8_RATE = 1000.0      # [Hz] output rate of the Fig. 8 runs. Not higher: the ARMA excitation is drawn per
+                        # output sample, so at 4 kHz its band moved 4x up and omega_1 stabilised in 0-2 of 10 runs
 PRINTED = {"model.contact_law": "kelvin_voigt", "model.friction": "paper"}
 PRINTED_CONTACT = {"model.contact_law": "kelvin_voigt"}          # eq. 1 as printed, Coulomb friction
 PRINTED_FRICTION = {"model.friction": "paper"}                   # eq. 8-12 as printed, clamped contact
@@ -297,6 +299,7 @@ def frequency_sweep(base: Scene, figures: Path, runs: int, duration: float, work
     n = 5 if quick else 8
     clearances = tuple(float(v) for v in np.geomspace(1e-5, 2e-3, n))
     soft = {"socket.mode": "dynamic", "socket.link_stiffness": 1e3}
+    soft["node.rate"] = FIG8_RATE
     r8 = sweep(params, [Axis("joint.clearance", clearances, log=True)], runs, duration, workers,
                fixed=soft, identify={"max_order": 12})
     plot_sweep(r8, figures / "fig8.png")
@@ -309,7 +312,8 @@ def frequency_sweep(base: Scene, figures: Path, runs: int, duration: float, work
     w_paper, w_both, w_ball = math.sqrt(ks / (m + m1)), math.sqrt((ks + 1e3) / (m + m1)), math.sqrt(ks / m)
     low = "sqrt(Ks/(m+m1))" if abs(a[0] - w_paper) < abs(a[0] - w_both) else "sqrt((Ks+K1)/(m+m1))"
     row("8", "The first natural frequency goes from sqrt(Ks/(m+m1)) at small clearance to sqrt(Ks/m) at large",
-        f"dynamic socket, K1 = 1e3 N/m, ARMA base excitation, {runs} runs x {duration} s, ARMAX per run",
+        f"dynamic socket, K1 = 1e3 N/m, ARMA base excitation, {runs} runs x {duration} s at "
+        f"{FIG8_RATE:g} Hz, ARMAX per run",
         f"omega_1 {tri(a)} rad/s at {clearances[0]:.2g} m, {tri(b)} rad/s at "
         f"{far['joint.clearance'] if far else math.nan:.2g} m (the largest clearance where half the runs gave a "
         f"mode); sqrt(Ks/(m+m1)) = {w_paper:.4g}, sqrt((Ks+K1)/(m+m1)) = {w_both:.4g}, sqrt(Ks/m) = "
@@ -330,8 +334,10 @@ def frequency_sweep(base: Scene, figures: Path, runs: int, duration: float, work
             verdict(a2, b2, False) + " (the 3rd and 4th modes are not kept)")
     else:
         row("8", "The higher modes (2nd-4th) follow the contact frequency and fall as the clearance grows",
-            "as above", "a second mode in at least 3 runs at fewer than two clearances: "
-            + ", ".join(str(p["frequency_2_n"]) for p in r8.points), "not measured")
+            "as above", "a second mode in at least 3 runs at fewer than two clearances (runs with one per "
+            "point: " + ", ".join(str(p["frequency_2_n"]) for p in r8.points) + f"); at {FIG8_RATE:g} Hz the "
+            f"Nyquist frequency is {math.pi * FIG8_RATE:.4g} rad/s, sqrt(Kc/m) = "
+            f"{math.sqrt(base['joint.contact_stiffness'] / m):.4g} rad/s", "not measured")
 
 
 def write_page(out: Path, command: str, elapsed: float, quick: bool, commit: str) -> None:
