@@ -243,3 +243,18 @@ def test_scheduler_without_dask_names_the_extra(monkeypatch, capsys, tmp_path, d
     assert code == 2 and not (tmp_path / "points.csv").exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pip install 'spherical_joint_sim[cluster]'" in err[0] and "--scheduler" in err[0]
+
+
+def test_unreachable_scheduler_is_one_line(monkeypatch, capsys, tmp_path, default_params_file):
+    """A scheduler that cannot be reached: one line naming --scheduler, exit 2 (no traceback)."""
+    from spherical_joint_sim.analysis import sweep as sweep_module
+    from spherical_joint_sim.cli import main
+
+    def client(address):
+        raise OSError(f"Timed out trying to connect to {address} after 30 s")
+    monkeypatch.setattr(sweep_module, "dask_client", lambda: (client, None))
+    code = main(["sweep", "--params", str(default_params_file), "--vary", "joint.clearance=1e-4,2e-4",
+                 "--runs", "1", "--duration", "0.01", "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert err[0].startswith("spherical-joint-sim sweep: --scheduler tcp://127.0.0.1:1: Timed out")

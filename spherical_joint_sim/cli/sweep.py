@@ -49,7 +49,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"spherical-joint-sim sweep: {exc}", file=sys.stderr)
         return 2
     progress = {"on": True, "off": False}.get(args.progress, sys.stderr.isatty())
-    result = sweep.run(workers=args.workers, scheduler=args.scheduler, progress=progress)
+    try:
+        result = sweep.run(workers=args.workers, scheduler=args.scheduler, progress=progress)
+    except OSError as exc:
+        if not args.scheduler:
+            raise
+        print(f"spherical-joint-sim sweep: --scheduler {args.scheduler}: {exc}", file=sys.stderr)
+        return 2
     paths = write_outputs(result, args.out)
     names = [a.name for a in axes]
     print(f"{len(sweep.tasks)} runs ({len(result.points)} points x {args.runs}) of {args.duration} s "
