@@ -6,7 +6,7 @@
 
 Per rtol (atol = rtol * 1e-3, as in ``spherical-joint-sim bench``): steps and right-hand sides per
 simulated second, wall time per simulated second (fastest of --repeats runs of ``Simulation.step``
-over --duration, numba cache warm), and the pointwise error / clearance against ``errors.reference``
+over --duration, numba cache warm), and the pointwise error / clearance against ``accuracy.reference``
 over its horizon (at most 50 ms). Runs on this checkout's code, also on older commits
 (``git worktree add /tmp/old 6ab72ed && python tools/bench_tolerance.py`` from there, with this file
 copied in).
@@ -20,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from spherical_joint_sim.analysis import accuracy as errors  # noqa: E402
+from spherical_joint_sim.analysis import accuracy  # noqa: E402
 from spherical_joint_sim.cli.simulate import parse_overrides  # noqa: E402
 from spherical_joint_sim.core.scene import Scene  # noqa: E402
 from spherical_joint_sim.simulation import Simulation, simulate  # noqa: E402
@@ -37,7 +37,7 @@ def main() -> int:
     args = parser.parse_args()
     params = args.params or Path(__file__).resolve().parents[1] / "config" / "truss_cell.yaml"
     scene = Scene.from_yaml(params).with_values(parse_overrides(args.set))
-    ref = None if args.no_error else errors.reference(scene, 0.05)
+    ref = None if args.no_error else accuracy.reference(scene, 0.05)
     if ref is not None:
         print(f"reference horizon {ref.horizon * 1e3:.0f} ms (tolerances agree to {ref.agreement:.1e})")
     print(f"{'rtol':>8} {'steps/s':>9} {'rhs/s':>9} {'ms/sim s':>9} {'error':>9}")

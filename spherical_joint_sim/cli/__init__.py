@@ -14,6 +14,7 @@ SUBCOMMANDS = {
     "analyze": ("spherical_joint_sim.cli.analyze", "ARMA eigenvalue analysis of a recording"),
     "sweep": ("spherical_joint_sim.cli.sweep", "stochastic parametric study (Monte Carlo runs per point)"),
     "bench": ("spherical_joint_sim.cli.bench", "speed against error of every method, beside peers"),
+    "patterns": ("spherical_joint_sim.cli.patterns", "contact pattern of a run: contacts, frequency components, Fig. 4"),
     "warmup": ("spherical_joint_sim.cli.warmup", "compile the kernels into this machine's cache now"),
     "node": ("spherical_joint_sim.cli.node", "the ROS 2 node (as ros2 run spherical_joint_sim node)"),
     "replay": ("spherical_joint_sim.cli.replay", "republish a recording (as ros2 run spherical_joint_sim replay)"),
