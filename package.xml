@@ -21,8 +21,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- numba, statsmodels, mcap, mcap-ros2-support, rosbags and dask come from PyPI (setup.py
-       install_requires; tools/setup.sh): they have no rosdep key we can rely on. -->
+  <!-- numba, mcap and rosbags (runtime) come from PyPI (setup.py install_requires; tools/setup.sh):
+       they have no rosdep key we can rely on. statsmodels and mcap-ros2-support are the tests'
+       (extra "test"), dask the cluster sweeps' (extra "cluster"). -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,13 +1,18 @@
 """ament_python package: ``ros2 run spherical_joint_sim node`` and ``spherical-joint-sim``."""
+import re
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "spherical_joint_sim"
+# The version is written once, in the package (package.xml repeats it for ROS; a test keeps them equal).
+VERSION = re.search(r'^__version__ = "([^"]+)"', (Path(__file__).parent / PACKAGE / "__init__.py").read_text(),
+                    re.M).group(1)
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
+    version=VERSION,
     packages=find_packages(exclude=["test", "test.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
@@ -18,7 +23,6 @@ setup(
     ],
     python_requires=">=3.10",
     install_requires=[
-        "setuptools",
         "numpy>=1.24",
         "scipy>=1.10",
         "numba>=0.59",

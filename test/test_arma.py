@@ -7,6 +7,22 @@ from statsmodels.tsa.stattools import acf as sample_acf
 
 from spherical_joint_sim.core.arma import ArmaProcess, characteristic_roots, rng_streams
 
+
+# The theory is statsmodels' (the test oracle; not a runtime dependency of the package).
+def _statsmodels(proc):
+    from statsmodels.tsa.arima_process import ArmaProcess as SmArma
+    return SmArma(ar=np.r_[1.0, -proc.ar], ma=np.r_[1.0, proc.ma])
+
+
+def theoretical_acf(proc, nlags: int) -> np.ndarray:
+    """Autocorrelation at lags 0..nlags."""
+    return np.asarray(_statsmodels(proc).acf(int(nlags) + 1))
+
+
+def theoretical_variance(proc) -> float:
+    """Stationary variance of x_t [m^2]."""
+    return float(_statsmodels(proc).acovf(1)[0]) * proc.sigma ** 2
+
 CASES = {
     "ar2": ([1.6, -0.81], []),
     "ma3": ([], [0.5, -0.3, 0.2]),
@@ -36,24 +52,24 @@ def test_sample_acf_matches_theory(name):
     x = proc.draw(n)
     lags = 20
     est = sample_acf(x, nlags=lags, fft=True)
-    theory = proc.theoretical_acf(lags)
-    long_theory = proc.theoretical_acf(400)
+    theory = theoretical_acf(proc, lags)
+    long_theory = theoretical_acf(proc, 400)
     assert theory.shape == (lags + 1,) and theory[0] == pytest.approx(1.0)
     for k in range(1, lags + 1):
         se = bartlett_se(long_theory, k, n)
         assert abs(est[k] - theory[k]) < 4.5 * se + 1e-3, (name, k, est[k], theory[k], se)
     # variance in physical units [m^2]
-    assert x.var() == pytest.approx(proc.variance, rel=0.08)
+    assert x.var() == pytest.approx(theoretical_variance(proc), rel=0.08)
 
 
 def test_stationary_from_first_sample():
     """Exact initial state: across seeds the first samples already have the stationary variance."""
     ar, ma = [1.6, -0.81], [0.3]
     firsts = np.array([ArmaProcess(ar, ma, 1.0, np.random.default_rng(s)).draw(2) for s in range(3000)])
-    var = ArmaProcess(ar, ma, 1.0, np.random.default_rng(0)).variance
+    var = theoretical_variance(ArmaProcess(ar, ma, 1.0, np.random.default_rng(0)))
     assert firsts[:, 0].var() == pytest.approx(var, rel=0.12)
     assert firsts[:, 1].var() == pytest.approx(var, rel=0.12)
-    rho1 = ArmaProcess(ar, ma, 1.0, np.random.default_rng(0)).theoretical_acf(1)[1]
+    rho1 = theoretical_acf(ArmaProcess(ar, ma, 1.0, np.random.default_rng(0)), 1)[1]
     assert np.mean(firsts[:, 0] * firsts[:, 1]) / var == pytest.approx(rho1, abs=0.05)
 
 

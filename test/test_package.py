@@ -171,3 +171,12 @@ def test_cli_node_subcommand_passes_ros_args(python, subprocess_env, default_par
     help_text = subprocess.run([python, "-m", PACKAGE, "node", "-h"], env=subprocess_env,
                                capture_output=True, text=True, timeout=60)
     assert help_text.returncode == 0 and "--ros-args" in help_text.stdout
+
+
+def test_version_is_written_once_and_package_xml_repeats_it(repo_root):
+    """setup.py reads the package's __version__; package.xml (which ROS reads statically) must agree."""
+    import re
+    import spherical_joint_sim
+    xml = (repo_root / "package.xml").read_text()
+    assert re.search(r"<version>([^<]+)</version>", xml).group(1) == spherical_joint_sim.__version__
+    assert "VERSION = re.search" in (repo_root / "setup.py").read_text()

@@ -136,23 +136,5 @@ class ArmaProcess:
         x, self._zi = lfilter(self._b, self._a, e, zi=self._zi)
         return x
 
-    # -- theory --------------------------------------------------------------------------------
-    def _statsmodels(self):
-        from statsmodels.tsa.arima_process import ArmaProcess as _SmArma
-        return _SmArma(ar=self._a, ma=self._b)
-
-    def theoretical_acf(self, nlags: int) -> np.ndarray:
-        """Autocorrelation at lags 0..nlags (statsmodels ``ArmaProcess.acf``)."""
-        return np.asarray(self._statsmodels().acf(int(nlags) + 1))
-
-    def theoretical_acovf(self, nlags: int) -> np.ndarray:
-        """Autocovariance [m^2] at lags 0..nlags."""
-        return np.asarray(self._statsmodels().acovf(int(nlags) + 1)) * self.sigma ** 2
-
-    @property
-    def variance(self) -> float:
-        """Stationary variance of x_t [m^2]."""
-        return float(self.theoretical_acovf(0)[0])
-
     def __repr__(self) -> str:
         return f"ArmaProcess(ar={self.ar.tolist()}, ma={self.ma.tolist()}, sigma={self.sigma:g})"
