@@ -45,3 +45,13 @@ def subprocess_env() -> dict:
 @pytest.fixture(scope="session")
 def python() -> str:
     return sys.executable
+
+
+#: Files whose every test starts or talks to ROS 2 nodes (rclpy and DDS on this machine).
+ROS_FILES = ("test_node.py", "test_replay.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in ROS_FILES:
+            item.add_marker(pytest.mark.ros)

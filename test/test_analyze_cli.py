@@ -31,6 +31,7 @@ def free_decay(tmp_path_factory, default_params_file):
     return out, env
 
 
+@pytest.mark.slow
 def test_free_decay_frequency_and_damping(free_decay):
     path, env = free_decay
     doc = json.loads(cli(["analyze", path, "--json"], env).stdout)
@@ -46,6 +47,7 @@ def test_free_decay_frequency_and_damping(free_decay):
     assert any("output only" in p for p in doc["preprocessing"])
 
 
+@pytest.mark.slow
 def test_table_and_plot(free_decay, tmp_path):
     path, env = free_decay
     png = tmp_path / "spectrum.png"
@@ -60,6 +62,7 @@ def test_missing_file(tmp_path, subprocess_env):
     assert proc.returncode == 2 and "nope.mcap: no such file" in proc.stderr
 
 
+@pytest.mark.slow
 def test_mcap_without_ball_pose(tmp_path, subprocess_env):
     from mcap.writer import Writer
     path = tmp_path / "other.mcap"
@@ -74,6 +77,7 @@ def test_mcap_without_ball_pose(tmp_path, subprocess_env):
     assert proc.returncode == 1 and "ball_pose" in proc.stderr and "chatter" in proc.stderr
 
 
+@pytest.mark.slow
 def test_too_few_samples(tmp_path, default_params_file, subprocess_env):
     path = tmp_path / "short.mcap"
     cli(["simulate", "--params", default_params_file, "--duration", "0.01", "--out", path], subprocess_env)
@@ -92,6 +96,7 @@ def default_run(tmp_path_factory, default_params_file):
     return out, env
 
 
+@pytest.mark.slow
 def test_default_recording_explains_why_no_mode(default_run, tmp_path):
     out, env = default_run
     png = tmp_path / "why.png"
@@ -105,6 +110,7 @@ def test_default_recording_explains_why_no_mode(default_run, tmp_path):
     assert doc["modes"] == [] and any("narrow-band" in r for r in doc["why_no_modes"])
 
 
+@pytest.mark.slow
 def test_reads_the_csv_of_simulate_and_a_window(default_run, default_params_file):
     out, env = default_run
     doc = json.loads(cli(["analyze", out / "run.csv", "--json", "--start", "0.2", "--end", "0.7"], env).stdout)

@@ -134,6 +134,7 @@ def test_step_far_above_stability_limit(base):
         assert np.all(np.isfinite(sim.y))
 
 
+@pytest.mark.slow
 def test_a_million_contacts(base):
     """A ball bouncing elastically across a 0.1 mm gap, ~6000 contacts per simulated second, until
     10^6 contacts: energy stays put (elastic), penetration stays at the impact bound, no NaN."""

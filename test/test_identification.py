@@ -79,6 +79,7 @@ def test_poles_to_modes_drops_real_and_unstable_poles():
     assert len(modes) == 1 and modes[0][0] == pytest.approx(abs(-5 + 100j))
 
 
+@pytest.mark.slow
 def test_input_output_armax(base_driven):
     u, y, _ = base_driven
     res = ModalModel(y, u, DT).fit()
@@ -88,6 +89,7 @@ def test_input_output_armax(base_driven):
     assert res.dt == pytest.approx(DT * res.decimation)
 
 
+@pytest.mark.slow
 def test_input_output_with_measurement_noise(base_driven):
     u, y, rng = base_driven
     noisy = y + 0.05 * y.std() * rng.standard_normal(y.size)
@@ -96,6 +98,7 @@ def test_input_output_with_measurement_noise(base_driven):
         assert_modes(res.modes)
 
 
+@pytest.mark.slow
 def test_output_only_arma(force_driven):
     y, rng = force_driven
     res = ModalModel(y + 0.02 * y.std() * rng.standard_normal(y.size), None, DT).fit()
@@ -117,6 +120,7 @@ def test_low_order_pure_ar_is_biased(force_driven):
     assert max(errors) > 0.15
 
 
+@pytest.mark.slow
 def test_spurious_poles_rejected_by_stabilisation(base_driven):
     u, y, rng = base_driven
     noisy = y + 0.2 * y.std() * rng.standard_normal(y.size)
@@ -127,6 +131,7 @@ def test_spurious_poles_rejected_by_stabilisation(base_driven):
     assert max(len(v) for v in c.stabilisation.values()) > 2
 
 
+@pytest.mark.slow
 def test_three_d_principal_direction_and_per_axis(base_driven):
     u, y, rng = base_driven
     direction = np.array([0.6, 0.8, 0.0])
@@ -141,6 +146,7 @@ def test_three_d_principal_direction_and_per_axis(base_driven):
     assert_modes(res_all.modes)
 
 
+@pytest.mark.slow
 def test_summary_is_a_table(base_driven):
     u, y, _ = base_driven
     text = ModalModel(y, u, DT).fit().summary()
@@ -166,6 +172,7 @@ def test_bad_input_refused(kwargs, match):
         ModalModel(**kwargs).fit()
 
 
+@pytest.mark.slow
 def test_output_only_model_ignores_a_given_input(force_driven):
     """model='arma' with an input: output-only, as asked (a constant input is no error then)."""
     y, rng = force_driven
@@ -175,6 +182,7 @@ def test_output_only_model_ignores_a_given_input(force_driven):
     assert_modes(res.modes)
 
 
+@pytest.mark.slow
 def test_all_axes_share_one_decimation(force_driven):
     """axis='all': one decimation (the widest axis band) for every axis, so dt and poles are common."""
     y, rng = force_driven
@@ -188,6 +196,7 @@ def test_all_axes_share_one_decimation(force_driven):
     assert {c.dt for c in res.channels} == {res.dt}
 
 
+@pytest.mark.slow
 def test_model_spectrum_matches_the_welch_spectrum(base_driven, force_driven):
     """The identified model's output spectrum (what analyze --plot draws) agrees with the data's own
     Welch spectrum: median ratio near 1 with and without input."""
@@ -201,6 +210,7 @@ def test_model_spectrum_matches_the_welch_spectrum(base_driven, force_driven):
         assert 0.8 < np.median(ratio) < 1.25, (res.model.structure, np.median(ratio))
 
 
+@pytest.mark.slow
 def test_why_no_modes_names_a_narrow_band_input():
     from spherical_joint_sim.analysis.identification import why_no_modes
     t = np.arange(4000) * DT

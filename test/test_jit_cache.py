@@ -1,6 +1,8 @@
 """The numba cache is keyed on the compiled sources, so a physics change never runs stale kernels."""
 from __future__ import annotations
 
+import pytest
+
 import shutil
 
 from spherical_joint_sim.core import jit as _jit
@@ -64,6 +66,7 @@ print(sum(twice.stats.cache_hits.values()), sum(twice.stats.cache_misses.values(
 '''
 
 
+@pytest.mark.slow
 def test_two_installs_of_the_same_sources_share_one_cache(tmp_path):
     """A second install location (a colcon workspace after the venv) loads the first one's kernels
     instead of compiling: the cache is keyed by the sources' content, not by their path."""

@@ -41,6 +41,8 @@ def _prefix(workspace: Path, monkeypatch) -> Path:
     return Path(get_package_prefix(PACKAGE))
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_colcon_build_installs_marker_share_and_executable(workspace, monkeypatch):
     install = workspace / "install" / PACKAGE
     assert (install / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
@@ -52,6 +54,8 @@ def test_colcon_build_installs_marker_share_and_executable(workspace, monkeypatc
         assert exe.is_file() and os.access(exe, os.X_OK), f"lib/{PACKAGE}/{name} is not an executable file"
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_ros2_run_contract_publishes_and_stops_on_sigint(workspace, monkeypatch, subprocess_env):
     """Start lib/<pkg>/node from the index prefix with the installed params file (the installed
     package only: the checkout is not on PYTHONPATH), see it publish, SIGINT, exit 0."""
@@ -131,6 +135,7 @@ def test_package_xml_format3_ament_python_and_exec_depends(repo_root):
     assert f"install_scripts=$base/lib/{PACKAGE}" in cfg and f"script_dir=$base/lib/{PACKAGE}" in cfg
 
 
+@pytest.mark.slow
 def test_pip_install_puts_only_the_cli_on_path(repo_root, tmp_path):
     """A wheel of the package (what pip installs): one console script, ``spherical-joint-sim``; no
     ``node``/``replay`` on PATH (``node`` would shadow Node.js); the ROS executables are data files
@@ -159,6 +164,8 @@ def test_pip_install_puts_only_the_cli_on_path(repo_root, tmp_path):
             assert zf.read(name).startswith(b"#!/usr/bin/env python3\n")
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_cli_node_subcommand_passes_ros_args(python, subprocess_env, default_params_file):
     """``spherical-joint-sim node --ros-args ...`` is the node: a misspelt parameter is refused with
     its suggestion (exit 2), the words after ``node`` reach rcl untouched."""

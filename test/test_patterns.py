@@ -61,6 +61,7 @@ def test_a_long_contact_is_sustained():
     assert cp.sustained_duration[0] == pytest.approx(0.05, rel=0.05)
 
 
+@pytest.mark.slow
 def test_patterns_command(tmp_path, default_params_file, subprocess_env):
     run = tmp_path / "run.mcap"
     subprocess.run([sys.executable, "-m", "spherical_joint_sim", "simulate", "--params", str(default_params_file),

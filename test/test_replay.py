@@ -6,10 +6,12 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
-from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+rclpy = pytest.importorskip("rclpy")      # a machine without ROS skips these instead of erroring
+
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock
 
 from recording_helpers import synthetic_samples

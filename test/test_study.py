@@ -100,6 +100,7 @@ def in_process():
     return _sweep().run(workers=1)
 
 
+@pytest.mark.slow
 def test_local_processes_equal_in_process(in_process):
     pooled = _sweep().run(workers=2, chunk=2)
     assert _numbers(pooled.runs) == _numbers(in_process.runs)
@@ -114,6 +115,7 @@ def _real_sweep(default_params_file):
                  identify={"max_order": 8})
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_equals_local_bit_for_bit(in_process, default_params_file):
     distributed = pytest.importorskip("distributed")
     local_fake = _sweep().run(workers=2)
@@ -165,6 +167,7 @@ def test_outputs_csv_columns_json_png(in_process, tmp_path):
     assert open(paths["plot"], "rb").read(4) == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_sweep_cli_real_simulation(tmp_path, default_params_file, subprocess_env):
     """The command on the real simulation: tiny grid, table on stdout, files in DIR."""
     out = tmp_path / "sweep"
@@ -182,6 +185,7 @@ def test_sweep_cli_real_simulation(tmp_path, default_params_file, subprocess_env
     assert all(float(r["peak_force_mean"]) >= 0 for r in rows)
 
 
+@pytest.mark.slow
 def test_sweep_cli_errors(tmp_path, default_params_file, subprocess_env):
     def run(*args):
         return subprocess.run([sys.executable, "-m", "spherical_joint_sim", "sweep", "--params",
