@@ -378,3 +378,102 @@ def test_friction_switched_on_at_run_time_in_a_frictionless_run_is_refused(defau
     sim.update({"joint.contact_damping": 4.0})              # other run-time changes still apply
     full = Simulation(Scene.from_yaml(default_params_file))
     full.update({"joint.friction_coefficient": 0.3})        # with rotational states it is accepted
+
+
+# ---- the paper's contact assumptions: constant damping ratio, direction-dependent stiffness ----
+def _free_ball(**changes):
+    """A free ball (no link spring or damper, no excitation, no friction) sent from the socket centre
+    along x at 0.1 m/s: one impact on the wall at the clearance, then free flight back."""
+    values = {"model.contact_law": "kelvin_voigt", "model.friction": "none", "excitation.source": "none",
+              "ball.link_stiffness": 0.0, "ball.link_damping": 0.0, "ball.initial_velocity": [0.1, 0.0, 0.0],
+              "socket.angular_velocity": [0.0, 0.0, 0.0], "solver.rtol": 1e-11, "solver.atol": 1e-14}
+    values.update(changes)
+    return Scene.default().with_values(values)
+
+
+@pytest.mark.parametrize("zeta", [0.05, 0.2, 0.5])
+@pytest.mark.parametrize("kp", [5e5, 4e6])
+def test_constant_damping_ratio_gives_the_closed_form_restitution(zeta, kp):
+    """Cp = 2 zeta sqrt(Kp m): a Kelvin-Voigt impact is a damped half oscillation, so the ball leaves
+    with e = exp(-zeta pi / sqrt(1 - zeta^2)) times its speed, whatever Kp and joint.contact_damping."""
+    scene = _free_ball(**{"joint.contact_damping_ratio": zeta, "joint.contact_stiffness": kp,
+                          "joint.contact_damping": 123.0})
+    out = simulate(scene, 0.02)
+    e = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta * zeta))
+    assert out.ball_velocity[-1, 0] == pytest.approx(-e * 0.1, rel=1e-7)
+    assert np.abs(out.ball_velocity[-1, 1:]).max() < 1e-12
+
+
+def test_constant_damping_ratio_uses_the_reduced_contact_mass_with_a_dynamic_socket():
+    """With a dynamic socket free to move (no socket link) the impact is a two-body damped oscillation
+    of the reduced mass m m1 / (m + m1): the relative velocity comes out reversed and scaled by e."""
+    zeta = 0.2
+    scene = _free_ball(**{"joint.contact_damping_ratio": zeta, "socket.mode": "dynamic",
+                          "socket.link_stiffness": 0.0, "socket.link_damping": 0.0})
+    out = simulate(scene, 0.02)
+    e = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta * zeta))
+    sim = Simulation(scene)
+    sim.step(20)
+    L = sim.model.layout
+    relative = sim.y[L.v2][0] - sim.y[L.v1][0]
+    assert relative == pytest.approx(-e * 0.1, rel=1e-7)
+    assert out.ball_velocity[-1, 0] < 0.0
+
+
+def _stiffness(scene, n, t=0.0):
+    model, _ = kernel_model(scene)
+    n = np.asarray(n, dtype=float) / np.linalg.norm(n)
+    return tc.contact_coefficients(t, n[0], n[1], n[2], model.p)[0]
+
+
+def test_stiffness_variation_is_symmetric_about_its_phase_and_has_k_lobes():
+    theta0, k, eps = 0.4, 3, 0.5
+    s = Scene.default().with_values({"joint.stiffness_variation": eps, "joint.stiffness_variation_order": k,
+                                     "joint.stiffness_variation_phase": theta0,
+                                     "socket.angular_velocity": [0.0, 0.0, 0.0]})
+    kp = s["joint.contact_stiffness"]
+    for alpha in np.linspace(0.0, math.pi, 7):
+        up = _stiffness(s, [math.cos(theta0 + alpha), math.sin(theta0 + alpha), 0.0])
+        down = _stiffness(s, [math.cos(theta0 - alpha), math.sin(theta0 - alpha), 0.0])
+        turned = _stiffness(s, [math.cos(theta0 + alpha + 2 * math.pi / k), math.sin(theta0 + alpha + 2 * math.pi / k), 0.0])
+        assert up == pytest.approx(down, rel=1e-12) and up == pytest.approx(turned, rel=1e-12)
+        assert up == pytest.approx(kp * (1 + eps * math.cos(k * alpha)), rel=1e-12)
+    assert _stiffness(s, [0.0, 0.0, 1.0]) == kp                       # along the axis: no azimuth, no variation
+    assert _stiffness(s.with_values({"joint.stiffness_variation": 0.0}), [1.0, 2.0, 0.0]) == kp
+
+
+def test_stiffness_variation_turns_with_the_socket():
+    """The variation belongs to the socket: after it turned by w t, the stiffest direction turned too."""
+    w = 50.0
+    s = Scene.default().with_values({"joint.stiffness_variation": 0.5, "joint.stiffness_variation_order": 2,
+                                     "socket.angular_velocity": [0.0, 0.0, w]})
+    t = 0.013
+    for theta in (0.0, 0.7, 2.0):
+        now = _stiffness(s, [math.cos(theta + w * t), math.sin(theta + w * t), 0.3], t)
+        assert now == pytest.approx(_stiffness(s, [math.cos(theta), math.sin(theta), 0.3], 0.0), rel=1e-12)
+
+
+def test_stiffness_variation_mirror_symmetric_runs():
+    """Planar, frictionless, socket at rest: excitations mirrored about the stiffest direction give
+    mirrored motions (the stiffness is symmetric about theta0)."""
+    theta0, beta = 0.3, 0.5
+    base = {"model.dimension": "planar", "model.friction": "none", "socket.angular_velocity": [0.0, 0.0, 0.0],
+            "joint.stiffness_variation": 0.6, "joint.stiffness_variation_order": 3,
+            "joint.stiffness_variation_phase": theta0, "joint.contact_damping_ratio": 0.1,
+            "solver.rtol": 1e-11, "solver.atol": 1e-14}
+    runs = [simulate(Scene.default().with_values({**base, "excitation.direction":
+                                                  [math.cos(theta0 + sgn * beta), math.sin(theta0 + sgn * beta), 0.0]}), 0.03)
+            for sgn in (1, -1)]
+    c, s = math.cos(2 * theta0), math.sin(2 * theta0)
+    mirror = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(runs[0].ball_position @ mirror.T, runs[1].ball_position, atol=1e-9)
+    np.testing.assert_allclose(runs[0].force @ mirror.T, runs[1].force, atol=1e-6)
+    assert np.max(runs[0].penetration) > 0.0                         # the runs did hit the wall
+
+
+def test_contact_assumptions_reduced_model_equals_full_model():
+    s = Scene.default().with_values({"model.dimension": "planar", "excitation.direction": [0.6, 0.8, 0.0],
+                                     "joint.stiffness_variation": 0.4, "joint.contact_damping_ratio": 0.1})
+    a, b = simulate(s, 0.03), simulate(s, 0.03, reduce=False)
+    np.testing.assert_allclose(a.ball_position, b.ball_position, atol=1e-9 * s["joint.clearance"] * 1e3)
+    np.testing.assert_allclose(a.force, b.force, rtol=1e-6, atol=1e-6)

@@ -88,6 +88,18 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=1.0, high=3.0, runtime=True),
     _p("joint.hunt_crossley_damping", "float", 0.0, "alpha of the hunt_crossley law", "s/m",
        low=0.0, high=1.0e4, runtime=True),
+    _p("joint.contact_damping_ratio", "float", 0.0,
+       "zeta: when > 0, the paper's constant contact damping ratio, Cp = 2 zeta sqrt(Kp(n) m_c) (m_c = m, "
+       "or m m1/(m+m1) with a dynamic socket) replaces joint.contact_damping (kelvin_voigt laws)", "",
+       low=0.0, high=10.0, runtime=True),
+    _p("joint.stiffness_variation", "float", 0.0,
+       "eps: the paper's sine-shaped contact stiffness, Kp(n) = Kp (1 + eps r^k cos k(theta - theta0)), "
+       "theta the contact direction's azimuth and r its x-y length in the socket's axes (0 = off)", "",
+       low=0.0, high=0.99, runtime=True),
+    _p("joint.stiffness_variation_order", "int", 2, "k: lobes of the stiffness variation over a turn", "",
+       low=1, high=12, runtime=True),
+    _p("joint.stiffness_variation_phase", "float", 0.0, "theta0: azimuth of a stiffest direction", "rad",
+       low=-10.0, high=10.0, runtime=True),
     _p("joint.friction_coefficient", "float", 0.1, "mu_c, nominal friction coefficient (eq. 26)", "",
        low=0.0, high=10.0, runtime=True),
     _p("joint.friction_variation", "float", 0.0,

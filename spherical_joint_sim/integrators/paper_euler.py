@@ -91,11 +91,13 @@ class PaperEuler(Method):
     def _oscillators(self):
         """(name, m, k, c) of the linear oscillations eq. 24 must keep stable."""
         p = self.model.p
+        kp = p[tc.P_KP] * (1.0 + p[tc.P_KVAR])                 # the stiffest contact direction
+        cp = p[tc.P_CP] if p[tc.P_ZETA] == 0.0 else 2.0 * p[tc.P_ZETA] * math.sqrt(kp * p[tc.P_MC])
         out = [("link", p[tc.P_M], p[tc.P_KS], p[tc.P_CS]),
-               ("contact", p[tc.P_M], p[tc.P_KS] + p[tc.P_KP], p[tc.P_CS] + p[tc.P_CP])]
+               ("contact", p[tc.P_M], p[tc.P_KS] + kp, p[tc.P_CS] + cp)]
         if self.model.layout.dynamic:
             out += [("socket link", p[tc.P_M1], p[tc.P_K1], p[tc.P_C1]),
-                    ("socket contact", p[tc.P_M1], p[tc.P_K1] + p[tc.P_KP], p[tc.P_C1] + p[tc.P_CP])]
+                    ("socket contact", p[tc.P_M1], p[tc.P_K1] + kp, p[tc.P_C1] + cp)]
         return out
 
     def _stability_message(self):

@@ -8,6 +8,8 @@ excitation segment, phase reference, friction coefficient in effect), both owned
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..core.scene import Scene
@@ -54,6 +56,13 @@ class TrussCellModel:
         p[tc.P_W1:tc.P_W1 + 3] = scene["socket.angular_velocity"]
         p[tc.P_W2:tc.P_W2 + 3] = scene["ball.initial_angular_velocity"]
         p[tc.P_CONTACT] = contact.LAW_CODES[scene["model.contact_law"]]
+        p[tc.P_KVAR] = scene["joint.stiffness_variation"]
+        p[tc.P_KORDER] = scene["joint.stiffness_variation_order"]
+        p[tc.P_KCOS0] = math.cos(scene["joint.stiffness_variation_phase"])
+        p[tc.P_KSIN0] = math.sin(scene["joint.stiffness_variation_phase"])
+        p[tc.P_ZETA] = scene["joint.contact_damping_ratio"]
+        m, m1 = scene["ball.mass"], scene["socket.mass"]
+        p[tc.P_MC] = m * m1 / (m + m1) if self.layout.dynamic else m     # the contact's mass
 
     @property
     def friction_coefficient(self) -> float:

@@ -40,7 +40,12 @@ P_W2 = 18        # 3: ball spin (frictionless scenes: constant)
 # the model's structure, kept with its constants (one array argument fewer per kernel call, ~3 % of
 # a run): nd = 2 or 3, rotation states (0/1), dynamic socket (0/1), contact and friction law codes
 P_ND, P_ROT, P_DYN, P_CONTACT, P_FRICTION = 21, 22, 23, 24, 25
-N_PARAMS = 26
+# the paper's two contact assumptions ("Simulation Study of a Jointed Truss-Cell Model"), off by default:
+# stiffness varying with the contact direction, Kp(n) = Kp (1 + eps r^k cos k(theta - theta0)) in the
+# socket's axes; and a constant contact damping ratio, Cp = 2 zeta sqrt(Kp(n) m_c) (``contact_coefficients``)
+P_KVAR, P_KORDER, P_KCOS0, P_KSIN0 = 26, 27, 28, 29   # eps, k, cos theta0, sin theta0
+P_ZETA, P_MC = 30, 31                                 # zeta (0: Cp = P_CP), contact mass m_c
+N_PARAMS = 32
 
 # ---- per-run data (float64; written by the excitation source and the run loop, read by the kernels)
 D_EXC = 0        # 3: c     excitation c + v (t - t0) + a sin(w t)
@@ -193,7 +198,7 @@ Relative = namedtuple("Relative", "dx dy dz dvx dvy dvz r1x r1y r1z v1x v1y v1z 
 #: Everything the derivatives and the outputs need: ``Relative``'s socket and excitation, the
 #: penetration lambda (eq. 5) and the contact + friction force on the ball (eq. 1, 11) and its torque
 #: about the ball centre (eq. 13).
-JointState = namedtuple("JointState", "r1x r1y r1z v1x v1y v1z bx by bz bdx bdy bdz lam fx fy fz tx ty tz")
+JointState = namedtuple("JointState", "r1x r1y r1z v1x v1y v1z bx by bz bdx bdy bdz lam fx fy fz tx ty tz kp")
 
 
 @njit(inline="always")
@@ -210,6 +215,64 @@ def relative_motion(t, y, p, data):
         r1x, r1y, r1z, v1x, v1y, v1z = bx, by, bz, bdx, bdy, bdz
     return Relative(r2x - r1x, r2y - r1y, r2z - r1z, v2x - v1x, v2y - v1y, v2z - v1z,
                     r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz)
+
+
+@njit(inline="always")
+def _socket_axes(t, nx, ny, nz, p):
+    """n in the socket's body axes: rotated back by the socket's constant spin w1 over t (Rodrigues)."""
+    wx, wy, wz = p[P_W1], p[P_W1 + 1], p[P_W1 + 2]
+    rate = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if rate == 0.0:
+        return nx, ny, nz
+    kx, ky, kz = wx / rate, wy / rate, wz / rate
+    c = math.cos(rate * t)
+    s = -math.sin(rate * t)                               # the inverse rotation
+    cx, cy, cz = friction.cross(kx, ky, kz, nx, ny, nz)
+    kn = (kx * nx + ky * ny + kz * nz) * (1.0 - c)
+    return nx * c + cx * s + kx * kn, ny * c + cy * s + ky * kn, nz * c + cz * s + kz * kn
+
+
+@njit(inline="always")
+def _lobes(nsx, nsy, p):
+    """(Re w, Re k z^(k-1), Im k z^(k-1)) with z = (n_x + i n_y) e^(-i theta0), w = z^k, in the socket's axes."""
+    zr = nsx * p[P_KCOS0] + nsy * p[P_KSIN0]
+    zi = nsy * p[P_KCOS0] - nsx * p[P_KSIN0]
+    k = int(p[P_KORDER])
+    pr, pi = 1.0, 0.0                                     # z^(k-1)
+    for _ in range(k - 1):
+        pr, pi = pr * zr - pi * zi, pr * zi + pi * zr
+    return pr * zr - pi * zi, k * pr, k * pi
+
+
+@njit(inline="always")
+def contact_coefficients(t, nx, ny, nz, p):
+    """(Kp, Cp) of the contact in direction n: the constants, or the paper's assumptions when set
+    (direction-dependent stiffness in the socket's axes; constant damping ratio)."""
+    kp = p[P_KP]
+    if p[P_KVAR] != 0.0:
+        nsx, nsy, _ = _socket_axes(t, nx, ny, nz, p)
+        kp *= 1.0 + p[P_KVAR] * _lobes(nsx, nsy, p)[0]
+    cp = p[P_CP] if p[P_ZETA] == 0.0 else 2.0 * p[P_ZETA] * math.sqrt(kp * p[P_MC])
+    return kp, cp
+
+
+@njit(inline="always")
+def contact_coefficient_rates(t, nx, ny, nz, ndx, ndy, ndz, kp, p):
+    """d/dt of (Kp, Cp) along a motion with dn/dt = nd (zero unless the paper's assumptions are set)."""
+    if p[P_KVAR] == 0.0:
+        return 0.0, 0.0
+    nsx, nsy, nsz = _socket_axes(t, nx, ny, nz, p)
+    dsx, dsy, _ = _socket_axes(t, ndx, ndy, ndz, p)
+    wx, wy, wz = p[P_W1], p[P_W1 + 1], p[P_W1 + 2]
+    cx, cy, _ = friction.cross(wx, wy, wz, nsx, nsy, nsz)  # dn_s/dt = R^T dn/dt - w1 x n_s
+    dsx -= cx
+    dsy -= cy
+    dzr = dsx * p[P_KCOS0] + dsy * p[P_KSIN0]
+    dzi = dsy * p[P_KCOS0] - dsx * p[P_KSIN0]
+    _, gr, gi = _lobes(nsx, nsy, p)                       # d Re(z^k)/dt = Re(k z^(k-1) dz/dt)
+    dkp = p[P_KP] * p[P_KVAR] * (gr * dzr - gi * dzi)
+    dcp = 0.0 if p[P_ZETA] == 0.0 else p[P_ZETA] * math.sqrt(p[P_MC] / kp) * dkp
+    return dkp, dcp
 
 
 @njit(inline="always")
@@ -249,11 +312,14 @@ def joint_state(t, y, p, data):
         ny = j.dy / U
         nz = j.dz / U                                        # eq. 3
         u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz         # eq. 2c
-        fn = contact.normal_force(p[P_CONTACT], lam, u_dot, p[P_KP], p[P_CP], p[P_EXP], p[P_ALPHA])
+        kp, cp = contact_coefficients(t, nx, ny, nz, p)
+        fn = contact.normal_force(p[P_CONTACT], lam, u_dot, kp, cp, p[P_EXP], p[P_ALPHA])
         fx, fy, fz, tx, ty, tz = joint_wrench(fn, data[D_MU] * abs(fn), U, nx, ny, nz,
                                               j.dvx, j.dvy, j.dvz, y, p)
+    else:
+        kp = 0.0
     return JointState(j.r1x, j.r1y, j.r1z, j.v1x, j.v1y, j.v1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz,
-                      lam, fx, fy, fz, tx, ty, tz)
+                      lam, fx, fy, fz, tx, ty, tz, kp)
 
 
 @njit(inline="always")
@@ -331,7 +397,7 @@ def _energy(y, p, j):
             e += 0.5 * p[P_M1] * y[k + nd + i] ** 2 + 0.5 * p[P_K1] * (y[k + i] - base[i]) ** 2
     w2x, w2y, w2z = _spins(y, p)
     e += 0.5 * p[P_I] * (w2x * w2x + w2y * w2y + w2z * w2z)
-    e += contact.contact_potential(p[P_CONTACT], j.lam, p[P_KP], p[P_EXP])
+    e += contact.contact_potential(p[P_CONTACT], j.lam, j.kp, p[P_EXP])   # Kp(n) when it varies
     return e
 
 
