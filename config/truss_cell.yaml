@@ -12,6 +12,10 @@ spherical_joint_sim:
       ball_radius: 0.01               # R2 [m]
       contact_stiffness: 5.0e5        # Kp [N/m]
       contact_damping: 8.0            # Cp [N s/m]
+      contact_damping_ratio: 0.0        # zeta > 0: Cp = 2 zeta sqrt(Kp m) instead (the paper's constant ratio)
+      stiffness_variation: 0.0          # eps > 0: Kp (1 + eps cos k(theta - theta0)) over the contact direction
+      stiffness_variation_order: 2      # k lobes
+      stiffness_variation_phase: 0.0    # [rad] theta0
       contact_exponent: 1.0           # n (hunt_crossley only)
       hunt_crossley_damping: 0.0      # alpha [s/m] (hunt_crossley only)
       friction_coefficient: 0.1       # mu_c
