@@ -423,7 +423,7 @@ def test_constant_damping_ratio_uses_the_reduced_contact_mass_with_a_dynamic_soc
 def _stiffness(scene, n, t=0.0):
     model, _ = kernel_model(scene)
     n = np.asarray(n, dtype=float) / np.linalg.norm(n)
-    return tc.contact_coefficients(t, n[0], n[1], n[2], model.p)[0]
+    return tc.contact_coefficients(t, n[0], n[1], n[2], 1.0, model.p)[0]
 
 
 def test_stiffness_variation_is_symmetric_about_its_phase_and_has_k_lobes():

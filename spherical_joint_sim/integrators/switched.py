@@ -46,10 +46,7 @@ def switching(t, y, p, data):
     u_dot = (dx * dvx + dy * dvy + dz * dvz) / U if U > 0.0 else 0.0
     if p[tc.P_CONTACT] == contact.HUNT_CROSSLEY:
         return lam, 1.0 + p[tc.P_ALPHA] * u_dot, u_dot
-    if U > 0.0:
-        kp, cp = tc.contact_coefficients(t, dx / U, dy / U, dz / U, p)
-    else:
-        kp, cp = p[tc.P_KP], p[tc.P_CP]
+    kp, cp = tc.contact_coefficients(t, dx, dy, dz, U, p)
     return lam, cp * u_dot + kp * lam, u_dot
 
 
@@ -81,12 +78,14 @@ def rates(t, y, f, p, data):
               + dx * (ax - a1x) + dy * (ay - a1y) + dz * (az - a1z)) / U
     if p[tc.P_CONTACT] == contact.HUNT_CROSSLEY:
         return lam, 1.0 + p[tc.P_ALPHA] * u_dot, u_dot, p[tc.P_ALPHA] * u_ddot
-    nx, ny, nz = dx / U, dy / U, dz / U
-    kp, cp = tc.contact_coefficients(t, nx, ny, nz, p)
-    dkp, dcp = tc.contact_coefficient_rates(t, nx, ny, nz, (dvx - nx * u_dot) / U, (dvy - ny * u_dot) / U,
-                                            (dvz - nz * u_dot) / U, kp, p)
-    return (lam, cp * u_dot + kp * lam, u_dot,
-            cp * u_ddot + kp * u_dot + dkp * lam + dcp * u_dot)
+    kp, cp = tc.contact_coefficients(t, dx, dy, dz, U, p)
+    phi_rate = cp * u_ddot + kp * u_dot
+    if p[tc.P_KVAR] != 0.0:           # the stiffness turns with the contact direction
+        nx, ny, nz = dx / U, dy / U, dz / U
+        dkp, dcp = tc.contact_coefficient_rates(t, nx, ny, nz, (dvx - nx * u_dot) / U, (dvy - ny * u_dot) / U,
+                                                (dvz - nz * u_dot) / U, kp, p)
+        phi_rate += dkp * lam + dcp * u_dot
+    return lam, cp * u_dot + kp * lam, u_dot, phi_rate
 
 
 @njit
@@ -127,7 +126,7 @@ def rhs_mode(t, y, p, data, s_lam, s_phi, out):
         ny = j.dy * inv_u
         nz = j.dz * inv_u
         u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz
-        kp, cp = tc.contact_coefficients(t, nx, ny, nz, p)
+        kp, cp = tc.contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
         fn = raw_normal_force(p[tc.P_CONTACT], U - p[tc.P_DELTA], u_dot, kp, cp, p[tc.P_EXP], p[tc.P_ALPHA])
         fx, fy, fz, tx, ty, tz = tc.joint_wrench(fn, data[tc.D_MU] * s_phi * fn, U, nx, ny, nz,
                                                  j.dvx, j.dvy, j.dvz, y, p)

@@ -245,12 +245,13 @@ def _lobes(nsx, nsy, p):
 
 
 @njit(inline="always")
-def contact_coefficients(t, nx, ny, nz, p):
-    """(Kp, Cp) of the contact in direction n: the constants, or the paper's assumptions when set
-    (direction-dependent stiffness in the socket's axes; constant damping ratio)."""
+def contact_coefficients(t, dx, dy, dz, U, p):
+    """(Kp, Cp) of the contact in direction n = d / U: the constants, or the paper's assumptions when
+    set (direction-dependent stiffness in the socket's axes; constant damping ratio). Costs two
+    tests when they are off."""
     kp = p[P_KP]
-    if p[P_KVAR] != 0.0:
-        nsx, nsy, _ = _socket_axes(t, nx, ny, nz, p)
+    if p[P_KVAR] != 0.0 and U > 0.0:
+        nsx, nsy, _ = _socket_axes(t, dx / U, dy / U, dz / U, p)
         kp *= 1.0 + p[P_KVAR] * _lobes(nsx, nsy, p)[0]
     cp = p[P_CP] if p[P_ZETA] == 0.0 else 2.0 * p[P_ZETA] * math.sqrt(kp * p[P_MC])
     return kp, cp
@@ -312,7 +313,7 @@ def joint_state(t, y, p, data):
         ny = j.dy / U
         nz = j.dz / U                                        # eq. 3
         u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz         # eq. 2c
-        kp, cp = contact_coefficients(t, nx, ny, nz, p)
+        kp, cp = contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
         fn = contact.normal_force(p[P_CONTACT], lam, u_dot, kp, cp, p[P_EXP], p[P_ALPHA])
         fx, fy, fz, tx, ty, tz = joint_wrench(fn, data[D_MU] * abs(fn), U, nx, ny, nz,
                                               j.dvx, j.dvy, j.dvz, y, p)
