@@ -127,3 +127,26 @@ def test_parameters_file_that_is_a_directory(tmp_path, capsys):
     code, err = _run(capsys, ["simulate", "--params", str(tmp_path), "--duration", "0.01",
                               "--out", str(tmp_path / "run.csv")])
     assert code == 2 and len(err) == 1 and "directory" in err[0], err
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--max-frequency", "-5"], ["--max-frequency"]), (["--max-frequency", "0"], ["--max-frequency"]),
+    (["--max-frequency", "nan"], ["--max-frequency"]), (["--max-order", "0"], ["--max-order"]),
+    (["--start", "inf"], ["--start"]), (["--start", "2", "--end", "1"], ["--end"]),
+], ids=["max-frequency negative", "max-frequency zero", "max-frequency nan", "max-order zero", "start inf",
+        "end before start"])
+def test_bad_analyze_arguments_are_one_line_exit_2(tmp_path, capsys, default_params_file, args, words):
+    run = tmp_path / "run.csv"
+    assert main(["simulate", "--params", str(default_params_file), "--duration", "0.01", "--out", str(run)]) == 0
+    capsys.readouterr()
+    code, err = _run(capsys, ["analyze", str(run), *args])
+    assert code == 2 and len(err) == 1 and all(w in err[0] for w in words), err
+
+
+@pytest.mark.parametrize("content, words", [(b"", ["MCAP"]), (bytes(range(256)) * 8, ["MCAP"])],
+                         ids=["empty", "random bytes"])
+def test_analyze_of_a_file_that_is_no_recording(tmp_path, capsys, content, words):
+    bad = tmp_path / "run.mcap"
+    bad.write_bytes(content)
+    code, err = _run(capsys, ["analyze", str(bad)])
+    assert code == 2 and len(err) == 1 and all(w in err[0] for w in words), err

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import json
 import subprocess
 import sys
@@ -262,3 +263,18 @@ def test_unreachable_scheduler_is_one_line(monkeypatch, capsys, tmp_path, defaul
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1
     assert err[0].startswith("spherical-joint-sim sweep: --scheduler tcp://127.0.0.1:1: Timed out")
+
+
+def test_a_run_that_diverges_is_counted_not_fatal(tmp_path):
+    """Monte Carlo sweeps go on when one configuration diverges: its runs are counted as failed and
+    left out of the statistics (the printed friction law at a large socket spin does diverge)."""
+    from spherical_joint_sim.analysis.sweep import Axis, Sweep
+    from spherical_joint_sim.core.scene import Scene
+    base = Scene.default().to_parameters()
+    sweep = Sweep(base, [Axis("socket.angular_velocity", ([0.0, 0.0, 50.0], [0.0, 0.0, 1e4]))], runs=2,
+                  duration=0.3, fixed={"model.friction": "paper", "excitation.source": "harmonic"})
+    res = sweep.run(workers=1)
+    calm, wild = res.points
+    assert calm["failed_runs"] == 0 and wild["failed_runs"] == 2
+    assert all("diverged" in r["failed"] for r in res.runs if r["point"] == wild["point"])
+    assert math.isnan(wild["peak_force_mean"]) and calm["peak_force_mean"] > 0

@@ -40,6 +40,11 @@ PRINTED = {"model.contact_law": "kelvin_voigt", "model.friction": "paper"}
 PRINTED_CONTACT = {"model.contact_law": "kelvin_voigt"}          # eq. 1 as printed, Coulomb friction
 PRINTED_FRICTION = {"model.friction": "paper"}                   # eq. 8-12 as printed, clamped contact
 PHYSICAL = {}                                        # the file's defaults: kelvin_voigt_clamped, coulomb
+# The paper's two stated assumptions: a constant contact damping ratio (zeta 0.025 gives the file's
+# Cp = 8 N s/m at Kp 5e5 and m 0.05) and a sine-shaped stiffness over the contact direction (two lobes,
+# +-30 %); the paper gives no numbers for either.
+PAPER_ASSUMPTIONS = {"joint.contact_damping_ratio": 0.025, "joint.stiffness_variation": 0.3,
+                     "joint.stiffness_variation_order": 2}
 ROWS: list[dict] = []
 
 
@@ -232,9 +237,16 @@ def force_sweeps(base: Scene, figures: Path, runs: int, duration: float, workers
         point_ci(r6a, "peak_force", **{"joint.contact_stiffness": 2e6, "ball.link_stiffness": 1e4})
     row("6a", "Contact force increases with contact stiffness", cfg + ", prescribed socket, physical laws; Ks 1e4",
         f"peak |F| {tri(a)} N at Kp 1e5, {tri(b)} N at 2e6", verdict(a, b, True))
+    rpa = sweep(params, [Axis("joint.contact_stiffness", (1e5, 2e6), log=True)], runs, duration, workers,
+                fixed=PAPER_ASSUMPTIONS)
+    a, b = (point_ci(rpa, "peak_force", **{"joint.contact_stiffness": k}) for k in (1e5, 2e6))
+    row("6a", "Contact force increases with contact stiffness",
+        cfg + ", prescribed socket, the paper's assumptions (damping ratio 0.025, stiffness +-30 % over direction); Ks 1e4",
+        f"peak |F| {tri(a)} N at Kp 1e5, {tri(b)} N at 2e6", verdict(a, b, True))
     for label, extra in (("physical laws", {}), ("printed contact law (eq. 1)", PRINTED_CONTACT),
                          ("printed friction law (eq. 8-12)", PRINTED_FRICTION),
-                         ("dynamic socket, physical laws", {"socket.mode": "dynamic"})):
+                         ("dynamic socket, physical laws", {"socket.mode": "dynamic"}),
+                         ("the paper's assumptions (damping ratio, stiffness over direction)", PAPER_ASSUMPTIONS)):
         r = r6a if not extra else sweep(params, [Axis("ball.link_stiffness", (5e3, 2e4))], runs, duration,
                                         workers, fixed=extra)
         where = {"joint.contact_stiffness": 5e5} if not extra else {}
@@ -254,7 +266,9 @@ def force_sweeps(base: Scene, figures: Path, runs: int, duration: float, workers
     for label, extra, name in (("physical laws", {}, "fig7.png"),
                                ("printed contact law (eq. 1)", PRINTED_CONTACT, "fig7_printed_contact.png"),
                                ("printed friction law (eq. 8-12)", PRINTED_FRICTION, "fig7_printed_friction.png"),
-                               ("dynamic socket, physical laws", {"socket.mode": "dynamic"}, "fig7_dynamic.png")):
+                               ("dynamic socket, physical laws", {"socket.mode": "dynamic"}, "fig7_dynamic.png"),
+                               ("the paper's assumptions (damping ratio, stiffness over direction)", PAPER_ASSUMPTIONS,
+                                "fig7_paper_assumptions.png")):
         r7 = sweep(params, [Axis("joint.clearance", clearances, log=True),
                             Axis("joint.friction_coefficient", (0.06, 0.1))], runs, duration, workers, fixed=extra)
         plot_sweep(r7, figures / name)
@@ -356,8 +370,10 @@ def write_page(out: Path, command: str, elapsed: float, quick: bool, commit: str
              "has a bootstrap interval from resampling the runs of every point.", "",
              "Verdicts: *reproduced* = the stated direction holds and the 95 % intervals of the compared ends do "
              "not overlap; *opposite* = the other direction holds as clearly; *not resolved* = they overlap.", "",
-             "Not offered by the model yet, so not in any row: the paper's constant contact damping ratio and its "
-             "direction-dependent (sine-shaped) contact stiffness.", "",
+             "*The paper's assumptions*: its constant contact damping ratio (`joint.contact_damping_ratio` "
+             "0.025, which gives the file's Cp = 8 N s/m at Kp 5e5) and its sine-shaped contact stiffness over "
+             "the contact direction (`joint.stiffness_variation` 0.3, two lobes); the paper gives no numbers "
+             "for either, these are ours.", "",
              "| Fig. | statement (paper) | configuration | measured (95 % interval) | result |",
              "|---|---|---|---|---|"]
     def cell(text: str) -> str:
@@ -371,10 +387,11 @@ def write_page(out: Path, command: str, elapsed: float, quick: bool, commit: str
               "![clearance 0.1 mm](figures/fig4_small_clearance.png)", "",
               "![Fig. 6a](figures/fig6a.png) ![Fig. 6b](figures/fig6b.png)", "",
               "Fig. 7 (contact force against clearance, mu 0.06 and 0.1): physical laws, printed contact law, "
-              "printed friction law, dynamic socket:", "",
+              "printed friction law, dynamic socket, the paper's assumptions:", "",
               "![Fig. 7, physical laws](figures/fig7.png) ![Fig. 7, printed contact law](figures/fig7_printed_contact.png)",
               "![Fig. 7, printed friction law](figures/fig7_printed_friction.png) "
-              "![Fig. 7, dynamic socket](figures/fig7_dynamic.png)", "",
+              "![Fig. 7, dynamic socket](figures/fig7_dynamic.png)",
+              "![Fig. 7, the paper's assumptions](figures/fig7_paper_assumptions.png)", "",
               "![Fig. 8](figures/fig8.png)", "",
               "## How the contact-pattern components are measured", "",
               "`spherical-joint-sim patterns run.mcap` (module `spherical_joint_sim/analysis/patterns.py`) prints "

@@ -174,11 +174,16 @@ def resolve(function: Callable | str | None) -> Callable:
 def run_task(task: Task, function: Callable | str | None = None,
              identify: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Execute one task (top-level and picklable: the unit of work of every executor)."""
+    from ..integrators import IntegrationError
     t0 = time.perf_counter()
-    samples = resolve(function)(task.parameters, task.duration)
-    metrics = run_metrics(samples, identify)
+    try:
+        samples = resolve(function)(task.parameters, task.duration)
+    except IntegrationError as exc:     # a run that diverges or cannot be integrated: counted, not fatal
+        metrics, failed = {m: math.nan for m in METRICS}, " ".join(str(exc).split())[:300]
+    else:
+        metrics, failed = run_metrics(samples, identify), ""
     return {"point": task.point, "run": task.run, "seed": task.seed, **task.values, **metrics,
-            "wall_time": time.perf_counter() - t0}
+            "failed": failed, "wall_time": time.perf_counter() - t0}
 
 
 def _run_chunk(tasks: list[Task], function, identify) -> list[dict[str, Any]]:
@@ -296,7 +301,7 @@ class SweepResult:
     config: dict = field(default_factory=dict)
 
     def point_columns(self) -> list[str]:
-        cols = ["point"] + [a.name for a in self.axes] + ["runs"]
+        cols = ["point"] + [a.name for a in self.axes] + ["runs", "failed_runs"]
         for m in METRICS:
             cols += [f"{m}_{s}" for s in ("mean", "std", "ci_low", "ci_high")]
             if m in ("frequency_1", "damping_1", "frequency_2"):
@@ -304,7 +309,7 @@ class SweepResult:
         return cols
 
     def run_columns(self) -> list[str]:
-        return ["point", "run", "seed"] + [a.name for a in self.axes] + list(METRICS) + ["wall_time"]
+        return ["point", "run", "seed"] + [a.name for a in self.axes] + list(METRICS) + ["failed", "wall_time"]
 
 
 def aggregate(axes: list[Axis], rows: list[dict]) -> list[dict]:
@@ -314,7 +319,8 @@ def aggregate(axes: list[Axis], rows: list[dict]) -> list[dict]:
     points = []
     for p in sorted(by_point):
         mine = by_point[p]
-        point = {"point": p, **{a.name: mine[0][a.name] for a in axes}, "runs": len(mine)}
+        point = {"point": p, **{a.name: mine[0][a.name] for a in axes}, "runs": len(mine),
+                 "failed_runs": sum(1 for r in mine if r.get("failed"))}   # their metrics are left out
         for m in METRICS:
             s = summarize((r[m] for r in mine), nonnegative=True)     # every metric is >= 0
             point.update({f"{m}_{k}": s[k] for k in ("mean", "std", "ci_low", "ci_high")})

@@ -58,6 +58,10 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if value is not None and not np.isfinite(value):
             return _fail(f"--{name} must be a finite time [s], got {value}", 2)
+    if args.max_frequency is not None and not (np.isfinite(args.max_frequency) and args.max_frequency > 0):
+        return _fail(f"--max-frequency must be a positive frequency [Hz], got {args.max_frequency}", 2)
+    if not args.max_order >= 1:
+        return _fail(f"--max-order must be >= 1, got {args.max_order}", 2)
     if args.start is not None and args.end is not None and not args.end > args.start:
         return _fail(f"--end {args.end:g} must be later than --start {args.start:g}", 2)
     decimate = args.decimate if args.decimate == "auto" else _int(args.decimate)
@@ -73,8 +77,11 @@ def run(args: argparse.Namespace) -> int:
     from ..analysis.identification import identify_record, why_no_modes
     from ..analysis.runs import clearance_of, load_run
 
+    from ..recording import NotMcapError
     try:
         rec = load_run(path, args.start, args.end)
+    except NotMcapError as exc:                    # not a recording at all: the user's mistake
+        return _fail(f"{path}: cannot read the recording: {exc}", 2)
     except Exception as exc:                       # a damaged or foreign file: say which and why
         return _fail(f"{path}: cannot read the recording: {exc}")
     if rec.ball_position is None or len(rec.t) == 0:

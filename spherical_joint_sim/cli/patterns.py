@@ -75,10 +75,11 @@ def run(args: argparse.Namespace) -> int:
         if not path.is_file():
             return _fail(f"{path}: no such file")
         from ..analysis.runs import load_run
+        from ..recording import NotMcapError
         try:
             run_ = load_run(path, args.start, args.end)
         except Exception as exc:                    # a damaged or foreign file: say which and why
-            return _fail(f"{path}: cannot read the recording: {exc}", 1)
+            return _fail(f"{path}: cannot read the recording: {exc}", 2 if isinstance(exc, NotMcapError) else 1)
         label = str(path)
     params = scene.to_parameters() if scene is not None else run_.parameters
     from ..analysis.runs import clearance_of

@@ -13,13 +13,13 @@ One job per module, dependencies pointing down:
 """
 from .cdr import cdr_payloads
 from .qos import qos_from_yaml, qos_to_data, qos_to_yaml
-from .reader import ChannelInfo, LostChunk, RawMessage, iter_messages, read_channels
+from .reader import ChannelInfo, LostChunk, NotMcapError, RawMessage, iter_messages, read_channels
 from .run import RecordedRun, read_run
 from .layout import LIBRARY, METADATA_NAME
 from .writer import (DEFAULT_CHUNK_DURATION, DEFAULT_CHUNK_SIZE, DEFAULT_FIRST_CHUNK_SIZE,
                      INFINITE_NS, McapRecorder)
 
 __all__ = ["McapRecorder", "RecordedRun", "read_run", "read_channels", "iter_messages",
-           "ChannelInfo", "RawMessage", "LostChunk", "cdr_payloads", "qos_to_yaml", "qos_from_yaml",
+           "ChannelInfo", "RawMessage", "LostChunk", "NotMcapError", "cdr_payloads", "qos_to_yaml", "qos_from_yaml",
            "qos_to_data", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_DURATION",
            "DEFAULT_FIRST_CHUNK_SIZE", "METADATA_NAME", "INFINITE_NS", "LIBRARY"]

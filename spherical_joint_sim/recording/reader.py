@@ -47,6 +47,10 @@ _PARSE_ERRORS = (McapError, EOFError, ValueError, struct.error, UnicodeDecodeErr
                  KeyError, OverflowError)
 
 
+
+class NotMcapError(ValueError):
+    """The file is no MCAP recording at all (not damaged: something else, e.g. a wrong path)."""
+
 @dataclass(frozen=True)
 class ChannelInfo:
     """A recorded topic: name as recorded, type, encodings, offered QoS and type hash."""
@@ -345,7 +349,7 @@ class Scan:
             size = os.fstat(f.fileno()).st_size
             head = f.read(len(MAGIC))
             if head != MAGIC:
-                raise ValueError(f"{self.path} is not an MCAP file: it does not start with the "
+                raise NotMcapError(f"{self.path} is not an MCAP file: it does not start with the "
                                  f"MCAP magic")
             indexes = self._read_summary(f, size)
             if indexes is not None:
@@ -431,11 +435,11 @@ class Scan:
             opcode, length = _HEAD.unpack(head)
             if length > size - pos - 9:
                 if first:
-                    raise ValueError(f"{self.path} is not an MCAP file: first record overruns "
+                    raise NotMcapError(f"{self.path} is not an MCAP file: first record overruns "
                                      f"the file")
                 break                                   # torn tail: keep what came before
             if first and opcode != Opcode.HEADER:
-                raise ValueError(f"{self.path} is not an MCAP file: no header record")
+                raise NotMcapError(f"{self.path} is not an MCAP file: no header record")
             first = False
             if opcode == Opcode.CHUNK and length >= _CHUNK_HEAD.size:
                 for out in (finish(), flush_loose()):

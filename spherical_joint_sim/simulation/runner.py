@@ -28,8 +28,8 @@ from ..core.scene import Scene
 
 log = logging.getLogger(__name__)
 
-#: A run has diverged when the ball is farther outside the socket than this many clearances
-#: (at least 0.1 mm of clearance counted): no contact law keeps a penetration like that.
+#: A run has diverged when the ball is farther outside the socket than this many clearances, and
+#: than its own radius: no contact law keeps a penetration like that.
 DIVERGED_CLEARANCES = 100.0
 
 
@@ -202,14 +202,14 @@ class Simulation:
     def _check_bounded(self, ts, out) -> None:
         """Stop a run whose ball left the socket by ``DIVERGED_CLEARANCES`` clearances or whose
         outputs are not finite, instead of producing numbers nobody should read."""
-        bound = DIVERGED_CLEARANCES * max(self.scene["joint.clearance"], 1e-4)
+        bound = max(DIVERGED_CLEARANCES * self.scene["joint.clearance"], self.scene["joint.ball_radius"])
         lam = out[:, tc.O_LAMBDA]
         bad = np.nonzero(~(lam <= bound) | ~np.isfinite(out).all(axis=1))[0]
         if bad.size and self.scene["joint.contact_stiffness"] > 0.0:
             i = int(bad[0])
             raise DivergenceError(
                 f"the run diverged at t = {ts[i]:.9g} s: the ball is {lam[i]:.3g} m outside the socket "
-                f"(more than {DIVERGED_CLEARANCES:g} clearances; force {np.linalg.norm(out[i, tc.O_FORCE:tc.O_FORCE + 3]):.3g} N). "
+                f"(more than {DIVERGED_CLEARANCES:g} clearances and the ball's radius; force {np.linalg.norm(out[i, tc.O_FORCE:tc.O_FORCE + 3]):.3g} N). "
                 f"Check the excitation, spins and contact parameters, or use another solver.method")
 
     def run(self, duration: float, chunk: int = 4096,
