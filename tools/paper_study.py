@@ -370,6 +370,9 @@ def write_page(out: Path, command: str, elapsed: float, quick: bool, commit: str
              "has a bootstrap interval from resampling the runs of every point.", "",
              "Verdicts: *reproduced* = the stated direction holds and the 95 % intervals of the compared ends do "
              "not overlap; *opposite* = the other direction holds as clearly; *not resolved* = they overlap.", "",
+             "A run that diverges (the ball more than 100 clearances, and its own radius, outside the socket: "
+             "only the printed friction law does that here) is counted as failed and left out of its point's "
+             "statistics (`failed_runs` in the sweep's points.csv); a point whose runs all failed shows '-'.", "",
              "*The paper's assumptions*: its constant contact damping ratio (`joint.contact_damping_ratio` "
              "0.025, which gives the file's Cp = 8 N s/m at Kp 5e5) and its sine-shaped contact stiffness over "
              "the contact direction (`joint.stiffness_variation` 0.3, two lobes); the paper gives no numbers "
