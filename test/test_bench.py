@@ -104,3 +104,17 @@ def test_mean_interval_t_and_bootstrap():
     assert v.min() <= blo <= v.mean() <= bhi <= v.max()
     assert accuracy.mean_interval([2.0, 2.0]) == (2.0, 2.0)
     assert all(np.isnan(accuracy.mean_interval([1.0])))
+
+
+def test_windows_of_a_long_run(tmp_path):
+    """bench --windows: the default method's cost per simulated second in windows of one run."""
+    from spherical_joint_sim.analysis import bench as B
+    assert B.parse_windows("0:1,2:3.5") == [(0.0, 1.0), (2.0, 3.5)]
+    for bad in ("1:0", "0:1,0.5:2", "a:b", "3"):
+        with pytest.raises(ValueError, match="--windows"):
+            B.parse_windows(bad)
+    rows = B.horizon_windows(Scene.default(), [(0.0, 0.05), (0.1, 0.15)], block=0.02)
+    assert [r["window"] for r in rows] == ["0-0.05 s", "0.1-0.15 s"]
+    assert all(r["cpu_ms_per_s"] > 0 and r["steps_per_s"] > 0 for r in rows) and rows[0]["ratio_to_first"] == 1.0
+    assert main(["bench", "--windows", "0:0.02", "--out", str(tmp_path)]) == 0
+    assert "CPU ms / sim s" in (tmp_path / "windows.md").read_text() and (tmp_path / "windows.json").exists()

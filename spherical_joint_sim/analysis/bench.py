@@ -518,3 +518,69 @@ def run(scenes: dict[str, Scene], out: Path, duration: float = 1.0, peer_duratio
     (out / "bench.md").write_text(markdown(rows, info, speed, command, compile_cold))
     plot(rows, out / "work_precision.png", default)
     return result
+
+
+# ---- long horizons: cost in windows of one long run ----------------------------------------------
+def parse_windows(text: str) -> list[tuple[float, float]]:
+    """'0:10,25:35,290:300' -> [(0, 10), (25, 35), (290, 300)] [s of simulated time]."""
+    out = []
+    for part in text.split(","):
+        a, sep, b = part.partition(":")
+        try:
+            lo, hi = float(a), float(b)
+        except ValueError:
+            raise ValueError(f"--windows {text!r}: expected START:END[,START:END...] in seconds") from None
+        if not (sep and 0.0 <= lo < hi and math.isfinite(hi)):
+            raise ValueError(f"--windows {text!r}: each window needs 0 <= START < END")
+        out.append((lo, hi))
+    if any(b[0] < a[1] for a, b in zip(out, out[1:])):
+        raise ValueError(f"--windows {text!r}: windows must be in order and not overlap")
+    return out
+
+
+def horizon_windows(scene: Scene, windows: list[tuple[float, float]], block: float = 1.0) -> list[dict]:
+    """One run of ``scene`` from t = 0 to the last window's end, in blocks of ``block`` s; per window:
+    CPU time per simulated second (process time, so a shared machine's waits do not count), steps,
+    rejected steps and events per simulated second. Regime changes of long runs (the default scene's
+    permanent contact after ~25 s) show as windows that cost more than the first."""
+    sim = Simulation(scene)
+    warm_up(scene)
+    n_block = max(1, int(round(block / sim.dt)))
+    rows, w = [], 0
+    cpu = 0.0
+    mark = None
+    while w < len(windows):
+        lo, hi = windows[w]
+        if mark is None and sim.t >= lo - 1e-12:
+            st = sim.method.stats()
+            mark = (sim.t, cpu, st["steps"], st["rejected_steps"], st.get("events", 0))
+        n = n_block if mark is not None else max(1, min(n_block, int(round((lo - sim.t) / sim.dt))))
+        if mark is not None:
+            n = max(1, min(n, int(round((hi - sim.t) / sim.dt))))
+        t0 = time.process_time()
+        sim.step(n)
+        cpu += time.process_time() - t0
+        if mark is not None and sim.t >= hi - 1e-12:
+            st = sim.method.stats()
+            span = sim.t - mark[0]
+            rows.append({"window": f"{lo:g}-{hi:g} s", "start": lo, "end": hi,
+                         "cpu_ms_per_s": 1e3 * (cpu - mark[1]) / span,
+                         "steps_per_s": (st["steps"] - mark[2]) / span,
+                         "rejected_per_s": (st["rejected_steps"] - mark[3]) / span,
+                         "events_per_s": (st.get("events", 0) - mark[4]) / span})
+            mark = None
+            w += 1
+    first = rows[0]["cpu_ms_per_s"]
+    for r in rows:
+        r["ratio_to_first"] = r["cpu_ms_per_s"] / first
+    return rows
+
+
+def windows_markdown(rows: list[dict], scene: Scene, command: str) -> str:
+    lines = [f"Long horizon, {scene['solver.method']} ({default_setting(scene)[1]}), one run, `{command}`:", "",
+             "| window | CPU ms / sim s | x first window | steps / s | rejected / s | events / s |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['window']} | {r['cpu_ms_per_s']:.2f} | {r['ratio_to_first']:.2f} | "
+                     f"{r['steps_per_s']:.0f} | {r['rejected_per_s']:.0f} | {r['events_per_s']:.0f} |")
+    return "\n".join(lines) + "\n"

@@ -25,6 +25,10 @@ def add_arguments(parser) -> None:
                         help="longest horizon of the pointwise error [s]")
     parser.add_argument("--out", default="bench", metavar="DIR", help="output directory")
     parser.add_argument("--quick", action="store_true", help="fewer settings (smoke test)")
+    parser.add_argument("--windows", default=None, metavar="A:B,C:D",
+                        help="instead of the work-precision bench: the default method's cost per simulated "
+                             "second in windows of one long run of the reference scene, e.g. 0:10,25:35,290:300 "
+                             "(writes windows.json and windows.md)")
     parser.add_argument("--no-compile-probe", action="store_true",
                         help="skip measuring numba compile time from an empty cache (a child process)")
 
@@ -46,6 +50,21 @@ def run(args) -> int:
         return 2
     scenes = {"reference": base, "planar": bench.planar_scene(base)}
     command = "spherical-joint-sim " + " ".join(shlex.quote(a) for a in args._argv)
+    if args.windows:
+        import json
+        try:
+            windows = bench.parse_windows(args.windows)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        rows = bench.horizon_windows(base, windows)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "windows.json").write_text(json.dumps({"command": command, "rows": rows}, indent=1))
+        text = bench.windows_markdown(rows, base, command.strip())
+        (out / "windows.md").write_text(text)
+        print(text, end="")
+        return 0
     result = bench.run({n: scenes[n] for n in names}, Path(args.out), args.duration, args.peer_duration,
                        args.horizon, args.quick, command.strip(), compile_probe=not args.no_compile_probe)
     out = Path(args.out).resolve()
