@@ -13,11 +13,13 @@ DISK_HORIZON = 3600.0
 
 
 def diagnostic_array(name: str, hardware_id: str, problems: list[str], values: dict[str, str],
-                     stamp_ns: int) -> DiagnosticArray:
-    """One DiagnosticStatus: WARN with the problems joined, else OK 'running'."""
+                     stamp_ns: int, errors: list[str] = ()) -> DiagnosticArray:
+    """One DiagnosticStatus: ERROR with the errors (then the problems) joined, else WARN with the
+    problems joined, else OK 'running'."""
     status = DiagnosticStatus(name=name, hardware_id=hardware_id)
-    status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-    status.message = "; ".join(problems) or "running"
+    status.level = (DiagnosticStatus.ERROR if errors else
+                    DiagnosticStatus.WARN if problems else DiagnosticStatus.OK)
+    status.message = "; ".join([*errors, *problems]) or "running"
     status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
     msg = DiagnosticArray(status=[status])
     msg.header.stamp.sec, msg.header.stamp.nanosec = T.stamp_fields(stamp_ns)
@@ -36,6 +38,8 @@ def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, 
         problems.append("excitation input stale")
     if inputs.dropped:
         problems.append(f"{inputs.dropped_total} excitation messages dropped")
+    if inputs.lost:
+        problems.append(f"{inputs.lost} excitation messages lost before the callback")
     realtime = mode == "realtime"
     latency = pacer.latency_p99()
     values = {
@@ -53,6 +57,8 @@ def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, 
         "energy_j": f"{last.energy[-1]:.6g}",
         "inputs_received": str(inputs.received),
         "dropped_inputs": str(inputs.dropped_total),
+        "lost_inputs": str(inputs.lost),
+        "input_sequence_restarts": str(inputs.gaps.restarts),
         **{f"dropped: {reason}": str(n) for reason, n in inputs.dropped.items()},
         **{f"method.{k}": str(v) for k, v in method_stats.items()},
     }

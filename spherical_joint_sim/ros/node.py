@@ -19,6 +19,14 @@ Stepping modes (see docs/node.md):
 * ``node.realtime: false``: free run, as fast as possible, ``/clock`` published; with
   ``excitation.source: topic`` it runs in *lockstep* instead: every accepted ``excitation``
   message advances exactly one period with that input (a deterministic handshake).
+
+Faults never end the process (see docs/node.md, "Faults"): a step the method cannot integrate is
+retried with the stiff method (``rodas4``); if that fails too, the input that caused it is
+rejected (back to the last input that integrated, else zero) or the run-time parameter change
+rolled back; if nothing helps (or the run diverged with nothing to undo) the node enters an ERROR
+state: sample topics stop (nothing made up), /diagnostics goes on at ERROR, ``~/reset`` restarts.
+Non-finite samples are never published (dropped and counted); a recording that fails (disk full)
+is closed and the node goes on without it. Every such event is logged and shown at ERROR level.
 """
 from __future__ import annotations
 
@@ -26,7 +34,10 @@ import logging
 import signal
 import sys
 import time
+from dataclasses import fields
 from pathlib import Path
+
+import numpy as np
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -34,6 +45,7 @@ from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -43,19 +55,36 @@ from visualization_msgs.msg import MarkerArray
 
 from .. import NODE_NAME
 from ..core.parameters import ParameterError
-from ..core.samples import contact_onsets
+from ..core.samples import Samples, contact_onsets
+from ..integrators import IntegrationError
 from ..interface import topics as T
 from ..recording import cdr_payloads
 from ..simulation import Simulation
+from ..simulation.runner import DivergenceError
 from . import parameters as P
 from .diagnostics import diagnostic_array, disk_warning, shutdown_report, simulation_status
-from .inputs import InputWatch, input_problem
+from .inputs import InputWatch, input_limit, input_problem
 from .markers import MarkerPublisher
 from .pacing import FREE_RUN_BATCH_SECONDS, FREE_RUN_SLICE, RealTimePacer, free_run_batch  # noqa: F401
 from .qos import rclpy_qos
 
 #: Topics whose reliability ``node.qos_reliability`` sets.
 DATA_TOPICS = T.SAMPLE_TOPICS + (T.MARKERS,)
+#: The method a failed step is retried with.
+STIFF_METHOD = "rodas4"
+
+
+def finite_rows(samples: Samples) -> np.ndarray:
+    """Per sample, whether every published number of it is finite."""
+    ok = np.ones(len(samples), dtype=bool)
+    for f in fields(Samples):
+        values = getattr(samples, f.name)
+        ok &= np.isfinite(values.reshape(len(samples), -1)).all(axis=1)
+    return ok
+
+
+def select_rows(samples: Samples, keep: np.ndarray) -> Samples:
+    return Samples(**{f.name: getattr(samples, f.name)[keep] for f in fields(Samples)})
 
 
 def _recording_path(path: Path, run: int) -> Path:
@@ -93,8 +122,21 @@ class SphericalJointSimNode(Node):
         package_log.propagate = False
         self.scene, self.ros_params = P.declare_all(self, sys.argv if argv is None else argv)
         self.sim = Simulation(self.scene)
-        self.sim.step(1)                 # warm-up: kernels compiled before the clock starts
+        try:
+            self.sim.step(1)             # warm-up: kernels compiled before the clock starts
+        except IntegrationError:
+            pass                         # the first tick meets it again and falls back (see _step)
         self.sim.reset()
+        # faults (see the module docstring): the ERROR state, this window's and lasting errors
+        self.error: str | None = None
+        self._window_errors: list[str] = []
+        self.recording_error: str | None = None
+        self.faults = {"stiff_fallbacks": 0, "rejected_inputs": 0, "rolled_back_changes": 0,
+                       "non_finite_dropped": 0}
+        self._input = self._good_input = (0.0, 0.0, 0.0)
+        self._rollback: dict | None = None         # the last run-time change's previous values
+        self._rolling_back = False
+        self.input_limit = input_limit(self.scene)
         self.realtime = self.scene["node.realtime"]
         self.topic_input = self.scene["excitation.source"] == "topic"
         self.lockstep = self.topic_input and not self.realtime
@@ -121,6 +163,8 @@ class SphericalJointSimNode(Node):
         self._marker_every_ns = int(round(1e9 / marker_rate)) if marker_rate > 0 else 0
         self.input_sub = None
         if self.topic_input:
+            # (message, info): the info's publisher sequence numbers count what was lost before
+            # the callback (a keep-last queue that overflowed)
             self.input_sub = self.create_subscription(Vector3Stamped, T.EXCITATION, self.on_excitation,
                                                       qos[T.EXCITATION])
         self.reset_srv = self.create_service(Trigger, "~/reset", self.on_reset)
@@ -142,6 +186,10 @@ class SphericalJointSimNode(Node):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         self._publish(self.sim.current_sample())
+        if self.topic_input:
+            self.get_logger().info(f"excitation messages above {self.input_limit:.3g} m are dropped "
+                                   "(the held displacement at which the joint at rest would penetrate "
+                                   "half a clearance)")
         mode = "real time" if self.realtime else ("lockstep with the excitation topic" if self.lockstep
                                                   else "free run (as fast as possible, /clock)")
         self.get_logger().info(
@@ -151,6 +199,8 @@ class SphericalJointSimNode(Node):
     # -- parameters --
     def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate run-time changes against the whole scene; refuse with the reason."""
+        if self._rolling_back:
+            return SetParametersResult(successful=True)
         try:
             scene_changes, _ = P.split_changes(params)
             self.sim.check_update(scene_changes)
@@ -162,8 +212,13 @@ class SphericalJointSimNode(Node):
     def on_parameters_set(self, params: list[Parameter]) -> None:
         """Accepted changes take effect at the next step."""
         scene_changes, ros_changes = P.split_changes(params)
+        if self._rolling_back:
+            return
         if scene_changes:
+            self._rollback = {name: self.sim.scene[name] for name in scene_changes}
             self.scene = self.sim.update(scene_changes)
+            if self.topic_input:
+                self.input_limit = input_limit(self.scene)
         self.ros_params.update(ros_changes)
         changed = {**scene_changes, **ros_changes}
         if changed:
@@ -182,16 +237,22 @@ class SphericalJointSimNode(Node):
         """Free run: batches of periods for FREE_RUN_SLICE s of wall time, then re-trigger (queued
         behind waiting callbacks, so services, parameters and diagnostics are served between)."""
         deadline = time.perf_counter() + FREE_RUN_SLICE
-        self._advance(self.batch)
-        while not self.stop_requested and time.perf_counter() < deadline:
-            self._advance(self.batch)
+        batch = 1 if self.faults["stiff_fallbacks"] else self.batch    # the stiff method is slow
+        self._advance(batch)
+        while not self.stop_requested and self.error is None and time.perf_counter() < deadline:
+            self._advance(batch)
         if not self.stop_requested:
             self.free_run.trigger()
 
-    def on_excitation(self, msg: Vector3Stamped) -> None:
-        """Excitation input: checked, recorded, held; in lockstep it advances one period."""
+    def on_excitation(self, msg: Vector3Stamped, info=None) -> None:
+        """Excitation input: losses counted, checked, recorded, held; in lockstep it advances one
+        period."""
+        lost = self.inputs.gaps.seen(info)
+        if lost:
+            self.get_logger().warning(f"{lost} excitation messages lost before the callback (queue "
+                                      f"overflow); {self.inputs.lost} so far", throttle_duration_sec=1.0)
         u = (msg.vector.x, msg.vector.y, msg.vector.z)
-        reason = input_problem(msg.header.frame_id, u, self.sim.scene["joint.clearance"])
+        reason = input_problem(msg.header.frame_id, u, self.input_limit)
         if reason is not None:
             self.inputs.dropped[reason] += 1
             self.get_logger().warning(f"excitation message dropped: {reason} (frame_id "
@@ -199,12 +260,16 @@ class SphericalJointSimNode(Node):
                                       "dropped so far", throttle_duration_sec=1.0)
             return
         self.sim.set_input(u)
+        self._input = u
         if self.inputs.accepted():
             self.get_logger().info("excitation input resumed")
         if self.recorder is not None:
-            self.recorder.write_excitation(int(T.stamp_ns(self.sim.t)), u,
-                                           stamp_ns=T.join_stamp(msg.header.stamp),
-                                           frame_id=msg.header.frame_id)
+            try:
+                self.recorder.write_excitation(int(T.stamp_ns(self.sim.t)), u,
+                                               stamp_ns=T.join_stamp(msg.header.stamp),
+                                               frame_id=msg.header.frame_id)
+            except OSError as exc:
+                self._recording_failed(exc)
         if self.lockstep:
             self._advance(1)
 
@@ -219,14 +284,116 @@ class SphericalJointSimNode(Node):
         if first:
             self.get_logger().warning(f"no excitation message for {timeout:g} s: input decays to zero")
         self.sim.decay_input(periods)
+        self._input = self._good_input = (0.0, 0.0, 0.0)   # what a failed step falls back to
 
     def _advance(self, n: int) -> None:
-        """Core call: n periods; then the messages (and the recording) of the n samples."""
-        self._publish(self.sim.step(n))
+        """Core call: n periods; then the messages (and the recording) of the n samples. Nothing
+        in the ERROR state."""
+        if self.error is not None:
+            return
+        samples = self._step(n)
+        if samples is not None:
+            self._publish(samples)
+
+    # -- faults --
+    def _fault(self, text: str) -> None:
+        """An ERROR event: the log, and /diagnostics at ERROR for the window it happened in."""
+        self.get_logger().error(text)
+        self._window_errors.append(text)
+
+    def _step(self, n: int) -> Samples | None:
+        """``sim.step(n)`` that does not give up on the first failure (the module docstring's
+        ladder: stiff method, input rejected, parameter change rolled back, ERROR state). Each
+        retry starts from the state before the call (``Simulation.step`` is all or nothing)."""
+        try:
+            return self._stepped(self.sim.step(n))
+        except IntegrationError as exc:
+            error = exc
+        t = f"t = {self.sim.t:.6g} s"
+        if not isinstance(error, DivergenceError) and self.sim.method.name != STIFF_METHOD:
+            self.faults["stiff_fallbacks"] += 1
+            self._fault(f"integration failed at {t} ({error}); retrying with the stiff method "
+                        f"{STIFF_METHOD} for the rest of the run (~/reset returns to "
+                        f"{self.scene['solver.method']})")
+            self.sim.use_method(STIFF_METHOD)
+            try:
+                return self._stepped(self.sim.step(n))
+            except IntegrationError as exc:
+                error = exc
+        if self.topic_input and self._input != self._good_input:
+            for fallback in dict.fromkeys((self._good_input, (0.0, 0.0, 0.0))):
+                self.faults["rejected_inputs"] += 1
+                self.inputs.dropped["cannot be integrated"] += 1
+                self._fault(f"excitation input {self._input} rejected at {t}: it cannot be integrated "
+                            f"({error}); input back to {fallback}")
+                self.sim.set_input(fallback)
+                self._input = fallback
+                try:
+                    return self._stepped(self.sim.step(n))
+                except IntegrationError as exc:
+                    error = exc
+        if self._rollback:
+            old, self._rollback = self._rollback, None
+            self.faults["rolled_back_changes"] += 1
+            self._fault(f"parameter change rolled back at {t}: it cannot be integrated ({error}); "
+                        "back to " + ", ".join(f"{k}={v!r}" for k, v in old.items()))
+            self._roll_back(old)
+            try:
+                return self._stepped(self.sim.step(n))
+            except IntegrationError as exc:
+                error = exc
+        self.error = (f"{'diverged' if isinstance(error, DivergenceError) else 'integration failed'} "
+                      f"at {t}: {error}")
+        self._fault(f"ERROR state: {self.error}; sample topics stopped (the last published sample "
+                    "is the last good one), ~/reset restarts the run")
+        return None
+
+    def _stepped(self, samples: Samples) -> Samples:
+        """A step that integrated: its input is the last good one."""
+        self._good_input = self._input
+        return samples
+
+    def _roll_back(self, old: dict) -> None:
+        """The scene and the ROS parameters back to ``old`` (a run-time change that failed)."""
+        self.scene = self.sim.update(old)
+        if self.topic_input:
+            self.input_limit = input_limit(self.scene)
+        self._rolling_back = True
+        try:
+            self.set_parameters([P.as_ros_type(P.TABLE[k], Parameter(k, value=v)) for k, v in old.items()])
+        finally:
+            self._rolling_back = False
+
+    def _recording_failed(self, exc: OSError) -> None:
+        """A write error (disk full): the file closed with what it holds, the run goes on without."""
+        recorder, self.recorder = self.recorder, None
+        try:
+            recorder.close()
+        except (OSError, ValueError):
+            pass
+        self.recording_error = f"recording stopped at t = {self.sim.t:.6g} s: {exc}"
+        self._fault(f"{self.recording_error}; publishing goes on without recording")
 
     def _publish(self, samples) -> None:
-        """Record (if recording) and publish a block: the bytes are serialized once for both."""
-        payloads = cdr_payloads(samples) if self.recorder is None else self.recorder.write(samples)
+        """Record (if recording) and publish a block: the bytes are serialized once for both.
+        Samples with a non-finite number are dropped (counted, ERROR)."""
+        ok = finite_rows(samples)
+        if not ok.all():
+            dropped = int((~ok).sum())
+            self.faults["non_finite_dropped"] += dropped
+            self._fault(f"{dropped} samples with non-finite numbers not published (from "
+                        f"t = {samples.t[~ok][0]:.6g} s)")
+            if not ok.any():
+                return
+            samples = select_rows(samples, ok)
+        payloads = None
+        if self.recorder is not None:
+            try:
+                payloads = self.recorder.write(samples)
+            except OSError as exc:
+                self._recording_failed(exc)
+        if payloads is None:
+            payloads = cdr_payloads(samples)
         rows = [(pub.publish, payloads[topic]) for topic, pub in self.sample_pubs]
         for i in range(len(samples)):
             for publish, block in rows:
@@ -252,9 +419,15 @@ class SphericalJointSimNode(Node):
         """Restart from the initial state at t = 0 with the current parameters (same random
         streams, no integrator state carried over); a new recording file."""
         self.sim.reset()
+        if self.sim.method.name != self.scene["solver.method"]:
+            self.sim.use_method(self.scene["solver.method"])
+        self.error = None
+        self._input = self._good_input = (0.0, 0.0, 0.0)
+        self._rollback = None
         if self.recorder is not None:
             self._log_summary()
-            self.recorder.close()
+            self._close_recorder()
+        if self.scene["node.record"]:
             self.run_index += 1
         self._new_run()
         self._publish(self.sim.current_sample())
@@ -274,6 +447,7 @@ class SphericalJointSimNode(Node):
         self._disk_warned = False
         self.inputs.restart()
         self._window = (time.monotonic(), self.sim.t, 0)
+        self.recording_error = None
         self._open_recorder()
 
     def _open_recorder(self) -> None:
@@ -291,7 +465,20 @@ class SphericalJointSimNode(Node):
             self.recorder = McapRecorder(path, self.sim.scene.to_parameters(), topics=names,
                                          excitation_from_samples=not self.topic_input)
         except OSError as exc:
-            raise ParameterError(f"node.record = {str(path)!r}: cannot write the recording: {exc}") from None
+            if self.run_index == 0:
+                raise ParameterError(f"node.record = {str(path)!r}: cannot write the recording: {exc}") from None
+            self.recorder = None              # after a reset: the run goes on without recording
+            self.recording_error = f"cannot write the recording {path}: {exc}"
+            self._fault(self.recording_error)
+
+    def _close_recorder(self) -> None:
+        """Close the recording; a write error at close is reported, not raised."""
+        recorder, self.recorder = self.recorder, None
+        try:
+            recorder.close()
+        except (OSError, ValueError) as exc:
+            self.recording_error = f"closing the recording {recorder.path}: {exc}"
+            self._fault(self.recording_error)
 
     def _recording_size(self) -> int | None:
         try:
@@ -321,8 +508,16 @@ class SphericalJointSimNode(Node):
         problems, values = simulation_status(
             mode, self.sim.t, self.sim.dt, rtf, self.pacer, overruns_start, self.inputs, self._last,
             self.contact_count, self.sim.method.stats())
+        errors = [e for e in (self.error and f"ERROR state: {self.error}", self.recording_error) if e]
+        errors += [e for e in self._window_errors if e not in errors][:5]
+        self._window_errors = []
+        values.update({"state": "error" if self.error else "running",
+                       "recording": ("failed" if self.recording_error else
+                                     "on" if self.recorder is not None else "off"),
+                       "input_limit_m": f"{self.input_limit:.6g}",
+                       **{k: str(v) for k, v in self.faults.items()}})
         self.diag_pub.publish(diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems,
-                                               values, int(T.stamp_ns(self.sim.t))))
+                                               values, int(T.stamp_ns(self.sim.t)), errors))
         if self.recorder is not None:
             self._check_disk()
 
@@ -345,7 +540,10 @@ class SphericalJointSimNode(Node):
     def close(self) -> None:
         """Finish the recording (idempotent), stop the timers, log what the run did."""
         if self.recorder is not None:
-            self.recorder.close()
+            recorder = self.recorder
+            self._close_recorder()
+            if self.recording_error is None:
+                self.recorder = recorder          # closed; the shutdown report names it
         for timer in (self.step_timer, self.diag_timer):
             if timer is not None:
                 timer.cancel()
@@ -358,8 +556,11 @@ def make_executor(node: SphericalJointSimNode):
     """Real time and lockstep: rclpy's EventsExecutor (C++; at 1 kHz a fraction of the default
     executor's per-callback cost and tick jitter) where this rclpy has it. Free run: the
     SingleThreadedExecutor, which serves the re-triggered guard condition fairly (the
-    EventsExecutor has no guard conditions and starves timers behind an always-ready one)."""
-    if node.free_run is None:
+    EventsExecutor has no guard conditions and starves timers behind an always-ready one). With
+    the excitation topic too: the input callback takes the message info (lost messages are
+    counted from its sequence numbers), which this rclpy's EventsExecutor fails on
+    ("SystemError: null argument to internal routine")."""
+    if node.free_run is None and not node.topic_input:
         try:
             from rclpy.experimental import EventsExecutor
             return EventsExecutor()
@@ -371,7 +572,12 @@ def make_executor(node: SphericalJointSimNode):
 def main(args=None) -> int:
     """``ros2 run spherical_joint_sim node``: exit 0 on SIGINT/SIGTERM, 2 on invalid parameters."""
     argv = list(sys.argv if args is None else args)
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        P.check_command_line(argv)            # what rcl would refuse with a traceback, in one line
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except (ParameterError, _rclpy.RCLError) as exc:
+        print(f"[ERROR] [{NODE_NAME}]: invalid parameters: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
     node = None
     try:
         node = SphericalJointSimNode(argv)

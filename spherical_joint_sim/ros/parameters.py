@@ -22,7 +22,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..core.parameters import PARAMETERS, ParameterError, ParamSpec, coerce, flatten
+from ..core.parameters import (PARAMETERS, ParameterError, ParamSpec, coerce, flatten, load_yaml,
+                               ros_parameters_from_file)
 from ..core.scene import Scene
 
 _ROS_TYPE = {"float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
@@ -164,6 +165,76 @@ def override_names(argv: Sequence[str], fqn: str) -> dict[str, str]:
                 rule = next(it, "")
                 names[rule.partition(":=")[0]] = f"-p {rule}"      # -p applies to every node
     return names
+
+
+# ---- before rclpy.init ---------------------------------------------------------------------------
+def _list_problem(value) -> str | None:
+    """Why rcl refuses a list value (it needs items of one type: bool, int, float or str), or None."""
+    if not isinstance(value, list) or not value:
+        return None
+    kinds = {type(v) for v in value}
+    if len(kinds) == 1 and kinds <= {bool, int, float, str}:
+        return None
+    if kinds == {int, float}:
+        shown = ", ".join(repr(float(v)) for v in value)
+        return f"mixes integers and floats in a list {value!r}: write [{shown}]"
+    return f"list {value!r} has items of different or unsupported types (rcl needs one of bool, int, float, str)"
+
+
+def _file_problems(path: str) -> None:
+    """ParameterError for a params file rcl would refuse (or that would give the node nothing)."""
+    try:
+        ros_parameters_from_file(path)
+        with open(path, encoding="utf-8") as stream:
+            empty = not stream.read().strip()
+    except ParameterError as exc:
+        # the core matches the node's default name only; rcl also applies '/ns/name' and globs
+        try:
+            doc = load_yaml(open(path, encoding="utf-8").read())
+        except Exception:
+            raise exc from None
+        if not (isinstance(doc, Mapping) and any(isinstance(v, Mapping) and isinstance(v.get("ros__parameters"), Mapping)
+                                                  for v in doc.values())):
+            raise exc from None
+        empty = False
+    if empty:
+        raise ParameterError(f"parameters file {path!r} is empty")
+    doc = load_yaml(open(path, encoding="utf-8").read())
+    for key, section in doc.items():
+        params = section.get("ros__parameters") if isinstance(section, Mapping) else None
+        if not isinstance(params, Mapping):
+            continue
+        for name, value in flatten(params).items():
+            problem = _list_problem(value)
+            if problem is not None:
+                raise ParameterError(f"parameters file {path!r}: {key}: {name} {problem}")
+
+
+def check_command_line(argv: Sequence[str]) -> None:
+    """What rcl would refuse in ``rclpy.init`` with an RCLError traceback, as one ParameterError
+    naming the file or parameter: a params file that is missing, not a file, not UTF-8 YAML,
+    empty or without any ``ros__parameters`` section; a list that mixes types (``-p
+    excitation.direction:=[0, 0.5, 1]``) in a file or a ``-p``."""
+    for group in _ros_args(argv):
+        it = iter(group)
+        for arg in it:
+            if arg == "--params-file":
+                path = next(it, None)
+                if path is None:
+                    raise ParameterError("--params-file needs a file name")
+                _file_problems(path)
+            elif arg in ("-p", "--param"):
+                rule = next(it, None)
+                if rule is None or ":=" not in rule:
+                    raise ParameterError(f"-p {rule or ''}: expected name:=value")
+                name, _, text = rule.partition(":=")
+                try:
+                    value = load_yaml(text)
+                except yaml.YAMLError as exc:
+                    raise ParameterError(f"-p {rule}: the value is not valid YAML: {' '.join(str(exc).split())}") from None
+                problem = _list_problem(value)
+                if problem is not None:
+                    raise ParameterError(f"-p {rule}: {name} {problem}")
 
 
 # ---- declaring ------------------------------------------------------------------------------------
