@@ -556,3 +556,188 @@ print("ok")
     result = subprocess.run([python, "-c", script], env=subprocess_env, capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 0 and "ok" in result.stdout, result.stdout + result.stderr
+
+
+# ---- faults: nothing kills the node, nothing non-finite is published (issue 15) ------------------
+@pytest.mark.parametrize("content, args, expected", [
+    (None, (), "does not exist"),
+    ("", (), "is empty"),
+    ("a: [\n", (), "not valid YAML"),
+    ("other: {x: 1}\n", (), "ros__parameters"),
+    ("spherical_joint_sim:\n  ros__parameters:\n    excitation:\n      direction: [0, 0.5, 1]\n", (),
+     "excitation.direction mixes integers and floats"),
+    ("spherical_joint_sim:\n  ros__parameters: {}\n", ("-p", "excitation.direction:=[0, 0.5, 1]"),
+     "excitation.direction mixes integers and floats"),
+])
+def test_command_line_refused_before_rclpy_init(subprocess_env, tmp_path, content, args, expected):
+    """What rcl refuses with an RCLError traceback: one line naming the file or parameter, exit 2."""
+    path = tmp_path / "params.yaml"
+    if content is not None:
+        path.write_text(content)
+    cmd = [sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file", str(path), *args]
+    result = subprocess.run(cmd, env=subprocess_env, capture_output=True, text=True, timeout=60)
+    out = result.stdout + result.stderr
+    assert result.returncode == 2, out
+    assert expected in out and "invalid parameters" in out, out
+    assert "Traceback" not in out and "RCLError" not in out, out
+    assert len(out.strip().splitlines()) == 1, out
+    if content is None or "-p" not in args:
+        assert str(path) in out, out
+
+
+def test_input_limit_from_the_scene_and_sequence_gaps(default_params_file):
+    from spherical_joint_sim.ros.inputs import MAX_INPUT, SequenceGaps, input_limit, input_problem
+    scene = scene_of(default_params_file)
+    # delta + delta/2 + Kp (delta/2) / Ks = 1 + 0.5 + 25 mm
+    assert input_limit(scene) == pytest.approx(0.0265)
+    assert input_limit(scene.with_values({"joint.clearance": 2e-3})) == pytest.approx(0.053)
+    dynamic = scene.with_values({"socket.mode": "dynamic"})
+    assert input_limit(dynamic) == pytest.approx(0.0265 + 250.0 / 1e4)          # K1 in series
+    assert input_limit(scene.with_values({"ball.link_stiffness": 0.0})) == MAX_INPUT
+    assert input_problem("world", (0.02, 0, 0), input_limit(scene)) is None
+    assert "above" in input_problem("world", (0.05, 0, 0), input_limit(scene))
+    gaps = SequenceGaps()
+    assert [gaps.seen({"publication_sequence_number": s}) for s in (5, 6, 9, 10, 1, 2)] == [0, 0, 2, 0, 0, 0]
+    assert (gaps.lost, gaps.restarts) == (2, 1)
+    gaps.seen(None)
+    gaps.seen({"publication_sequence_number": None})
+    assert gaps.unknown == 2 and gaps.lost == 2
+
+
+def test_non_finite_samples_are_found(default_params_file):
+    from spherical_joint_sim.ros.node import finite_rows, select_rows
+    samples = simulate(scene_of(default_params_file), 0.005)
+    assert finite_rows(samples).all()
+    samples.force[2, 1] = math.nan
+    samples.ball_orientation[4, 0] = math.inf
+    ok = finite_rows(samples)
+    assert ok.tolist() == [True, True, False, True, False, True]
+    kept = select_rows(samples, ok)
+    assert len(kept) == 4 and np.isfinite(kept.force).all()
+
+
+def _wait_error(probe, node, text, timeout):
+    def found():
+        return any(d.status[0].level == b"\x02" and text in d.status[0].message for d in probe.got["diag"])
+    probe.spin_until(found, timeout, f"an ERROR diagnostics saying {text!r}", node)
+    return next(d.status[0] for d in probe.got["diag"] if d.status[0].level == b"\x02"
+                and text in d.status[0].message)
+
+
+def test_input_that_cannot_be_integrated_is_rejected(start_node, probe):
+    """Lockstep; a soft link (no drop limit below 1 m) and a weak contact: a 0.5 m input makes the
+    ball leave the socket (DivergenceError): that input is rejected, the period is integrated with
+    the last good input, ERROR diagnostics, and the node goes on with the next inputs."""
+    node = start_node(node__realtime="false", excitation__source="topic", ball__link_stiffness=0.0,
+                      joint__contact_stiffness=10.0, joint__contact_damping=0.0)
+    probe.spin_until(lambda: probe.excitation.get_subscription_count() > 0
+                     and probe.subs[2].get_publisher_count() > 0, 30, "discovery", node)
+    probe.spin_for(0.3)
+    dt_ns = 1_000_000
+    for k, u in enumerate([(1e-3, 0, 0)] * 3 + [(0.5, 0, 0)] + [(2e-3, 0, 0)] * 3):
+        probe.excitation.publish(_vector(*u))
+        probe.spin_until(lambda: probe.got[T.SOCKET_POSE] and probe.got[T.SOCKET_POSE][-1][0] >= (k + 1) * dt_ns,
+                         60, f"the response to input {k}", node)
+    stamps, poses = probe.array(T.SOCKET_POSE)
+    by_stamp = dict(zip((stamps // dt_ns).tolist(), poses[:, 0].tolist()))
+    assert by_stamp[4] == pytest.approx(1e-3), "the rejected input was not replaced by the last good one"
+    assert by_stamp[7] == pytest.approx(2e-3)
+    status = _wait_error(probe, node, "rejected", 5)
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["rejected_inputs"] == "1" and values["state"] == "running", values
+    for topic in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE):
+        assert np.isfinite(probe.array(topic)[1]).all()
+    assert node.stop(signal.SIGINT) == 0
+    assert "excitation input (0.5, 0.0, 0.0) rejected" in node.output
+
+
+def test_stiff_scene_at_start_falls_back_to_rodas4(start_node, probe):
+    """contact_stiffness 1e13 and contact_damping 1e9 stopped dop853 at t = 3 ms and killed the
+    node: now the step is retried with rodas4 and the node goes on publishing (ERROR reported)."""
+    node = start_node(node__realtime="true", joint__contact_stiffness=1e13, joint__contact_damping=1e9)
+    status = _wait_error(probe, node, "stiff method rodas4", 120)
+    probe.clear()
+    probe.spin_until(lambda: len(probe.got[T.WRENCH]) >= 3, 60, "samples after the fallback", node)
+    assert np.isfinite(probe.array(T.WRENCH)[1]).all()
+    probe.spin_until(lambda: probe.got["diag"] and probe.last_diagnostics().get("method.method") == "rodas4",
+                     10, "diagnostics naming rodas4", node)
+    assert node.stop(signal.SIGINT) == 0, node.output
+    assert "retrying with the stiff method rodas4" in node.output
+    assert "Traceback" not in node.output
+
+
+def test_divergence_puts_the_node_in_an_error_state(start_node, probe):
+    """A ball thrown out of a weak socket (10 m/s, Kp = 1 N/m): DivergenceError at ~13 ms, nothing to
+    undo: ERROR state, sample topics stop (no NaN), /diagnostics goes on, ~/reset restarts."""
+    node = start_node(node__realtime="false", joint__contact_stiffness=1.0, joint__contact_damping=0.0,
+                      ball__link_stiffness=1.0, ball__initial_velocity="[10.0, 0.0, 0.0]")
+    _wait_error(probe, node, "ERROR state: diverged", 60)
+    stamps, values = probe.array(T.WRENCH)
+    assert np.isfinite(values).all() and stamps.max() < 13_000_000
+    count = len(probe.got[T.WRENCH])
+    probe.spin_for(1.5)
+    assert len(probe.got[T.WRENCH]) == count, "samples published in the ERROR state"
+    assert probe.last_diagnostics()["state"] == "error"
+    probe.spin_until(probe.reset.service_is_ready, 10, "the reset service", node)
+    assert probe.wait(probe.reset.call_async(Trigger.Request())).success
+    probe.spin_until(lambda: len(probe.got[T.WRENCH]) > count, 10, "samples after the reset", node)
+    assert node.stop(signal.SIGINT) == 0
+
+
+def test_burst_of_input_messages_lost_are_counted(start_node, probe):
+    """20 000 messages at once into a keep-last queue: what never reached the callback is counted
+    from the publisher's sequence numbers (received + lost = published)."""
+    node = start_node(node__realtime="true", node__rate=200.0, excitation__source="topic")
+    probe.spin_until(lambda: probe.excitation.get_subscription_count() > 0
+                     and len(probe.got[T.SOCKET_POSE]) > 5, 30, "the node", node)
+    n = 20_000
+    for k in range(n):
+        probe.excitation.publish(_vector(1e-4 * (k % 7), 0, 0))
+
+    def accounted():
+        if not probe.got["diag"]:
+            return False
+        d = probe.last_diagnostics()
+        return int(d["inputs_received"]) + int(d["lost_inputs"]) >= n
+    probe.spin_until(accounted, 30, "diagnostics accounting for every message", node)
+    d = probe.last_diagnostics()
+    assert int(d["inputs_received"]) + int(d["lost_inputs"]) == n, d
+    assert int(d["lost_inputs"]) > 0 and "lost before the callback" in d["message"], d
+    assert node.stop(signal.SIGINT) == 0
+
+
+def test_disk_full_while_recording_keeps_publishing(tmp_path, default_params_file, monkeypatch):
+    """main() in this process; the recorder's 3rd write raises OSError (disk full): the node closes
+    the recording, reports ERROR and goes on publishing without it; exit 0."""
+    import errno
+
+    from spherical_joint_sim.recording import McapRecorder
+    from spherical_joint_sim.ros import node as node_module
+    nodes, writes = [], []
+    write = McapRecorder.write
+
+    def full(self, samples):
+        writes.append(len(samples))
+        if len(writes) == 3:
+            raise OSError(errno.ENOSPC, f"writing MCAP file {self.path}: No space left on device")
+        return write(self, samples)
+
+    publish = node_module.SphericalJointSimNode._publish
+
+    def counting(self, samples):
+        if self not in nodes:
+            nodes.append(self)
+        publish(self, samples)
+        if self.samples > 2000:
+            self.on_diagnostics()
+            self.stop_requested = True
+
+    monkeypatch.setattr(McapRecorder, "write", full)
+    monkeypatch.setattr(node_module.SphericalJointSimNode, "_publish", counting)
+    path = tmp_path / "full.mcap"
+    assert node_module.main(["node", "--ros-args", "--params-file", str(default_params_file),
+                             "-p", "node.realtime:=false", "-p", f"node.record:={path}"]) == 0
+    node = nodes[0]
+    assert len(writes) == 3, "the recorder was written to after its error"
+    assert node.recorder is None and "No space left on device" in node.recording_error
+    assert node.samples > 2000

@@ -15,6 +15,7 @@ from __future__ import annotations
 import difflib
 import re
 import sys
+from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import yaml
@@ -184,22 +185,24 @@ def _list_problem(value) -> str | None:
 def _file_problems(path: str) -> None:
     """ParameterError for a params file rcl would refuse (or that would give the node nothing)."""
     try:
+        with open(path, "rb") as stream:
+            empty = not stream.read(1 << 20).strip()
+    except OSError:
+        empty = False                           # ros_parameters_from_file names the problem
+    if empty:
+        raise ParameterError(f"parameters file {path!r} is empty")
+    try:
         ros_parameters_from_file(path)
-        with open(path, encoding="utf-8") as stream:
-            empty = not stream.read().strip()
     except ParameterError as exc:
         # the core matches the node's default name only; rcl also applies '/ns/name' and globs
         try:
-            doc = load_yaml(open(path, encoding="utf-8").read())
+            doc = load_yaml(Path(path).read_text(encoding="utf-8"))
         except Exception:
             raise exc from None
         if not (isinstance(doc, Mapping) and any(isinstance(v, Mapping) and isinstance(v.get("ros__parameters"), Mapping)
                                                   for v in doc.values())):
             raise exc from None
-        empty = False
-    if empty:
-        raise ParameterError(f"parameters file {path!r} is empty")
-    doc = load_yaml(open(path, encoding="utf-8").read())
+    doc = load_yaml(Path(path).read_text(encoding="utf-8"))
     for key, section in doc.items():
         params = section.get("ros__parameters") if isinstance(section, Mapping) else None
         if not isinstance(params, Mapping):
