@@ -660,7 +660,7 @@ def test_stiff_scene_at_start_falls_back_to_rodas4(start_node, probe):
     probe.spin_until(lambda: len(probe.got[T.WRENCH]) >= 3, 60, "samples after the fallback", node)
     assert np.isfinite(probe.array(T.WRENCH)[1]).all()
     probe.spin_until(lambda: probe.got["diag"] and probe.last_diagnostics().get("method.method") == "rodas4",
-                     10, "diagnostics naming rodas4", node)
+                     10, f"diagnostics naming rodas4 (last: {probe.got['diag'] and probe.last_diagnostics()})", node)
     assert node.stop(signal.SIGINT) == 0, node.output
     assert "retrying with the stiff method rodas4" in node.output
     assert "Traceback" not in node.output
@@ -672,8 +672,11 @@ def test_divergence_puts_the_node_in_an_error_state(start_node, probe):
     node = start_node(node__realtime="false", joint__contact_stiffness=1.0, joint__contact_damping=0.0,
                       ball__link_stiffness=1.0, ball__initial_velocity="[10.0, 0.0, 0.0]")
     _wait_error(probe, node, "ERROR state: diverged", 60)
-    stamps, values = probe.array(T.WRENCH)
-    assert np.isfinite(values).all() and stamps.max() < 13_000_000
+    stamps, values = probe.array(T.WRENCH)       # (the first samples may precede discovery)
+    assert np.isfinite(values).all() and (len(stamps) == 0 or stamps.max() < 13_000_000)
+    probe.spin_until(lambda: probe.got["diag"] and probe.last_diagnostics()["state"] == "error", 5,
+                     "diagnostics in the error state", node)
+    assert 0.01 <= float(probe.last_diagnostics()["sim_time_s"]) < 0.013   # the last good period
     count = len(probe.got[T.WRENCH])
     probe.spin_for(1.5)
     assert len(probe.got[T.WRENCH]) == count, "samples published in the ERROR state"
@@ -699,7 +702,11 @@ def test_burst_of_input_messages_lost_are_counted(start_node, probe):
             return False
         d = probe.last_diagnostics()
         return int(d["inputs_received"]) + int(d["lost_inputs"]) >= n
-    probe.spin_until(accounted, 30, "diagnostics accounting for every message", node)
+    try:
+        probe.spin_until(accounted, 30, "diagnostics accounting for every message", node)
+    except BaseException:
+        print(probe.got["diag"] and probe.last_diagnostics())
+        raise
     d = probe.last_diagnostics()
     assert int(d["inputs_received"]) + int(d["lost_inputs"]) == n, d
     assert int(d["lost_inputs"]) > 0 and "lost before the callback" in d["message"], d

@@ -59,6 +59,7 @@ def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, 
         "dropped_inputs": str(inputs.dropped_total),
         "lost_inputs": str(inputs.lost),
         "input_sequence_restarts": str(inputs.gaps.restarts),
+        "inputs_without_sequence_number": str(inputs.gaps.unknown),
         **{f"dropped: {reason}": str(n) for reason, n in inputs.dropped.items()},
         **{f"method.{k}": str(v) for k, v in method_stats.items()},
     }

@@ -72,6 +72,8 @@ from .qos import rclpy_qos
 DATA_TOPICS = T.SAMPLE_TOPICS + (T.MARKERS,)
 #: The method a failed step is retried with.
 STIFF_METHOD = "rodas4"
+#: A fault keeps /diagnostics at ERROR for this long of wall time [s] (a late subscriber sees it).
+ERROR_HOLD = 10.0
 
 
 def finite_rows(samples: Samples) -> np.ndarray:
@@ -129,7 +131,7 @@ class SphericalJointSimNode(Node):
         self.sim.reset()
         # faults (see the module docstring): the ERROR state, this window's and lasting errors
         self.error: str | None = None
-        self._window_errors: list[str] = []
+        self._recent_errors: list[tuple[float, str]] = []
         self.recording_error: str | None = None
         self.faults = {"stiff_fallbacks": 0, "rejected_inputs": 0, "rolled_back_changes": 0,
                        "non_finite_dropped": 0}
@@ -229,6 +231,11 @@ class SphericalJointSimNode(Node):
         """Real time: the periods due by the timer's absolute schedule (see ``pacing``)."""
         now = self.steady.now().nanoseconds
         due = self.pacer.due(now, now + self.step_timer.time_until_next_call())
+        if due > 1 and self.faults["stiff_fallbacks"]:
+            # the stiff method may cost more than a period per period: no catch-up (its periods are
+            # lost, simulated time falls behind), so diagnostics and services are served
+            self.pacer.lost_periods += due - 1
+            due = 1
         if self.topic_input:
             self._check_input_age(due)
         self._advance(due)
@@ -244,7 +251,7 @@ class SphericalJointSimNode(Node):
         if not self.stop_requested:
             self.free_run.trigger()
 
-    def on_excitation(self, msg: Vector3Stamped, info=None) -> None:
+    def on_excitation(self, msg: Vector3Stamped, info) -> None:
         """Excitation input: losses counted, checked, recorded, held; in lockstep it advances one
         period."""
         lost = self.inputs.gaps.seen(info)
@@ -299,7 +306,8 @@ class SphericalJointSimNode(Node):
     def _fault(self, text: str) -> None:
         """An ERROR event: the log, and /diagnostics at ERROR for the window it happened in."""
         self.get_logger().error(text)
-        self._window_errors.append(text)
+        self._recent_errors.append((time.monotonic(), text))
+        del self._recent_errors[:-20]
 
     def _step(self, n: int) -> Samples | None:
         """``sim.step(n)`` that does not give up on the first failure (the module docstring's
@@ -342,11 +350,22 @@ class SphericalJointSimNode(Node):
                 return self._stepped(self.sim.step(n))
             except IntegrationError as exc:
                 error = exc
+        good = []                        # the periods of the block that do integrate, one by one
+        if n > 1:
+            for _ in range(n):
+                try:
+                    good.append(self.sim.step(1))
+                except IntegrationError as exc:
+                    error = exc
+                    break
+            if len(good) == n:           # (the block failed as a whole, its periods did not)
+                return self._stepped(Samples.concatenate(good))
+            t = f"t = {self.sim.t:.6g} s"
         self.error = (f"{'diverged' if isinstance(error, DivergenceError) else 'integration failed'} "
                       f"at {t}: {error}")
         self._fault(f"ERROR state: {self.error}; sample topics stopped (the last published sample "
                     "is the last good one), ~/reset restarts the run")
-        return None
+        return Samples.concatenate(good) if good else None
 
     def _stepped(self, samples: Samples) -> Samples:
         """A step that integrated: its input is the last good one."""
@@ -509,8 +528,8 @@ class SphericalJointSimNode(Node):
             mode, self.sim.t, self.sim.dt, rtf, self.pacer, overruns_start, self.inputs, self._last,
             self.contact_count, self.sim.method.stats())
         errors = [e for e in (self.error and f"ERROR state: {self.error}", self.recording_error) if e]
-        errors += [e for e in self._window_errors if e not in errors][:5]
-        self._window_errors = []
+        self._recent_errors = [(w, e) for w, e in self._recent_errors if now - w <= ERROR_HOLD]
+        errors += [e for _, e in self._recent_errors if e not in errors][-5:]
         values.update({"state": "error" if self.error else "running",
                        "recording": ("failed" if self.recording_error else
                                      "on" if self.recorder is not None else "off"),
