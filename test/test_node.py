@@ -748,3 +748,46 @@ def test_disk_full_while_recording_keeps_publishing(tmp_path, default_params_fil
     assert len(writes) == 3, "the recorder was written to after its error"
     assert node.recorder is None and "No space left on device" in node.recording_error
     assert node.samples > 2000
+
+
+def test_run_time_changes_that_cannot_be_integrated(start_node, probe):
+    """A weak socket (Kp = 10 N/m) in free run: excitation.amplitude 0.5 m (in its range) throws
+    the ball out (DivergenceError): the change is rolled back (scene and ROS parameter), the node
+    publishes on."""
+    node = start_node(node__realtime="false", joint__contact_stiffness=10.0, joint__contact_damping=0.0,
+                      ball__link_stiffness=1.0)
+    probe.spin_until(lambda: probe.params.services_are_ready() and len(probe.got[T.WRENCH]) > 10, 30,
+                     "the node's parameter services", node)
+
+    def set_one(name, value):
+        return probe.wait(probe.params.set_parameters([Parameter(name, value=value)])).results[0]
+
+    assert set_one("excitation.amplitude", 0.5).successful          # valid: in its range
+    _wait_error(probe, node, "parameter change rolled back", 10)
+    got = probe.wait(probe.params.get_parameters(["excitation.amplitude"])).values[0].double_value
+    assert got == 1.5e-3, "the ROS parameter was not rolled back"
+    mark = probe.got[T.WRENCH][-1][0]
+    probe.spin_until(lambda: probe.got[T.WRENCH][-1][0] > mark + 100_000_000, 10, "samples after the rollback", node)
+    for topic in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE):
+        assert np.isfinite(probe.array(topic)[1]).all()
+    assert node.stop(signal.SIGINT) == 0, node.output
+    assert "Traceback" not in node.output
+
+
+def test_stiff_run_time_change_falls_back_to_rodas4(start_node, probe):
+    """Default scene: SetParameters joint.contact_damping = 1e9 (in its range) stopped dop853 and
+    killed the node ~130 ms later; now the step falls back to rodas4 and the node publishes on
+    (real time: the change comes early in the run, before the permanent contact, where rodas4 at
+    this damping costs ~0.1 s per 1 ms period; later it costs seconds per period)."""
+    node = start_node(node__realtime="true")
+    probe.spin_until(lambda: probe.params.services_are_ready() and len(probe.got[T.WRENCH]) > 10, 30,
+                     "the node's parameter services", node)
+    result = probe.wait(probe.params.set_parameters([Parameter("joint.contact_damping", value=1e9)])).results[0]
+    assert result.successful
+    _wait_error(probe, node, "stiff method rodas4", 60)
+    mark = probe.got[T.WRENCH][-1][0]
+    probe.spin_until(lambda: probe.got[T.WRENCH][-1][0] > mark, 30, "samples on rodas4", node)
+    for topic in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE):
+        assert np.isfinite(probe.array(topic)[1]).all()
+    assert node.stop(signal.SIGINT) == 0, node.output
+    assert "Traceback" not in node.output

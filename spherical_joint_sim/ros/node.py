@@ -301,6 +301,8 @@ class SphericalJointSimNode(Node):
         samples = self._step(n)
         if samples is not None:
             self._publish(samples)
+        if self.realtime and self.error is None:
+            self.pacer.lost_periods += n - (0 if samples is None else len(samples))
 
     # -- faults --
     def _fault(self, text: str) -> None:
@@ -324,7 +326,8 @@ class SphericalJointSimNode(Node):
                         f"{STIFF_METHOD} for the rest of the run (~/reset returns to "
                         f"{self.scene['solver.method']})")
             self.sim.use_method(STIFF_METHOD)
-            try:
+            n = 1                        # the stiff method may cost far more than real time: one
+            try:                         # period now (real time counts the rest as lost periods)
                 return self._stepped(self.sim.step(n))
             except IntegrationError as exc:
                 error = exc
