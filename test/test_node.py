@@ -597,8 +597,10 @@ def test_input_limit_from_the_scene_and_sequence_gaps(default_params_file):
     assert input_problem("world", (0.02, 0, 0), input_limit(scene)) is None
     assert "above" in input_problem("world", (0.05, 0, 0), input_limit(scene))
     gaps = SequenceGaps()
-    assert [gaps.seen({"publication_sequence_number": s}) for s in (5, 6, 9, 10, 1, 2)] == [0, 0, 2, 0, 0, 0]
-    assert (gaps.lost, gaps.restarts) == (2, 1)
+    assert [gaps.seen({"publication_sequence_number": s}) for s in (5, 6, 9, 10)] == [0, 0, 2, 0]
+    assert gaps.first == 5
+    assert [gaps.seen({"publication_sequence_number": s}) for s in (1, 2)] == [0, 0]
+    assert (gaps.lost, gaps.restarts, gaps.first) == (2, 1, 1)
     gaps.seen(None)
     gaps.seen({"publication_sequence_number": None})
     assert gaps.unknown == 2 and gaps.lost == 2
@@ -689,7 +691,8 @@ def test_divergence_puts_the_node_in_an_error_state(start_node, probe):
 
 def test_burst_of_input_messages_lost_are_counted(start_node, probe):
     """20 000 messages at once into a keep-last queue: what never reached the callback is counted
-    from the publisher's sequence numbers (received + lost = published)."""
+    from the publisher's sequence numbers (received + lost = published, less the messages before
+    the first received)."""
     node = start_node(node__realtime="true", node__rate=200.0, excitation__source="topic")
     probe.spin_until(lambda: probe.excitation.get_subscription_count() > 0
                      and len(probe.got[T.SOCKET_POSE]) > 5, 30, "the node", node)
@@ -701,14 +704,15 @@ def test_burst_of_input_messages_lost_are_counted(start_node, probe):
         if not probe.got["diag"]:
             return False
         d = probe.last_diagnostics()
-        return int(d["inputs_received"]) + int(d["lost_inputs"]) >= n
+        return int(d["inputs_received"]) + int(d["lost_inputs"]) + int(d["input_first_sequence_number"]) - 1 >= n
     try:
         probe.spin_until(accounted, 30, "diagnostics accounting for every message", node)
     except BaseException:
         print(probe.got["diag"] and probe.last_diagnostics())
         raise
     d = probe.last_diagnostics()
-    assert int(d["inputs_received"]) + int(d["lost_inputs"]) == n, d
+    # (messages before the first received are not counted: the first number says how many)
+    assert int(d["inputs_received"]) + int(d["lost_inputs"]) + int(d["input_first_sequence_number"]) - 1 == n, d
     assert int(d["lost_inputs"]) > 0 and "lost before the callback" in d["message"], d
     assert node.stop(signal.SIGINT) == 0
 
@@ -752,8 +756,8 @@ def test_disk_full_while_recording_keeps_publishing(tmp_path, default_params_fil
 
 def test_run_time_changes_that_cannot_be_integrated(start_node, probe):
     """A weak socket (Kp = 10 N/m) in free run: excitation.amplitude 0.5 m (in its range) throws
-    the ball out (DivergenceError): the change is rolled back (scene and ROS parameter), the node
-    publishes on."""
+    the ball out (DivergenceError): tried on a copy of the run first, the change is refused before
+    it is applied; the node publishes on."""
     node = start_node(node__realtime="false", joint__contact_stiffness=10.0, joint__contact_damping=0.0,
                       ball__link_stiffness=1.0)
     probe.spin_until(lambda: probe.params.services_are_ready() and len(probe.got[T.WRENCH]) > 10, 30,
@@ -762,12 +766,13 @@ def test_run_time_changes_that_cannot_be_integrated(start_node, probe):
     def set_one(name, value):
         return probe.wait(probe.params.set_parameters([Parameter(name, value=value)])).results[0]
 
-    assert set_one("excitation.amplitude", 0.5).successful          # valid: in its range
-    _wait_error(probe, node, "parameter change rolled back", 10)
+    result = set_one("excitation.amplitude", 0.5)                  # in its range, but diverges
+    assert not result.successful and "cannot be integrated" in result.reason, result.reason
+    assert "diverged" in result.reason and "excitation.amplitude = 0.5" in result.reason, result.reason
     got = probe.wait(probe.params.get_parameters(["excitation.amplitude"])).values[0].double_value
-    assert got == 1.5e-3, "the ROS parameter was not rolled back"
+    assert got == 1.5e-3
     mark = probe.got[T.WRENCH][-1][0]
-    probe.spin_until(lambda: probe.got[T.WRENCH][-1][0] > mark + 100_000_000, 10, "samples after the rollback", node)
+    probe.spin_until(lambda: probe.got[T.WRENCH][-1][0] > mark + 100_000_000, 10, "samples after the refusal", node)
     for topic in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE):
         assert np.isfinite(probe.array(topic)[1]).all()
     assert node.stop(signal.SIGINT) == 0, node.output
@@ -791,3 +796,33 @@ def test_stiff_run_time_change_falls_back_to_rodas4(start_node, probe):
         assert np.isfinite(probe.array(topic)[1]).all()
     assert node.stop(signal.SIGINT) == 0, node.output
     assert "Traceback" not in node.output
+
+
+def test_change_that_fails_later_is_rolled_back(default_params_file, monkeypatch):
+    """main() in this process with the trial off (as for an ARMA excitation, or a change that fails
+    after the trial's horizon): the change is applied, the run meets the divergence, the change is
+    rolled back (scene and ROS parameter) and the run goes on."""
+    from spherical_joint_sim.ros import node as node_module
+    monkeypatch.setattr(node_module, "TRIAL_PERIODS", 0)
+    nodes = []
+    publish = node_module.SphericalJointSimNode._publish
+
+    def driving(self, samples):
+        publish(self, samples)
+        if not nodes:
+            nodes.append(self)
+        if self.samples > 200 and not getattr(self, "_changed", False):
+            self._changed = True
+            assert self.set_parameters([Parameter("excitation.amplitude", value=0.5)])[0].successful
+        if self.samples > 2000:
+            self.stop_requested = True
+
+    monkeypatch.setattr(node_module.SphericalJointSimNode, "_publish", driving)
+    assert node_module.main(["node", "--ros-args", "--params-file", str(default_params_file),
+                             "-p", "node.realtime:=false", "-p", "joint.contact_stiffness:=10.0",
+                             "-p", "joint.contact_damping:=0.0", "-p", "ball.link_stiffness:=1.0"]) == 0
+    node = nodes[0]
+    assert node.faults["rolled_back_changes"] == 1 and node.error is None
+    assert node.get_parameter("excitation.amplitude").value == 1.5e-3
+    assert node.sim.scene["excitation.amplitude"] == 1.5e-3
+    assert node.samples > 2000

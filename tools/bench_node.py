@@ -3,6 +3,8 @@
     python tools/bench_node.py --realtime false --seconds 10
     python tools/bench_node.py --realtime true --seconds 10
     python tools/bench_node.py --breakdown        # free run's cost per sample by part, in-process
+    python tools/bench_node.py --windows 0-10,25-35,290-300   # free run's cost per simulated second
+                                                              # in windows of simulated time
 
 Starts ``python -m spherical_joint_sim.ros.node`` on config/truss_cell.yaml in a private ROS domain
 (loopback only), subscribes to wrench, ball_pose, socket_pose and /diagnostics from this process,
@@ -91,9 +93,89 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
     return 0
 
 
+def parse_windows(text: str) -> list[tuple[float, float]]:
+    """``0-10,25-35`` -> [(0, 10), (25, 35)] (seconds of simulated time, increasing)."""
+    windows = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        start, end = float(a), float(b)
+        if not 0 <= start < end or (windows and start < windows[-1][1]):
+            raise SystemExit(f"--windows: {part!r} is not an increasing range of simulated seconds")
+        windows.append((start, end))
+    return windows
+
+
+def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: list[str]) -> int:
+    """Free run of the node until the last window's end; the node process's CPU time and the wall
+    time per simulated second in each window of simulated time. The node's /clock (once per batch,
+    every 50 ms of simulated time) marks where it is: each message is timestamped on arrival with
+    the node's CPU time (/proc, 10 ms ticks) and the wall clock."""
+    os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    sys.path.insert(0, str(ROOT))
+    import rclpy
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from rosgraph_msgs.msg import Clock
+
+    from spherical_joint_sim.interface import topics as T
+    from spherical_joint_sim.ros.qos import rclpy_qos as qos_profile
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file",
+           str(ROOT / "config" / "truss_cell.yaml"), "-p", "node.realtime:=false"]
+    for e in extra:
+        cmd += ["-p", e]
+    node = subprocess.Popen(cmd, env=env)
+    rclpy.init()
+    probe = rclpy.create_node("bench_probe")
+    marks = []                               # (simulated s, node CPU s, wall s)
+    probe.create_subscription(Clock, T.CLOCK, lambda m: marks.append(
+        (m.clock.sec + 1e-9 * m.clock.nanosec, cpu_seconds(node.pid), time.perf_counter())),
+        qos_profile(T.TOPICS[T.CLOCK].qos))
+    if subscriber:
+        qos = qos_profile(T.SAMPLE_QOS)
+        probe.create_subscription(WrenchStamped, T.WRENCH, lambda m: None, qos)
+        probe.create_subscription(PoseStamped, T.BALL_POSE, lambda m: None, qos)
+        probe.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: None, qos)
+    end = windows[-1][1]
+    try:
+        while (not marks or marks[-1][0] < end) and node.poll() is None:
+            rclpy.spin_once(probe, timeout_sec=0.05)
+    finally:
+        node.send_signal(signal.SIGINT)
+        node.wait(timeout=30)
+        probe.destroy_node()
+        rclpy.try_shutdown()
+    if not marks or marks[-1][0] < end:
+        print(f"the node stopped at {marks[-1][0] if marks else 0:.3g} s of simulated time", file=sys.stderr)
+        return 1
+    sim, cpu, wall = (np.array(c) for c in zip(*marks))
+    print(f"node free run, {'one subscriber' if subscriber else 'no subscriber'} on the sample topics, "
+          f"{len(marks)} /clock marks (first at {sim[0]:.3g} s simulated)")
+    print(f"  {'window [s simulated]':22s} {'CPU ms / sim s':>15s} {'wall ms / sim s':>16s} {'RTF':>7s}")
+    first = None
+    for a, b in windows:
+        a = max(a, sim[0])                   # /clock before discovery is not seen
+        c = np.interp([a, b], sim, cpu)
+        w = np.interp([a, b], sim, wall)
+        cost, wall_cost = 1e3 * (c[1] - c[0]) / (b - a), 1e3 * (w[1] - w[0]) / (b - a)
+        first = first or cost
+        print(f"  {f'{a:.3g}-{b:.3g}':22s} {cost:15.2f} {wall_cost:16.2f} {1e3 / wall_cost:7.3g}"
+              f"   ({cost / first:.2f}x the first window)")
+    return 0
+
+
 def main() -> int:
     if "--breakdown" in sys.argv[1:]:
         return breakdown()
+    if "--windows" in sys.argv[1:]:
+        parser = argparse.ArgumentParser(description="node free run: cost per simulated second in windows")
+        parser.add_argument("--windows", required=True, type=parse_windows,
+                            help="ranges of simulated seconds, e.g. 0-10,25-35,290-300")
+        parser.add_argument("--subscriber", action="store_true", help="subscribe to the sample topics")
+        parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="extra parameter")
+        args = parser.parse_args()
+        return windows_bench(args.windows, args.subscriber, args.p)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--breakdown", action="store_true",
                         help="per-part cost of a free-run batch in this process (no node subprocess)")

@@ -60,6 +60,7 @@ def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, 
         "lost_inputs": str(inputs.lost),
         "input_sequence_restarts": str(inputs.gaps.restarts),
         "inputs_without_sequence_number": str(inputs.gaps.unknown),
+        "input_first_sequence_number": str(inputs.gaps.first) if inputs.gaps.first is not None else "n/a",
         **{f"dropped: {reason}": str(n) for reason, n in inputs.dropped.items()},
         **{f"method.{k}": str(v) for k, v in method_stats.items()},
     }

@@ -63,12 +63,15 @@ class SequenceGaps:
     skipped (a keep-last queue that overflowed, a best-effort loss); a number not above the last one
     is a new publisher or a restarted one (counted, no loss assumed). rmw does not give the
     publisher's id in the message info, so with several publishers on the topic at once their
-    numbers interleave and the count is not reliable: ``publishers`` says how many were matched."""
+    numbers interleave and the count is not reliable. Messages before the first one received are
+    not counted (a node started after its publisher cannot tell them from lost ones): ``first`` is
+    the first sequence number received from the current publisher."""
 
     def __init__(self):
         self.lost = 0
         self.restarts = 0
         self.unknown = 0             # messages without a sequence number (rmw without support)
+        self.first: int | None = None
         self._last: int | None = None
 
     def seen(self, info) -> int:
@@ -79,9 +82,11 @@ class SequenceGaps:
             return 0
         last, self._last = self._last, seq
         if last is None:
+            self.first = seq
             return 0
         if seq <= last:
             self.restarts += 1
+            self.first = seq
             return 0
         gap = seq - last - 1
         self.lost += gap

@@ -72,6 +72,10 @@ from .qos import rclpy_qos
 DATA_TOPICS = T.SAMPLE_TOPICS + (T.MARKERS,)
 #: The method a failed step is retried with.
 STIFF_METHOD = "rodas4"
+#: A run-time change is first tried on a copy of the run for this many periods (at most
+#: TRIAL_SECONDS of wall time); 0 = no trial (failures are then rolled back).
+TRIAL_PERIODS = 20
+TRIAL_SECONDS = 0.05
 #: A fault keeps /diagnostics at ERROR for this long of wall time [s] (a late subscriber sees it).
 ERROR_HOLD = 10.0
 
@@ -206,10 +210,47 @@ class SphericalJointSimNode(Node):
         try:
             scene_changes, _ = P.split_changes(params)
             self.sim.check_update(scene_changes)
+            if scene_changes:
+                self._trial(scene_changes)
         except ParameterError as exc:
             self.get_logger().warning(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
+
+    def _trial(self, changes: dict) -> None:
+        """ParameterError when the change cannot be integrated: the next periods are tried on a
+        copy of the run (same state, data and time; a fresh method), with the run's method, then,
+        if it fails for stiffness, one period with the stiff method (the run falls back to it when
+        it meets the same). Not for an ARMA excitation (its generator's state cannot be copied):
+        a failing change is then rolled back when the run meets it."""
+        if TRIAL_PERIODS <= 0 or self.error is not None or self.scene["excitation.source"] == "arma":
+            return
+        copy = Simulation(self.sim.scene, method=self.sim.method.name)
+        copy.k, copy.y, copy.data[:] = self.sim.k, self.sim.y.copy(), self.sim.data
+        if self.topic_input:
+            copy.set_input(self._input)
+        copy.update(changes)
+        deadline = time.perf_counter() + TRIAL_SECONDS
+        try:
+            for _ in range(TRIAL_PERIODS):
+                copy.step(1)
+                if time.perf_counter() > deadline:
+                    break
+            return
+        except DivergenceError as exc:
+            error = exc
+        except IntegrationError as exc:
+            error = exc
+            if copy.method.name != STIFF_METHOD:
+                copy.use_method(STIFF_METHOD)
+                try:
+                    copy.step(1)
+                    return
+                except IntegrationError as exc2:
+                    error = exc2
+        raise ParameterError(", ".join(f"{k} = {v!r}" for k, v in changes.items())
+                             + f" cannot be integrated (tried on a copy of the run from t = "
+                             f"{self.sim.t:.6g} s): {error}")
 
     def on_parameters_set(self, params: list[Parameter]) -> None:
         """Accepted changes take effect at the next step."""
