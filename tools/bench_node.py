@@ -109,13 +109,16 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
     """Free run of the node until the last window's end; the node process's CPU time and the wall
     time per simulated second in each window of simulated time. The node's /clock (once per batch,
     every 50 ms of simulated time) marks where it is: each message is timestamped on arrival with
-    the node's CPU time (/proc, 10 ms ticks) and the wall clock."""
+    the node's CPU time (/proc, 10 ms ticks) and the wall clock. The free run starts before this
+    process has discovered the node, so the run is restarted (``~/reset``) once /clock arrives:
+    the windows are measured from that t = 0 (same state and numbers as a fresh start)."""
     os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     sys.path.insert(0, str(ROOT))
     import rclpy
     from geometry_msgs.msg import PoseStamped, WrenchStamped
     from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
 
     from spherical_joint_sim.interface import topics as T
     from spherical_joint_sim.ros.qos import rclpy_qos as qos_profile
@@ -129,9 +132,20 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
     rclpy.init()
     probe = rclpy.create_node("bench_probe")
     marks = []                               # (simulated s, node CPU s, wall s)
-    probe.create_subscription(Clock, T.CLOCK, lambda m: marks.append(
-        (m.clock.sec + 1e-9 * m.clock.nanosec, cpu_seconds(node.pid), time.perf_counter())),
-        qos_profile(T.TOPICS[T.CLOCK].qos))
+    restarted = [False]                      # a /clock mark after the reset has been seen
+
+    def on_clock(m):
+        t = m.clock.sec + 1e-9 * m.clock.nanosec
+        if reset_sent and not restarted[0]:
+            if t > 1.0:
+                return                       # still the run before the reset
+            restarted[0] = True
+            marks.clear()
+        marks.append((t, cpu_seconds(node.pid), time.perf_counter()))
+
+    reset_sent = False
+    probe.create_subscription(Clock, T.CLOCK, on_clock, qos_profile(T.TOPICS[T.CLOCK].qos))
+    reset = probe.create_client(Trigger, "/spherical_joint_sim/reset")
     if subscriber:
         qos = qos_profile(T.SAMPLE_QOS)
         probe.create_subscription(WrenchStamped, T.WRENCH, lambda m: None, qos)
@@ -139,6 +153,12 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
         probe.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: None, qos)
     end = windows[-1][1]
     try:
+        while (not marks or not reset.service_is_ready()) and node.poll() is None:
+            rclpy.spin_once(probe, timeout_sec=0.05)
+        future = reset.call_async(Trigger.Request())
+        reset_sent = True
+        while not (future.done() and restarted[0]) and node.poll() is None:
+            rclpy.spin_once(probe, timeout_sec=0.05)
         while (not marks or marks[-1][0] < end) and node.poll() is None:
             rclpy.spin_once(probe, timeout_sec=0.05)
     finally:
