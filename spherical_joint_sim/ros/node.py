@@ -272,7 +272,7 @@ class SphericalJointSimNode(Node):
         """Real time: the periods due by the timer's absolute schedule (see ``pacing``)."""
         now = self.steady.now().nanoseconds
         due = self.pacer.due(now, now + self.step_timer.time_until_next_call())
-        if due > 1 and self.faults["stiff_fallbacks"]:
+        if due > 1 and self.on_stiff_fallback:
             # the stiff method may cost more than a period per period: no catch-up (its periods are
             # lost, simulated time falls behind), so diagnostics and services are served
             self.pacer.lost_periods += due - 1
@@ -285,11 +285,11 @@ class SphericalJointSimNode(Node):
         """Free run: batches of periods for FREE_RUN_SLICE s of wall time, then re-trigger (queued
         behind waiting callbacks, so services, parameters and diagnostics are served between)."""
         deadline = time.perf_counter() + FREE_RUN_SLICE
-        batch = 1 if self.faults["stiff_fallbacks"] else self.batch    # the stiff method is slow
+        batch = 1 if self.on_stiff_fallback else self.batch    # the stiff method may be slow
         self._advance(batch)
         while not self.stop_requested and self.error is None and time.perf_counter() < deadline:
             self._advance(batch)
-        if not self.stop_requested:
+        if not self.stop_requested and self.error is None:     # ERROR state: idle until ~/reset
             self.free_run.trigger()
 
     def on_excitation(self, msg: Vector3Stamped, info) -> None:
@@ -351,6 +351,11 @@ class SphericalJointSimNode(Node):
         self.get_logger().error(text)
         self._recent_errors.append((time.monotonic(), text))
         del self._recent_errors[:-20]
+
+    @property
+    def on_stiff_fallback(self) -> bool:
+        """The run went on with the stiff method after a failure (until ~/reset)."""
+        return self.sim.method.name != self.scene["solver.method"]
 
     def _step(self, n: int) -> Samples | None:
         """``sim.step(n)`` that does not give up on the first failure (the module docstring's
@@ -484,7 +489,6 @@ class SphericalJointSimNode(Node):
         self.sim.reset()
         if self.sim.method.name != self.scene["solver.method"]:
             self.sim.use_method(self.scene["solver.method"])
-        self.error = None
         self._input = self._good_input = (0.0, 0.0, 0.0)
         self._rollback = None
         if self.recorder is not None:
@@ -492,8 +496,12 @@ class SphericalJointSimNode(Node):
             self._close_recorder()
         if self.scene["node.record"]:
             self.run_index += 1
+        was_stopped = self.error is not None
+        self.error = None
         self._new_run()
         self._publish(self.sim.current_sample())
+        if was_stopped and self.free_run is not None:
+            self.free_run.trigger()
         response.success = True
         response.message = "reset to t = 0" + (f", recording to {self.recorder.path}" if self.recorder else "")
         self.get_logger().info(response.message)
@@ -511,6 +519,8 @@ class SphericalJointSimNode(Node):
         self.inputs.restart()
         self._window = (time.monotonic(), self.sim.t, 0)
         self.recording_error = None
+        for key in self.faults:
+            self.faults[key] = 0
         self._open_recorder()
 
     def _open_recorder(self) -> None:
