@@ -826,3 +826,38 @@ def test_change_that_fails_later_is_rolled_back(default_params_file, monkeypatch
     assert node.get_parameter("excitation.amplitude").value == 1.5e-3
     assert node.sim.scene["excitation.amplitude"] == 1.5e-3
     assert node.samples > 2000
+
+
+def test_file_size_limit_while_recording(subprocess_env, default_params_file, probe, tmp_path):
+    """A real write error: the node under RLIMIT_FSIZE 300 kB (EFBIG, as a full disk gives ENOSPC;
+    SIGXFSZ ignored): ERROR diagnostics, samples keep coming, exit 0, the recording readable up to
+    what was written (Fast DDS logs that its shared-memory transport cannot start: it uses UDP)."""
+    import resource
+
+    from spherical_joint_sim.recording import read_run
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+
+    path = tmp_path / "limited.mcap"
+    args = ["--ros-args", "--params-file", str(default_params_file), "-p", "node.realtime:=true",
+            "-p", f"node.record:={path}"]
+    node = NodeProcess.__new__(NodeProcess)
+    node.cmd = [sys.executable, "-m", "spherical_joint_sim.ros.node", *args]
+    node.proc = subprocess.Popen(node.cmd, env=subprocess_env, stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, text=True, preexec_fn=limit)
+    node.output = ""
+    try:
+        _wait_error(probe, node, "recording stopped", 60)
+        mark = len(probe.got[T.WRENCH])
+        probe.spin_until(lambda: len(probe.got[T.WRENCH]) > mark + 200, 10, "samples after the error", node)
+        assert probe.last_diagnostics()["recording"] == "failed"
+        assert node.stop(signal.SIGINT) == 0, node.output
+    finally:
+        if node.proc.poll() is None:
+            node.proc.kill()
+            node.proc.communicate()
+    assert "File too large" in node.output and "Traceback" not in node.output, node.output
+    assert path.stat().st_size <= 300_000
+    assert len(read_run(path)) > 100
