@@ -490,6 +490,9 @@ def test_markers_in_a_namespaced_world_frame(subprocess_env, default_params_file
         stamp = _ns(ball.header.stamp)
         if stamp not in poses or ("s", stamp) not in poses or stamp not in wrenches:
             continue
+        # the sample topics are in the cell's own frames too
+        assert poses[stamp].header.frame_id == poses[("s", stamp)].header.frame_id == "cell1/world"
+        assert wrenches[stamp].header.frame_id == "cell1/socket"
         p, s = poses[stamp].pose, poses[("s", stamp)].pose
         assert (ball.pose.position.x, ball.pose.position.y, ball.pose.position.z) == (
             p.position.x, p.position.y, p.position.z)

@@ -45,11 +45,11 @@ def input_limit(scene) -> float:
     return min(MAX_INPUT, limit) if math.isfinite(limit) else MAX_INPUT
 
 
-def input_problem(frame_id: str, u, limit: float) -> str | None:
+def input_problem(frame_id: str, u, limit: float, frames: tuple = INPUT_FRAMES) -> str | None:
     """Why an excitation message is refused, or None when it is accepted (``limit``: from
-    :func:`input_limit`)."""
-    if frame_id not in INPUT_FRAMES:
-        return f"frame_id not one of {INPUT_FRAMES}"
+    :func:`input_limit`; ``frames``: the accepted frame ids, the node's world frame among them)."""
+    if frame_id not in frames:
+        return f"frame_id not one of {frames}"
     if not all(math.isfinite(c) for c in u):
         return "non-finite component"
     if math.sqrt(sum(c * c for c in u)) > limit:

@@ -127,6 +127,9 @@ class SphericalJointSimNode(Node):
         package_log.setLevel(logging.INFO)
         package_log.propagate = False
         self.scene, self.ros_params = P.declare_all(self, sys.argv if argv is None else argv)
+        # the frames of the published and recorded messages: namespace-aware, so two cells do not collide
+        self.frames = T.sample_frames(self.ros_params["node.world_frame"], self.ros_params["node.socket_frame"])
+        self.input_frames = tuple(dict.fromkeys(("", T.WORLD_FRAME, "base", self.ros_params["node.world_frame"])))
         self.sim = Simulation(self.scene)
         try:
             self.sim.step(1)             # warm-up: kernels compiled before the clock starts
@@ -300,7 +303,7 @@ class SphericalJointSimNode(Node):
             self.get_logger().warning(f"{lost} excitation messages lost before the callback (queue "
                                       f"overflow); {self.inputs.lost} so far", throttle_duration_sec=1.0)
         u = (msg.vector.x, msg.vector.y, msg.vector.z)
-        reason = input_problem(msg.header.frame_id, u, self.input_limit)
+        reason = input_problem(msg.header.frame_id, u, self.input_limit, self.input_frames)
         if reason is not None:
             self.inputs.dropped[reason] += 1
             self.get_logger().warning(f"excitation message dropped: {reason} (frame_id "
@@ -461,7 +464,7 @@ class SphericalJointSimNode(Node):
             except OSError as exc:
                 self._recording_failed(exc)
         if payloads is None:
-            payloads = cdr_payloads(samples)
+            payloads = cdr_payloads(samples, self.frames)
         rows = [(pub.publish, payloads[topic]) for topic, pub in self.sample_pubs]
         for i in range(len(samples)):
             for publish, block in rows:
@@ -536,7 +539,7 @@ class SphericalJointSimNode(Node):
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self.recorder = McapRecorder(path, self.sim.scene.to_parameters(), topics=names,
-                                         excitation_from_samples=not self.topic_input)
+                                         excitation_from_samples=not self.topic_input, frames=self.frames)
         except OSError as exc:
             if self.run_index == 0:
                 raise ParameterError(f"node.record = {str(path)!r}: cannot write the recording: {exc}") from None

@@ -50,6 +50,8 @@ _ROS_ONLY_SPECS = [
               choices=QOS_RELIABILITY),
     ParamSpec("node.world_frame", "str", "",
               "frame_id of the markers ('' = 'world' prefixed by the node's namespace, e.g. cell1/world)"),
+    ParamSpec("node.socket_frame", "str", "",
+              "frame_id of the wrench ('' = 'socket' prefixed by the node's namespace)"),
 ]
 #: The node-only names, wherever their spec lives (``declare_all`` returns their values).
 NODE_ONLY_NAMES = tuple(s.name for s in _ROS_ONLY_SPECS)
@@ -241,10 +243,11 @@ def check_command_line(argv: Sequence[str]) -> None:
 
 
 # ---- declaring ------------------------------------------------------------------------------------
-def default_world_frame(namespace: str) -> str:
-    """``world`` at the root, ``cell1/world`` in namespace ``/cell1`` (two cells do not collide)."""
+def default_world_frame(namespace: str, frame: str = "world") -> str:
+    """``world`` at the root, ``cell1/world`` in namespace ``/cell1`` (two cells do not collide);
+    likewise for the socket's frame."""
     ns = namespace.strip("/")
-    return f"{ns}/world" if ns else "world"
+    return f"{ns}/{frame}" if ns else frame
 
 
 def _read_override(node: Node, name: str, spec: ParamSpec) -> Parameter:
@@ -274,6 +277,8 @@ def declare_all(node: Node, argv: Sequence[str] | None = None) -> tuple[Scene, d
     effective = {**scene.values, **{name: coerce(ROS_ONLY[name], values[name]) for name in ROS_ONLY}}
     if not effective["node.world_frame"]:
         effective["node.world_frame"] = default_world_frame(node.get_namespace())
+    if not effective["node.socket_frame"]:
+        effective["node.socket_frame"] = default_world_frame(node.get_namespace(), "socket")
     ros = {name: effective[name] for name in NODE_ONLY_NAMES}
     # rclpy types a declared value from the value, and an empty list reads as a byte array: an
     # empty float list is declared as a double array and then set (public API), which rclpy only
