@@ -168,3 +168,38 @@ def test_replay_refuses_a_bad_rate(bag, python, subprocess_env):
                             env=subprocess_env, capture_output=True, text=True, timeout=30)
     assert result.returncode == 2 and "--rate" in result.stderr and "positive" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_replay_refuses_payloads_that_are_not_their_recorded_type(tmp_path, ros, python, subprocess_env):
+    """100 std_msgs/String payloads recorded under PoseStamped: none is published, the refusal is
+    said once and counted; the good topic of the same file plays."""
+    from mcap.writer import Writer
+    from spherical_joint_sim.interface.msgdefs import DEFINITIONS
+    path = tmp_path / "mixed.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("geometry_msgs/msg/PoseStamped", "ros2msg",
+                                DEFINITIONS["geometry_msgs/msg/PoseStamped"].encode())
+        bad = w.register_channel("/ball_pose", "cdr", sid)
+        good = w.register_channel("/socket_pose", "cdr", sid)
+        from spherical_joint_sim.recording import cdr_payloads
+        payloads = cdr_payloads(synthetic_samples(100, seed=1))[T.SOCKET_POSE]
+        for i in range(100):
+            t = 1_000_000 * (i + 1)
+            w.add_message(bad, log_time=t, publish_time=t, data=b"\x00\x01\x00\x00\x06\x00\x00\x00hello\x00")
+            w.add_message(good, log_time=t, publish_time=t, data=bytes(payloads[i]))
+        w.finish()
+    node, executor = ros
+    got = listen(node, {"/ball_pose": PoseStamped, "/socket_pose": PoseStamped})
+    child = subprocess.Popen([python, "-m", "spherical_joint_sim.ros.replay", str(path), "--rate", "2",
+                              "--wait-subscribers", "10"], env=subprocess_env, stderr=subprocess.PIPE, text=True)
+    try:
+        spin_until(executor, lambda: len(got["/socket_pose"]) >= 100, child, 40)
+        _, err = child.communicate(timeout=15)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == 0, err
+    assert len(got["/socket_pose"]) == 100 and got["/ball_pose"] == []
+    assert err.count("does not decode") == 1 and "/ball_pose 100" in err

@@ -31,6 +31,7 @@ import time
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 
 from ..interface import topics as T
@@ -54,6 +55,7 @@ class Replay(Node):
         if not self.channels:
             raise ValueError(f"{path}: no recorded topic matches {topics}")
         self.publishers_by_channel = {}
+        self.classes_by_channel = {}
         for cid, info in self.channels.items():
             if info.message_encoding != "cdr":
                 raise ValueError(f"{path}: topic {info.topic} is {info.message_encoding!r}, "
@@ -61,13 +63,16 @@ class Replay(Node):
             interface = T.TOPICS.get(T.basename(info.topic))
             default = interface.qos if interface else T.QosSpec(depth=10)
             qos = rclpy_qos(info.qos[0] if info.qos else default, default.depth)
+            self.classes_by_channel[cid] = message_class(info.type)
             self.publishers_by_channel[cid] = self.create_publisher(
-                message_class(info.type), info.topic, qos)
+                self.classes_by_channel[cid], info.topic, qos)
         self.clock_publisher = None
         if clock:
             self.clock_publisher = self.create_publisher(Clock, T.CLOCK,
                                                          rclpy_qos(T.CLOCK_QOS))
         self.published = 0
+        self.refused: dict[str, int] = {}     # topic -> messages that do not decode as its type
+        self.lost: list = []                  # damaged chunks skipped (recording.LostChunk)
 
     def awaited_publishers(self) -> list:
         """The publishers a subscriber is expected on: the sample topics replayed, else all."""
@@ -96,7 +101,7 @@ class Replay(Node):
         while rclpy.ok(context=self.context):
             first = last = None
             last_clock = None
-            for message in iter_messages(self.path, list(self.channels_topics())):
+            for message in iter_messages(self.path, list(self.channels_topics()), lost=self.lost):
                 if not rclpy.ok(context=self.context):
                     return self.published
                 if first is None:
@@ -107,6 +112,8 @@ class Replay(Node):
                 if self.clock_publisher is not None and message.log_time != last_clock:
                     self._publish_clock(message.log_time)
                     last_clock = message.log_time
+                if not self._decodes(message):
+                    continue
                 self.publishers_by_channel[message.channel.id].publish(message.data)
                 self.published += 1
                 last = message.log_time
@@ -114,6 +121,30 @@ class Replay(Node):
                 break
             offset_wall += (last - first) / 1e9 / self.rate
         return self.published
+
+    def _decodes(self, message) -> bool:
+        """Whether a payload is a message of its channel's type (never publish bytes a subscriber
+        cannot read: a recording may hold anything under any type name)."""
+        try:
+            deserialize_message(message.data, self.classes_by_channel[message.channel.id])
+            return True
+        except Exception:                     # rclpy raises whatever the C deserializer reports
+            topic = message.channel.topic
+            if topic not in self.refused:
+                self.get_logger().error(f"{self.path}: a message on {topic} does not decode as "
+                                        f"{message.channel.type}; such messages are not published")
+            self.refused[topic] = self.refused.get(topic, 0) + 1
+            return False
+
+    def report(self) -> str:
+        """What was played, refused and lost (the final log line)."""
+        text = f"replayed {self.published} messages from {self.path}"
+        if self.refused:
+            text += "; refused (not their recorded type): " + ", ".join(f"{t} {n}" for t, n in self.refused.items())
+        if self.lost:
+            text += (f"; skipped {len(self.lost)} damaged chunk(s) with "
+                     f"{sum(getattr(c, 'messages', 0) or 0 for c in self.lost)} messages")
+        return text
 
     def channels_topics(self):
         return {info.topic for info in self.channels.values()}
@@ -160,8 +191,11 @@ def main(args=None) -> int:
                                       f"{options.wait_subscribers:g} s; playing anyway")
         if options.delay > 0:
             time.sleep(options.delay)
-        count = node.play()
-        node.get_logger().info(f"replayed {count} messages from {options.bag}")
+        node.play()
+        if node.refused or node.lost:
+            node.get_logger().warning(node.report())
+        else:
+            node.get_logger().info(node.report())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, LookupError, OSError) as exc:
