@@ -553,7 +553,7 @@ rclpy.init(args=argv)
 node = Node("spherical_joint_sim", allow_undeclared_parameters=True)
 scene, ros = P.declare_all(node, argv)
 assert ros == {"node.marker_rate": 25.0, "node.qos_reliability": "reliable",
-               "node.world_frame": "cell2/world"}, ros
+               "node.world_frame": "cell2/world", "node.socket_frame": "cell2/socket"}, ros
 assert scene["node.marker_rate"] == 25.0
 assert node.get_parameter("node.world_frame").value == "cell2/world"
 print("ok")

@@ -188,24 +188,26 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
 def main() -> int:
     if "--breakdown" in sys.argv[1:]:
         return breakdown()
-    if "--windows" in sys.argv[1:]:
-        parser = argparse.ArgumentParser(description="node free run: cost per simulated second in windows")
-        parser.add_argument("--windows", required=True, type=parse_windows,
-                            help="ranges of simulated seconds, e.g. 0-10,25-35,290-300")
-        parser.add_argument("--subscriber", action="store_true", help="subscribe to the sample topics")
-        parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="extra parameter")
-        args = parser.parse_args()
-        return windows_bench(args.windows, args.subscriber, args.p)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--breakdown", action="store_true",
                         help="per-part cost of a free-run batch in this process (no node subprocess)")
-    parser.add_argument("--realtime", choices=("true", "false"), required=True)
+    parser.add_argument("--windows", type=parse_windows, default=None, metavar="A-B,C-D",
+                        help="instead: the free run's cost per simulated second in windows of simulated "
+                             "time, e.g. 0-10,25-35,290-300")
+    parser.add_argument("--subscriber", action="store_true", help="with --windows: subscribe to the sample topics")
+    parser.add_argument("--realtime", choices=("true", "false"), help="pace to the wall clock or free run "
+                        "(required without --windows / --breakdown)")
     parser.add_argument("--seconds", type=float, default=10.0, help="measured wall time")
     parser.add_argument("--warmup", type=float, default=2.0, help="wall time skipped after the first sample")
     parser.add_argument("--no-subscriber", action="store_true", help="do not subscribe to the sample topics")
     parser.add_argument("--fifo", type=int, metavar="PRIO",
                         help="run the node under SCHED_FIFO at this priority (chrt -f PRIO; needs the right)")
     parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="extra parameter")
+    args = parser.parse_args()
+    if args.windows is not None:
+        return windows_bench(args.windows, args.subscriber, args.p)
+    if args.realtime is None:
+        parser.error("--realtime true|false is required (or --windows, or --breakdown)")
     args = parser.parse_args()
 
     os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))   # 0-101, as the tests
