@@ -437,7 +437,8 @@ def test_exception_in_a_step_leaves_a_readable_recording(tmp_path, default_param
     path = tmp_path / "crash.mcap"
     with pytest.raises(RuntimeError, match="injected failure"):
         node_module.main(["node", "--ros-args", "--params-file", str(default_params_file),
-                          "-p", "node.realtime:=false", "-p", f"node.record:={path}"])
+                          "-p", "node.realtime:=false", "-p", f"node.record:={path}",
+                          "-p", "node.marker_rate:=0.0"])    # the sample topics only (markers are recorded too)
     with open(path, "rb") as stream:
         summary = make_reader(stream).get_summary()
     batch = round(node_module.FREE_RUN_BATCH_SECONDS * scene_of(default_params_file)["node.rate"])
@@ -866,3 +867,39 @@ def test_file_size_limit_while_recording(subprocess_env, default_params_file, pr
     assert "File too large" in node.output and "Traceback" not in node.output, node.output
     assert path.stat().st_size <= 300_000
     assert len(read_run(path)) > 100
+
+
+def test_recorded_markers_read_back(tmp_path, subprocess_env, default_params_file):
+    """The markers the node publishes are in its recording too (visualization_msgs/MarkerArray,
+    rosbags reads them): the ball marker sits at the recorded ball pose of the same stamp, in the
+    cell's namespaced world frame."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    path = tmp_path / "cell.mcap"
+    node = NodeProcess(subprocess_env, default_params_file,
+                       {"node.realtime": "false", "node.record": str(path), "node.marker_rate": 100.0},
+                       ros_args=("-r", "__ns:=/cell3"))
+    time.sleep(4.0)
+    assert node.stop() == 0, node.output
+    store = get_typestore(Stores.ROS2_JAZZY)
+    markers, poses = [], {}
+    with AnyReader([path], default_typestore=store) as reader:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        assert topics["/cell3/markers"] == "visualization_msgs/msg/MarkerArray"
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == "/cell3/markers":
+                markers.append(msg)
+            elif conn.topic == "/cell3/ball_pose":
+                poses[_ns(msg.header.stamp)] = msg
+    assert len(markers) >= 3
+    matched = 0
+    for array in markers:
+        ball = array.markers[0]
+        assert {m.header.frame_id for m in array.markers} == {"cell3/world"}
+        pose = poses.get(_ns(ball.header.stamp))
+        if pose is not None:
+            assert (ball.pose.position.x, ball.pose.position.y, ball.pose.position.z) == (
+                pose.pose.position.x, pose.pose.position.y, pose.pose.position.z)
+            matched += 1
+    assert matched >= 3

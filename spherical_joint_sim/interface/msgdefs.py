@@ -199,6 +199,19 @@ def type_hash(type_name: str) -> str:
         raise LookupError(f"no Jazzy message type {type_name}") from None
 
 
+@functools.cache
+def definition(type_name: str) -> str:
+    """The ros2msg schema text of a type: rosbag2's own text for the types the recordings always
+    carry (``DEFINITIONS``), else the one rosbags generates from its Jazzy store (every reader accepts
+    it; it differs from rosbag2's in comments and qualified names, see above)."""
+    if type_name in DEFINITIONS:
+        return DEFINITIONS[type_name]
+    try:
+        return _jazzy_store().generate_msgdef(type_name, ros_version=2)[0]
+    except KeyError:
+        raise LookupError(f"no Jazzy message type {type_name}") from None
+
+
 def type_hashes() -> dict[str, str]:
     """``type_hash`` of every type in ``DEFINITIONS``."""
     return {name: type_hash(name) for name in DEFINITIONS}

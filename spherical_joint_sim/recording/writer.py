@@ -10,16 +10,18 @@ The run's parameters go into the metadata record ``spherical_joint_sim`` (key ``
 from __future__ import annotations
 
 import json
+import struct
 import threading
 from pathlib import Path
 from typing import Mapping
 
 import numpy as np
+from mcap.opcode import Opcode
 import yaml
 
 from ..core.samples import Samples
 from ..interface import topics as T
-from ..interface.msgdefs import DEFINITIONS, type_hash
+from ..interface.msgdefs import definition, type_hash
 from .cdr import RECORD_HEADER, cdr_payloads, message_records
 from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, ROS_DISTRO,
                      ROSBAG2_METADATA_VERSION)
@@ -36,6 +38,8 @@ DEFAULT_CHUNK_DURATION = 0.5
 #: The first chunk's size bound [bytes]; each next chunk's doubles up to ``chunk_size`` (16, 32,
 #: 64, 128, 256 KiB): a disk that holds less than one full chunk still gets a readable file.
 DEFAULT_FIRST_CHUNK_SIZE = 16 * 1024
+#: Topics recorded when the caller names them, from serialized messages (``write_message``).
+OPTIONAL_TOPICS = (T.MARKERS,)
 INFINITE_NS = T.INFINITE_NS
 
 
@@ -81,7 +85,7 @@ class McapRecorder:
         self._frames = dict(frames) if frames is not None else T.sample_frames()
         names = dict(topics) if topics is not None else {b: "/" + b for b in T.RECORDED_TOPICS}
         for base, name in names.items():
-            if base not in T.RECORDED_TOPICS:
+            if base not in T.RECORDED_TOPICS + OPTIONAL_TOPICS:
                 raise ValueError(f"{self.path}: cannot record topic {base!r}; "
                                  f"recordable topics are {T.RECORDED_TOPICS}")
             if not name.startswith("/") or T.basename(name) != base:
@@ -108,13 +112,13 @@ class McapRecorder:
             self._file.add_metadata(METADATA_NAME, project)
             schema_ids: dict[str, int] = {}
             self._channels: dict[str, int] = {}
-            for base in T.RECORDED_TOPICS:
+            for base in T.RECORDED_TOPICS + OPTIONAL_TOPICS:
                 if base not in names:
                     continue
                 spec = T.TOPICS[base]
                 if spec.type not in schema_ids:
                     schema_ids[spec.type] = self._file.add_schema(
-                        spec.type, "ros2msg", DEFINITIONS[spec.type].encode())
+                        spec.type, "ros2msg", definition(spec.type).encode())
                 self._channels[base] = self._file.add_channel(
                     names[base], schema_ids[spec.type], "cdr",
                     {"offered_qos_profiles": qos_to_yaml([spec.qos]),
@@ -171,6 +175,19 @@ class McapRecorder:
         if all(base in payloads for base in T.SAMPLE_TOPICS):
             return {base: payloads[base] for base in T.SAMPLE_TOPICS}
         return cdr_payloads(samples, self._frames)
+
+    def write_message(self, base: str, log_time_ns: int, payload: bytes) -> None:
+        """Record one serialized CDR message on an optional topic (``OPTIONAL_TOPICS``: the node's
+        markers), log and publish time ``log_time_ns``."""
+        self._check_open()
+        if base not in OPTIONAL_TOPICS or base not in self._channels:
+            raise ValueError(f"{self.path}: topic {base!r} is not recorded as a raw topic")
+        log = int(log_time_ns)
+        if log < 0:
+            raise ValueError(f"{self.path}: negative log time {log_time_ns} ns")
+        head = struct.pack("<BQHIQQ", Opcode.MESSAGE, 2 + 4 + 8 + 8 + len(payload), self._channels[base], 0, log, log)
+        row = np.frombuffer(head + bytes(payload), dtype=np.uint8).reshape(1, -1)
+        self._append(row, np.array([log], dtype=np.int64), [(self._channels[base], 0)])
 
     def write_excitation(self, log_time_ns: int, vector, *, stamp_ns: int | None = None,
                          frame_id: str | None = None) -> None:

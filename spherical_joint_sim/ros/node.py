@@ -48,6 +48,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
@@ -478,6 +479,11 @@ class SphericalJointSimNode(Node):
             now = time.monotonic_ns()            # at most node.marker_rate per simulated and per wall second
             if now >= self._next_marker_wall:
                 self.markers.publish(samples, -1, self.sim.scene)
+                if self.recorder is not None and self._record_markers:
+                    try:                                 # the recording holds what was published
+                        self.recorder.write_message(T.MARKERS, stamp, serialize_message(self.markers.msg))
+                    except OSError as exc:
+                        self._recording_failed(exc)
                 self._next_marker_ns = stamp + self._marker_every_ns
                 self._next_marker_wall = now + self._marker_every_ns
         self.contact_count += int(contact_onsets(samples.penetration, self._in_contact).size)
@@ -535,6 +541,9 @@ class SphericalJointSimNode(Node):
                  T.SOCKET_POSE: self.socket_pub.topic_name,
                  T.EXCITATION: (self.input_sub.topic_name if self.topic_input
                                 else self.resolve_topic_name(T.EXCITATION))}
+        self._record_markers = self.markers is not None
+        if self._record_markers:
+            names[T.MARKERS] = self.markers.publisher.topic_name
         path = _recording_path(Path(path), self.run_index)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
