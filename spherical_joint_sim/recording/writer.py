@@ -9,6 +9,7 @@ The run's parameters go into the metadata record ``spherical_joint_sim`` (key ``
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import struct
 import threading
@@ -205,18 +206,25 @@ class McapRecorder:
                                 stamp, log, value)
         self._append(block, log, [(self._channels[T.EXCITATION], 0)])
 
-    def _append(self, block: np.ndarray, log_times: np.ndarray, layout) -> None:
+    @contextlib.contextmanager
+    def _writing(self):
+        """One write to the file: serialised, a write error closes the recording (``_fail``), and a
+        ``close()`` asked for meanwhile (a signal handler) happens after it."""
         with self._lock:
             self._check_open()
             self._busy = True
             try:
-                self._append_chunked(block, log_times, layout)
+                yield
             except OSError as exc:
                 self._fail(exc)
             finally:
                 self._busy = False
             if self._close_pending:
                 self.close()
+
+    def _append(self, block: np.ndarray, log_times: np.ndarray, layout) -> None:
+        with self._writing():
+            self._append_chunked(block, log_times, layout)
 
     def _fail(self, exc: OSError) -> None:
         """A write failed: keep what is on disk (finished if there is room), raise one error."""
@@ -252,18 +260,9 @@ class McapRecorder:
 
     def flush(self) -> None:
         """Write the open chunk now (smaller chunks; use for a pause in the data)."""
-        with self._lock:
-            self._check_open()
-            self._busy = True
-            try:
-                self._file.finish_chunk()
-                self._flushed = self._file.message_count
-            except OSError as exc:
-                self._fail(exc)
-            finally:
-                self._busy = False
-            if self._close_pending:
-                self.close()
+        with self._writing():
+            self._file.finish_chunk()
+            self._flushed = self._file.message_count
 
     def close(self) -> None:
         """Finish the file: last chunk, final rosbag2 metadata, summary and footer. Idempotent."""
