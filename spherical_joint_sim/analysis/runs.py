@@ -68,7 +68,7 @@ def _read_mcap(path, start, end) -> tuple[Run, bool]:
     from ..recording import read_run
     takes_window = {"start", "end"} <= set(inspect.signature(read_run).parameters)
     rec = read_run(path, start=start, end=end) if takes_window else read_run(path)
-    from ..core.scene import flatten
+    from ..core.parameters import flatten
     force = getattr(rec, "force", None)
     params = flatten(dict(rec.parameters)) if rec.parameters else None
     run = Run(np.asarray(rec.t, dtype=float), rec.ball_position, rec.socket_position, rec.excitation,

@@ -344,7 +344,7 @@ class Sweep:
                  duration: float = 0.5, base_seed: int | None = None,
                  fixed: Mapping[str, Any] | None = None, identify: Mapping[str, Any] | None = None,
                  function: Callable | str | None = None):
-        from ..core.scene import flatten
+        from ..core.parameters import flatten
         self.parameters = flatten(dict(parameters))
         self.axes = list(axes)
         names = [a.name for a in self.axes]

@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--decimate must be 'auto' or an integer >= 1, got {args.decimate!r}", 2)
     params = None
     if args.params:
-        from ..core.scene import ParameterError
+        from ..core.parameters import ParameterError
         try:
             params = load_parameters(args.params)
         except (ParameterError, OSError) as exc:

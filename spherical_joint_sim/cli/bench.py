@@ -5,7 +5,8 @@ import shlex
 import sys
 from pathlib import Path
 
-from ..core.scene import ParameterError, Scene, default_params_file
+from ..core.parameters import ParameterError
+from ..core.scene import Scene, default_params_file
 
 HELP = "speed against error of every method, beside SciPy and Exudyn (JSON, markdown, PNG)"
 SCENES = ("reference", "planar")

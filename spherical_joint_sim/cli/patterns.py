@@ -41,7 +41,8 @@ def _fail(message: str, code: int = 2) -> int:
 def run(args: argparse.Namespace) -> int:
     from ..analysis.patterns import contact_pattern
     from ..analysis.plots import draw_contact_pattern
-    from ..core.scene import ParameterError, Scene
+    from ..core.parameters import ParameterError
+    from ..core.scene import Scene
     if args.zoom < 1:
         return _fail(f"--zoom must be >= 1, got {args.zoom}")
     for name in ("start", "end", "duration"):

@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..core.scene import ParameterError, Scene
+    from ..core.parameters import ParameterError
+    from ..core.scene import Scene
     from ..analysis.sweep import Sweep, parse_vary, write_outputs
     from .simulate import parse_overrides
 

@@ -16,8 +16,7 @@ import yaml
 
 from .. import NODE_NAME
 from .arma import check_arma_coefficients
-from .parameters import (PARAMETERS, ParameterError, ParamSpec, coerce, flatten, load_yaml,  # noqa: F401
-                         nest, ros_parameters_from_file)
+from .parameters import PARAMETERS, ParameterError, coerce, flatten, nest, ros_parameters_from_file
 
 
 def _check_unit(name: str, vec: list[float]) -> None:
@@ -62,7 +61,7 @@ class Scene:
         unknown = sorted(set(flat) - set(PARAMETERS))
         if unknown:
             raise ParameterError("unknown parameter(s): " + ", ".join(unknown)
-                                 + " (known: see spherical_joint_sim.core.scene.PARAMETERS or the README)")
+                                 + " (known: see spherical_joint_sim.core.parameters.PARAMETERS or docs/parameters.md)")
         values = {name: coerce(spec, flat[name]) if name in flat else _copy(spec.default)
                   for name, spec in PARAMETERS.items()}
         _check_scene(values)
