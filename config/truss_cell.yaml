@@ -43,6 +43,7 @@ spherical_joint_sim:
       arma_ar: [1.5, -0.9]
       arma_ma: [0.3]
       arma_sigma: 1.0e-4              # [m]
+      arma_rate: 0.0                  # [Hz] the ARMA series' own rate; 0 = node.rate
       seed: 1
     solver:
       method: dop853                  # dop853 (default: see docs/integration.md) | dopri5 | rodas4 (stiff contact) | paper_euler (eq. 24)

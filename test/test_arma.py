@@ -136,3 +136,20 @@ def test_scene_refuses_non_stationary_arma_by_name():
     from spherical_joint_sim.core.scene import Scene
     with pytest.raises(ParameterError, match=r"excitation.arma_ar.*not stationary"):
         Scene.from_parameters({"excitation": {"source": "arma", "arma_ar": [0.5, 0.6]}})
+
+
+def test_arma_series_keeps_its_rate_when_the_output_rate_changes():
+    """excitation.arma_rate: the same series (seed, coefficients, 1 kHz) drives a run sampled at 1 kHz
+    and at 4 kHz; at the common times the excitation is the same, and between them it is linear
+    (the t = 0 sample included: it shows the series' first value, where the first segment starts)."""
+    from spherical_joint_sim.core.scene import Scene
+    from spherical_joint_sim.simulation import simulate
+    base = Scene.default().with_values({"excitation.source": "arma", "excitation.arma_rate": 1000.0,
+                                        "model.friction": "none"})
+    slow = simulate(base.with_values({"node.rate": 1000.0}), 0.05)
+    fast = simulate(base.with_values({"node.rate": 4000.0}), 0.05)
+    np.testing.assert_allclose(fast.excitation[::4], slow.excitation, rtol=1e-12, atol=1e-18)
+    mid = 0.5 * (slow.excitation[:-1] + slow.excitation[1:])
+    np.testing.assert_allclose(fast.excitation[2::4], mid, rtol=1e-12, atol=1e-18)
+    own = simulate(base.with_values({"node.rate": 1000.0, "excitation.arma_rate": 0.0}), 0.05)
+    np.testing.assert_array_equal(own.excitation, slow.excitation)      # 0 = node.rate, as before

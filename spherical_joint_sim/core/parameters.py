@@ -143,6 +143,10 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        max_len=MAX_ARMA_ORDER),
     _p("excitation.arma_sigma", "float", 1.0e-4, "standard deviation of the ARMA white noise", "m",
        low=0.0, high=1.0),
+    _p("excitation.arma_rate", "float", 0.0,
+       "rate of the ARMA series (its samples, linear between them); 0 = node.rate. Set it to keep the "
+       "excitation's band when node.rate changes (the ARMA coefficients are per sample)", "Hz",
+       low=0.0, high=1.0e6),
     _p("excitation.seed", "int", 1, "seed of the random excitation and random friction", "",
        low=0, high=2**63 - 1),
     _p("solver.method", "str", "dop853", "integration method", choices=SOLVER_METHODS),

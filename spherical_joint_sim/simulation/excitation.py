@@ -73,13 +73,20 @@ class _Segments(Source):
 
 
 class ArmaSeries(_Segments):
-    """Displacement x_k dir from the ARMA generator, streamed (memory does not grow with the run)."""
+    """Displacement x_j dir from the ARMA generator, streamed (memory does not grow with the run).
+
+    The series has its own rate (``excitation.arma_rate``, default the output rate): x_j at
+    t_j = j / rate, linear between them, so the excitation's band stays where its coefficients put
+    it when ``node.rate`` changes. An output interval is one straight segment between the series'
+    values at its ends: exact when the output rate is a whole multiple of the series' rate."""
 
     def __init__(self, scene: Scene, rng: np.random.Generator):
         from ..core.arma import ArmaProcess
         self._process = ArmaProcess(scene["excitation.arma_ar"], scene["excitation.arma_ma"],
                                     scene["excitation.arma_sigma"], rng=rng)
         self.direction = np.asarray(scene["excitation.direction"], dtype=float)
+        rate = scene["excitation.arma_rate"] or scene["node.rate"]
+        self._per_output = rate / scene["node.rate"]      # series samples per output interval
         self._buffer = np.empty(0)
         self._first = 0          # index of _buffer[0]
 
@@ -93,8 +100,19 @@ class ArmaSeries(_Segments):
             self._buffer = np.concatenate([keep, self._process.draw(4096)])
         return self._buffer[k - self._first] * self.direction
 
+    def at_output(self, k: int) -> np.ndarray:
+        """The excitation at output time t_k: the series' value there (interpolated between samples)."""
+        if self._per_output == 1.0:
+            return self.value(k)
+        s = k * self._per_output
+        j = int(np.floor(s + 1e-9))
+        frac = s - j
+        if frac <= 1e-9:
+            return self.value(j)
+        return (1.0 - frac) * self.value(j) + frac * self.value(j + 1)
+
     def segment(self, k: int):
-        return self.value(k), self.value(k + 1)
+        return self.at_output(k), self.at_output(k + 1)
 
 
 class HeldInput(_Segments):

@@ -60,6 +60,7 @@ class Simulation:
         self.source = make_source(self.scene, ex_rng)
         self.data = self.model.new_data()           # per-run kernel inputs (truss_cell.D_*)
         self.source.start(self.data)
+        self.source.write_interval(0, self.dt, self.data)   # the t = 0 sample sees the first segment's start
         self.k = 0
         self.y = self.model.initial_state()
 
