@@ -34,8 +34,8 @@ from spherical_joint_sim.analysis.sweep import Axis, Sweep, plot_sweep  # noqa: 
 from spherical_joint_sim.core.scene import Scene  # noqa: E402
 from spherical_joint_sim.simulation import simulate  # noqa: E402
 
-FIG8_RATE = 1000.0      # [Hz] output rate of the Fig. 8 runs. Not higher: the ARMA excitation is drawn per
-                        # output sample, so at 4 kHz its band moved 4x up and omega_1 stabilised in 0-2 of 10 runs
+FIG8_RATE = 8000.0      # [Hz] output rate of the Fig. 8 runs: above sqrt(Kc/m) (Nyquist 25 krad/s) for the
+                        # higher modes; the ARMA series stays at 1 kHz (excitation.arma_rate), where its band is
 PRINTED = {"model.contact_law": "kelvin_voigt", "model.friction": "paper"}
 PRINTED_CONTACT = {"model.contact_law": "kelvin_voigt"}          # eq. 1 as printed, Coulomb friction
 PRINTED_FRICTION = {"model.friction": "paper"}                   # eq. 8-12 as printed, clamped contact
@@ -314,8 +314,9 @@ def frequency_sweep(base: Scene, figures: Path, runs: int, duration: float, work
     clearances = tuple(float(v) for v in np.geomspace(1e-5, 2e-3, n))
     soft = {"socket.mode": "dynamic", "socket.link_stiffness": 1e3}
     soft["node.rate"] = FIG8_RATE
+    soft["excitation.arma_rate"] = 1000.0
     r8 = sweep(params, [Axis("joint.clearance", clearances, log=True)], runs, duration, workers,
-               fixed=soft, identify={"max_order": 12})
+               fixed=soft, identify={"max_order": 20})
     plot_sweep(r8, figures / "fig8.png")
     m, m1, ks = base["ball.mass"], base["socket.mass"], base["ball.link_stiffness"]
     a = point_ci(r8, "frequency_1", **{"joint.clearance": clearances[0]})
@@ -334,24 +335,27 @@ def frequency_sweep(base: Scene, figures: Path, runs: int, duration: float, work
         f"{w_ball:.4g}; runs with a mode per point (clearance ascending): {', '.join(str(x) for x in na)}",
         verdict(a, b, True) + f"; the low end is {low} (the bodies move together on both links); beyond, the "
         "ball is not excited without contacts and no mode is found")
-    with2 = [p for p in r8.points if p["frequency_2_n"] >= 3]
-    if len(with2) >= 2:
-        lo_c, hi_c = with2[0], with2[-1]
-        a2 = (lo_c["frequency_2_mean"], lo_c["frequency_2_ci_low"], lo_c["frequency_2_ci_high"])
-        b2 = (hi_c["frequency_2_mean"], hi_c["frequency_2_ci_low"], hi_c["frequency_2_ci_high"])
+    higher = [(p, [k for k in (2, 3, 4) if p[f"frequency_{k}_n"] >= 3]) for p in r8.points]
+    higher = [(p, ks) for p, ks in higher if ks]
+    counts = "; ".join(f"{p['joint.clearance']:.2g} m: " + "/".join(str(p[f'frequency_{k}_n']) for k in (2, 3, 4))
+                       for p in r8.points)
+    if len(higher) >= 2:
+        (lo_c, lo_k), (hi_c, hi_k) = higher[0], higher[-1]
+        a2 = point_ci(r8, "frequency_2", **{"joint.clearance": lo_c["joint.clearance"]})
+        b2 = point_ci(r8, "frequency_2", **{"joint.clearance": hi_c["joint.clearance"]})
+        modes = lambda p, ks: ", ".join(f"omega_{k} {fmt(p[f'frequency_{k}_mean'])}" for k in ks)   # noqa: E731
         c_lo = [p["contacts_mean"] / duration for p in (lo_c, hi_c)]
         row("8", "The higher modes (2nd-4th) follow the contact frequency and fall as the clearance grows",
-            "as above (second identified mode; points where at least 3 runs gave one)",
-            f"omega_2 {tri(a2)} rad/s at {lo_c['joint.clearance']:.2g} m, {tri(b2)} rad/s at "
-            f"{hi_c['joint.clearance']:.2g} m; contacts per second there {c_lo[0]:.3g} and {c_lo[1]:.3g}; runs with "
-            f"a second mode per point: {', '.join(str(p['frequency_2_n']) for p in r8.points)}",
-            verdict(a2, b2, False) + " (the 3rd and 4th modes are not kept)")
+            "as above (identified modes above the first; points where at least 3 runs gave one)",
+            f"at {lo_c['joint.clearance']:.2g} m: {modes(lo_c, lo_k)} rad/s (omega_2 {tri(a2)}); at "
+            f"{hi_c['joint.clearance']:.2g} m: {modes(hi_c, hi_k)} rad/s (omega_2 {tri(b2)}); contacts per second "
+            f"there {c_lo[0]:.3g} and {c_lo[1]:.3g}; sqrt(Kc/m) = {math.sqrt(base['joint.contact_stiffness'] / m):.4g} "
+            f"rad/s; runs with a 2nd/3rd/4th mode per clearance: {counts}",
+            verdict(a2, b2, False))
     else:
         row("8", "The higher modes (2nd-4th) follow the contact frequency and fall as the clearance grows",
-            "as above", "a second mode in at least 3 runs at fewer than two clearances (runs with one per "
-            "point: " + ", ".join(str(p["frequency_2_n"]) for p in r8.points) + f"); at {FIG8_RATE:g} Hz the "
-            f"Nyquist frequency is {math.pi * FIG8_RATE:.4g} rad/s, sqrt(Kc/m) = "
-            f"{math.sqrt(base['joint.contact_stiffness'] / m):.4g} rad/s", "not measured")
+            "as above", f"a higher mode in at least 3 runs at fewer than two clearances (runs with a 2nd/3rd/4th "
+            f"mode per clearance: {counts})", "not measured")
 
 
 def write_page(out: Path, command: str, elapsed: float, quick: bool, commit: str) -> None:

@@ -36,7 +36,7 @@ __all__ = ["Axis", "parse_vary", "derive_seed", "Task", "make_tasks", "run_metri
            "Sweep", "SweepResult", "METRICS"]
 
 METRICS = ("peak_force", "rms_force", "contacts", "contact_fraction", "frequency_1", "damping_1",
-           "frequency_2")
+           "frequency_2", "frequency_3", "frequency_4")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -145,7 +145,8 @@ def run_metrics(samples, identify: Mapping[str, Any] | None = None) -> dict[str,
            "rms_force": float(np.sqrt(np.mean(f ** 2))) if f.size else math.nan,
            "contacts": float(contact_count(samples.penetration)),
            "contact_fraction": float(np.mean(np.asarray(samples.penetration) >= 0.0)),
-           "frequency_1": math.nan, "damping_1": math.nan, "frequency_2": math.nan}
+           "frequency_1": math.nan, "damping_1": math.nan, "frequency_2": math.nan, "frequency_3": math.nan,
+           "frequency_4": math.nan}
     if identify is not None:
         from .identification import identify_record
         try:
@@ -154,8 +155,8 @@ def run_metrics(samples, identify: Mapping[str, Any] | None = None) -> dict[str,
             modes = []
         if modes:
             out["frequency_1"], out["damping_1"] = modes[0].frequency, modes[0].damping_ratio
-        if len(modes) > 1:
-            out["frequency_2"] = modes[1].frequency
+        for k in range(1, min(len(modes), 4)):          # the higher modes, ascending
+            out[f"frequency_{k + 1}"] = modes[k].frequency
     return out
 
 
@@ -304,7 +305,7 @@ class SweepResult:
         cols = ["point"] + [a.name for a in self.axes] + ["runs", "failed_runs"]
         for m in METRICS:
             cols += [f"{m}_{s}" for s in ("mean", "std", "ci_low", "ci_high")]
-            if m in ("frequency_1", "damping_1", "frequency_2"):
+            if m in ("frequency_1", "damping_1", "frequency_2", "frequency_3", "frequency_4"):
                 cols.append(f"{m}_n")
         return cols
 
@@ -324,7 +325,7 @@ def aggregate(axes: list[Axis], rows: list[dict]) -> list[dict]:
         for m in METRICS:
             s = summarize((r[m] for r in mine), nonnegative=True)     # every metric is >= 0
             point.update({f"{m}_{k}": s[k] for k in ("mean", "std", "ci_low", "ci_high")})
-            if m in ("frequency_1", "damping_1", "frequency_2"):
+            if m in ("frequency_1", "damping_1", "frequency_2", "frequency_3", "frequency_4"):
                 point[f"{m}_n"] = s["n"]
         points.append(point)
     return points
