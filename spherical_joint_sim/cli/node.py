@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
+
+from ._ros import run_ros_program
 
 HELP = ("run the ROS 2 node; arguments as for ros2 run, e.g. "
         "--ros-args --params-file config/truss_cell.yaml -p node.realtime:=false")
@@ -21,10 +22,4 @@ def run(args) -> int:
     if args.words in (["-h"], ["--help"]):
         args._parser.print_help()
         return 0
-    try:
-        from ..ros.node import main       # rclpy only when it runs
-    except ImportError as exc:
-        print(f"spherical-joint-sim node: needs ROS 2 Jazzy's rclpy and message packages: {exc}",
-              file=sys.stderr)
-        return 2
-    return int(main(["spherical-joint-sim node", *args.words]) or 0)
+    return run_ros_program("node", "spherical_joint_sim.ros.node", args.words)

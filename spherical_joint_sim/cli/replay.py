@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
+
+from ._ros import run_ros_program
 
 HELP = "republish a recording's messages with their recorded timing and QoS (replay -h for its options)"
 
@@ -15,10 +16,4 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    try:
-        from ..ros.replay import main       # rclpy only when it runs
-    except ImportError as exc:
-        print(f"spherical-joint-sim replay: needs ROS 2 Jazzy's rclpy and message packages: {exc}",
-              file=sys.stderr)
-        return 2
-    return int(main(["spherical-joint-sim replay", *args.words]) or 0)
+    return run_ros_program("replay", "spherical_joint_sim.ros.replay", args.words)

@@ -65,20 +65,18 @@ def open_writer(path: Path, scene: Scene):
 
 
 class CsvWriter:
-    """Streams rows ``CSV_HEADER`` (one per output sample), a block per write; ``rows`` counts the
-    rows written (a block is formatted first, then written in one call)."""
+    """Streams rows ``CSV_HEADER`` (one per output sample), a block per write (formatted first, then
+    written in one call)."""
 
     _ROW = ",".join(["%.17g"] * len(CSV_HEADER.split(","))) + "\n"
 
     def __init__(self, path: Path):
         self._file = open(path, "w", newline="")
         self._file.write(CSV_HEADER + "\n")
-        self.rows = 0
 
     def write(self, samples) -> None:
         rows = samples.csv_rows()
         self._file.write((self._ROW * len(rows)) % tuple(rows.ravel().tolist()))
-        self.rows += len(rows)
 
     def close(self) -> None:
         if not self._file.closed:
@@ -105,33 +103,30 @@ def run(args) -> int:
     sim = Simulation(scene)
     progress = ProgressBar("simulate", enabled=True if args.progress else None)
     keep = [] if args.plot else None
-    written = [0]                               # samples whose write returned
-
-    def count() -> int:
-        return getattr(writer, "rows", written[0])
+    written = 0                                 # samples whose write returned (a block is one write)
     try:
         with sigterm_raises():
             for block in sim.run(args.duration, progress=progress):
                 writer.write(block)
-                written[0] += len(block)
+                written += len(block)
                 if keep is not None:
                     keep.append(block)
     except KeyboardInterrupt:                   # (finally closes the file)
         _close(writer, out)
-        print(f"interrupted at t = {sim.t:.6g} s: wrote {count()} samples to {out.resolve()}",
+        print(f"interrupted at t = {sim.t:.6g} s: wrote {written} samples to {out.resolve()}",
               file=sys.stderr)
         return 130
     except IntegrationError as exc:
         _close(writer, out)
-        raise IntegrationError(f"{exc} (samples before it in {out}: {count()})") from None
+        raise IntegrationError(f"{exc} (samples before it in {out}: {written})") from None
     except OSError as exc:
         _close(writer, out)
-        raise OSError(exc.errno, f"writing {out}: {exc.strerror} ({count()} samples written)") from None
+        raise OSError(exc.errno, f"writing {out}: {exc.strerror} ({written} samples written)") from None
     try:
         writer.close()
     except OSError as exc:
         raise OSError(exc.errno, f"writing {out}: {exc.strerror} (the file is incomplete)") from None
-    print(f"wrote {count()} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
+    print(f"wrote {written} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
           f"method {scene['solver.method']}) to {out.resolve()}")
     if keep is not None:
         from ..analysis.plots import contact_pattern

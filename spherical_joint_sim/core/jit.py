@@ -156,7 +156,10 @@ if JIT_ENABLED:
             return False
         return hasattr(CPUTargetOptions, "_nrt")
 
-    _NRT_OPTION = _has_nrt_option()
+    #: The options every kernel is compiled with (``njit`` and the literal switch's overloads).
+    KERNEL_OPTIONS = {"error_model": "numpy", "fastmath": {"contract"}}
+    if _has_nrt_option():
+        KERNEL_OPTIONS["_nrt"] = False
 
     def njit(fn=None, **kwargs):
         """``numba.njit(cache=True, error_model="numpy", _nrt=False)`` unless told otherwise.
@@ -171,11 +174,7 @@ if JIT_ENABLED:
         * ``fastmath={"contract"}``: a * b + c may become one fused multiply-add (one rounding
           instead of two); nothing else of IEEE arithmetic is relaxed (NaN, inf, signed zeros and
           the order of operations stay). About 7 % faster on the reference scene."""
-        kwargs.setdefault("cache", True)
-        kwargs.setdefault("error_model", "numpy")
-        if _NRT_OPTION:
-            kwargs.setdefault("_nrt", False)
-        kwargs.setdefault("fastmath", {"contract"})
+        kwargs = {"cache": True, **KERNEL_OPTIONS, **kwargs}
         if fn is None:
             return lambda f: numba.njit(**kwargs)(f)
         return numba.njit(**kwargs)(fn)
@@ -223,10 +222,6 @@ if JIT_ENABLED:
     from numba import literally, types as _types
     from numba.extending import overload as _overload
 
-    _JIT_OPTIONS = {"error_model": "numpy", "fastmath": {"contract"}}
-    if _NRT_OPTION:
-        _JIT_OPTIONS["_nrt"] = False
-
     def switch_on_literal(stub, implementations: dict):
         """``stub(key, ...)`` in compiled code becomes ``implementations[key](key, ...)`` chosen when the
         caller is compiled (``key`` an integer literal: the caller calls ``literally(key)``), so only
@@ -240,7 +235,7 @@ if JIT_ENABLED:
                   f"        return implementations[{names[0]}.literal_value]\n")
         scope = {"IntegerLiteral": _types.IntegerLiteral, "implementations": implementations}
         exec(source, scope)
-        _overload(stub, jit_options=_JIT_OPTIONS)(scope["typed"])
+        _overload(stub, jit_options=KERNEL_OPTIONS)(scope["typed"])
         return stub
 else:  # pragma: no cover - exercised by setting the environment variable
     def literally(value):

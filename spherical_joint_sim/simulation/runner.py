@@ -203,15 +203,19 @@ class Simulation:
     def _check_bounded(self, ts, out) -> None:
         """Stop a run whose ball left the socket by ``DIVERGED_CLEARANCES`` clearances or whose
         outputs are not finite, instead of producing numbers nobody should read."""
-        bound = max(DIVERGED_CLEARANCES * self.scene["joint.clearance"], self.scene["joint.ball_radius"])
         lam = out[:, tc.O_LAMBDA]
-        bad = np.nonzero(~(lam <= bound) | ~np.isfinite(out).all(axis=1))[0]
-        if bad.size and self.scene["joint.contact_stiffness"] > 0.0:
-            i = int(bad[0])
+        bad = ~np.isfinite(out).all(axis=1)
+        if self.scene["joint.contact_stiffness"] > 0.0:   # without a contact spring the ball may roam
+            bound = max(DIVERGED_CLEARANCES * self.scene["joint.clearance"], self.scene["joint.ball_radius"])
+            bad |= ~(lam <= bound)
+        if bad.any():
+            i = int(np.argmax(bad))
+            force = np.linalg.norm(out[i, tc.O_FORCE:tc.O_FORCE + 3])
             raise DivergenceError(
-                f"the run diverged at t = {ts[i]:.9g} s: the ball is {lam[i]:.3g} m outside the socket "
-                f"(more than {DIVERGED_CLEARANCES:g} clearances and the ball's radius; force {np.linalg.norm(out[i, tc.O_FORCE:tc.O_FORCE + 3]):.3g} N). "
-                f"Check the excitation, spins and contact parameters, or use another solver.method")
+                f"the run diverged at t = {ts[i]:.9g} s: the ball is {lam[i]:.3g} m outside the socket, "
+                f"force {force:.3g} N (bound: {DIVERGED_CLEARANCES:g} clearances and the ball's radius, "
+                "finite numbers). Check the excitation, spins and contact parameters, or use another "
+                "solver.method")
 
     def run(self, duration: float, chunk: int = 4096,
             progress: Callable[[float, float], None] | None = None) -> Iterator[Samples]:
