@@ -150,3 +150,22 @@ def test_analyze_of_a_file_that_is_no_recording(tmp_path, capsys, content, words
     bad.write_bytes(content)
     code, err = _run(capsys, ["analyze", str(bad)])
     assert code == 2 and len(err) == 1 and all(w in err[0] for w in words), err
+
+
+def test_the_compile_notice_follows_a_replaced_stderr(capsys):
+    """The CLI's log handler writes to the stderr of the moment: one that kept the stream of its first
+    call wrote into a closed file after the stream was replaced (seen with a cold kernel cache)."""
+    import io
+    import logging
+    import sys
+    from spherical_joint_sim import cli
+    cli._log_to_stderr()
+    log = logging.getLogger("spherical_joint_sim.simulation.runner")
+    first = sys.stderr
+    replaced = io.StringIO()
+    sys.stderr = replaced
+    try:
+        log.warning("compiling the dop853 integration kernels")
+    finally:
+        sys.stderr = first
+    assert "spherical-joint-sim: compiling the dop853" in replaced.getvalue()

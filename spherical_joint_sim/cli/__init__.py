@@ -36,11 +36,24 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+class _CurrentStderr(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is when a record comes: a handler that kept the stream of its
+    first call wrote into a closed file once that stream was replaced (a test's captured stderr)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+
 def _log_to_stderr() -> None:
     """The package's log (e.g. the compile notice) as plain lines on stderr."""
     log = logging.getLogger("spherical_joint_sim")
     if not log.handlers:
-        handler = logging.StreamHandler(sys.stderr)
+        handler = _CurrentStderr()
         handler.setFormatter(logging.Formatter("spherical-joint-sim: %(message)s"))
         log.addHandler(handler)
         log.setLevel(logging.INFO)
