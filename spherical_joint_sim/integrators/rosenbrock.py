@@ -16,6 +16,7 @@ from .tableaus import RODAS4
 
 _A, _G, _B, _E, _C, _D = RODAS4.A, RODAS4.G, RODAS4.B, RODAS4.E, RODAS4.C, RODAS4.D
 _GAMMA = RODAS4.gamma
+TIME_SCALE = 0.1   # [s] of the df/dt difference: dt = 1.5e-9 s at any t
 
 
 @njit
@@ -35,10 +36,13 @@ def jacobian(t, y, f0, p, data, sl, sp, J, ft, ytmp, ftmp):
     centre = lam + p[tc.P_DELTA] < 1e-9
     if centre:
         _linear_position_columns(p, data, contact_on(sl, sp, p), J)
-    dt = 1.5e-8 * max(abs(t), 1e-3)
+    # df/dt: the field's own time scale is the excitation's (and the socket's spin), not |t|; a step
+    # relative to |t| (1.5e-8 t) made f_t wrong by ~1e-6 w t at late times and RODAS4 crawl
+    # (1.5e6 steps per simulated second at t = 60 s against 6.6e4 at t = 0.2 s)
+    dt = 1.5e-8 * TIME_SCALE
     rhs_mode(t + dt, y, p, data, sl, sp, ftmp)
     for i in range(n):
-        ft[i] = 0.0 if centre else (ftmp[i] - f0[i]) / dt
+        ft[i] = 0.0 if centre else (ftmp[i] - f0[i]) / ((t + dt) - t)
     return n + 1
 
 
