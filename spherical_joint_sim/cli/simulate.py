@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..core.csvfile import format_rows
 from ..core.samples import CSV_HEADER
 from ..core.parameters import ParameterError
 from ..core.scene import Scene
@@ -66,17 +67,17 @@ def open_writer(path: Path, scene: Scene):
 
 class CsvWriter:
     """Streams rows ``CSV_HEADER`` (one per output sample), a block per write (formatted first, then
-    written in one call)."""
-
-    _ROW = ",".join(["%.17g"] * len(CSV_HEADER.split(","))) + "\n"
+    written in one call). Each value is the shortest decimal that reads back to the same float64 for
+    ~99.9 % of values and one or two digits more otherwise, never an inexact one
+    (:func:`spherical_joint_sim.core.csvfile.format_rows`); Python ``repr``'s layout (``0.00015``,
+    ``1.5e-05``, ``0.0``)."""
 
     def __init__(self, path: Path):
-        self._file = open(path, "w", newline="")
-        self._file.write(CSV_HEADER + "\n")
+        self._file = open(path, "wb")
+        self._file.write(CSV_HEADER.encode("ascii") + b"\n")
 
     def write(self, samples) -> None:
-        rows = samples.csv_rows()
-        self._file.write((self._ROW * len(rows)) % tuple(rows.ravel().tolist()))
+        self._file.write(format_rows(samples.csv_rows()))
 
     def close(self) -> None:
         if not self._file.closed:
