@@ -166,3 +166,17 @@ def test_kernel_cache_notices_an_edit_of_this_module():
     import hashlib
     from pathlib import Path
     assert stamp == (jit.cache_key(), hashlib.sha1(Path(csvfile.__file__).read_bytes()).hexdigest()[:16])
+
+
+def test_plain_python_gives_the_same_bytes(tmp_path, python, subprocess_env):
+    """SPHERICAL_JOINT_SIM_NO_JIT=1 runs the same kernel as Python (numpy scalars): the same text."""
+    import subprocess
+    values = np.concatenate([random_values(3000, seed=5), edge_values()[::97]])
+    np.save(tmp_path / "v.npy", values)
+    code = ("import sys, numpy as np; from spherical_joint_sim.core import csvfile, jit; assert not jit.JIT_ENABLED; "
+            "sys.stdout.buffer.write(csvfile.format_rows(np.load(sys.argv[1]).reshape(-1, 1)))")
+    env = dict(subprocess_env, SPHERICAL_JOINT_SIM_NO_JIT="1")
+    res = subprocess.run([python, "-W", "error", "-c", code, str(tmp_path / "v.npy")], env=env,
+                         capture_output=True, timeout=300)
+    assert res.returncode == 0, res.stderr.decode()
+    assert res.stdout == format_rows(values.reshape(-1, 1))

@@ -1,4 +1,5 @@
-"""``warmup``: compile the integration kernels into this machine's cache now, not at the first run.
+"""``warmup``: compile the integration kernels (and simulate's CSV formatter) into this machine's cache
+now, not at the first run.
 
 One cache serves every install of the same sources on the machine (a venv, a colcon workspace);
 ``tools/setup.sh`` runs this, so that the first ``simulate`` or node start loads instead of compiling.
@@ -40,5 +41,10 @@ def run(args) -> int:
         sim.step(2)
         state = "compiled" if cold else "already in the cache, loaded"
         print(f"{method} kernels: {state} in {time.perf_counter() - t0:.1f} s")
+    import numpy as np
+    from ..core.csvfile import format_rows
+    t0 = time.perf_counter()
+    format_rows(np.ones((1, 1)))              # simulate's CSV formatter (~2 s of CPU cold)
+    print(f"CSV writer kernel: ready in {time.perf_counter() - t0:.1f} s")
     print(f"cache: {jit.cache_dir()}")
     return 0
