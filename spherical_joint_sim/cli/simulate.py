@@ -67,8 +67,8 @@ def open_writer(path: Path, scene: Scene):
 
 class CsvWriter:
     """Streams rows ``CSV_HEADER`` (one per output sample), a block per write (formatted first, then
-    written in one call). Each value is the shortest decimal that reads back to the same float64 for
-    ~99.9 % of values and one or two digits more otherwise, never an inexact one
+    written in one call). Each value is decimal digits that read back to the same float64: the shortest
+    such digits for ~99.8 % of values, up to 17 significant digits otherwise, never an inexact one
     (:func:`spherical_joint_sim.core.csvfile.format_rows`); Python ``repr``'s layout (``0.00015``,
     ``1.5e-05``, ``0.0``)."""
 

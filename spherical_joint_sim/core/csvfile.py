@@ -1,4 +1,4 @@
-"""Rows of float64 as CSV text, fast: each value in the fewest decimal digits that read back to it.
+"""Rows of float64 as CSV text, fast: each value in decimal digits that read back to the same float64.
 
 ``format_rows(rows)`` turns an (N, C) float64 array into the bytes of N lines of C comma-separated
 numbers. Each number is the Grisu2 digit string of Loitsch's "Printing floating-point numbers quickly
@@ -6,14 +6,16 @@ and accurately with integers" (PLDI 2010), as in nlohmann/json's ``to_chars``: 6
 with a table of 79 cached powers of ten, computed here from exact integers at import. Grisu2 always
 yields digits strictly inside the value's rounding interval (the interval is narrowed by one unit of the
 64-bit intermediate on each side to absorb the error of the cached power), so ``float(s)`` and numpy
-read every string back to the same float64, bit for bit; the digits are the shortest such string for
-~99.9 % of doubles and at most a digit or two longer otherwise. The layout is Python's ``repr``: fixed
-notation for 1e-4 <= |x| < 1e16 (``0.00015``, ``12.5``, ``3.0``), else ``1.5e-05``, ``2e+16``; ``0.0``,
-``-0.0``, ``inf``, ``-inf``, ``nan``. Where the digits are the shortest (almost always) the string is
-``repr(x)``'s.
+read every string back to the same float64, bit for bit. The digits are the shortest such string for
+~99.8 % of random doubles (0.03 % of a simulation's values were longer); otherwise up to 17 significant
+digits (1e23 is written ``9.999999999999999e+22``, -0.0007895 ``-0.0007895000000000001``). The layout is
+Python's ``repr``: fixed notation for 1e-4 <= |x| < 1e16 (``0.00015``, ``12.5``, ``3.0``), else
+``1.5e-05``, ``2e+16``; ``0.0``, ``-0.0``, ``inf``, ``-inf``, ``nan``. Where the digits are the
+shortest the string is ``repr(x)``'s.
 
-About 20x faster than ``"%.17g" %`` formatting (which spends ~0.3 us per value in Python) and shorter
-text. The kernel compiles in ~2 s once per machine (cached like the integration kernels).
+~0.8 us of CPU per row of 13 values, against ~4.2 us for ``"%.17g" %`` formatting of the same rows
+(shared 2-core machine). The kernel compiles in ~2 s of CPU once per machine (cached like the
+integration kernels; ``warmup`` compiles it).
 """
 from __future__ import annotations
 
