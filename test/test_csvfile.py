@@ -157,15 +157,14 @@ def test_cached_power_table():
 
 @pytest.mark.skipif(not jit.JIT_ENABLED, reason="no compiled kernels without the JIT")
 def test_kernel_cache_notices_an_edit_of_this_module():
-    """The kernels' cache stamp includes csvfile.py's content (the package key covers only core/jit.py,
-    physics/ and integrators/): an edit recompiles instead of loading the old code."""
+    """The package's cache key covers csvfile.py (every module that uses njit), and its kernels are
+    filed by the package's content-keyed locator: an edit recompiles instead of loading old code."""
     format_rows(np.ones((1, 1)))
-    locator = csvfile._format_rows._cache._impl._locator
-    assert isinstance(locator, csvfile._ThisFileLocator)
-    stamp = locator.get_source_stamp()
-    import hashlib
     from pathlib import Path
-    assert stamp == (jit.cache_key(), hashlib.sha1(Path(csvfile.__file__).read_bytes()).hexdigest()[:16])
+    assert Path(csvfile.__file__).resolve() in jit.kernel_sources()
+    locator = csvfile._format_rows._cache._impl._locator
+    assert isinstance(locator, jit.ContentCacheLocator)
+    assert locator.get_source_stamp() == jit.cache_key()
 
 
 def test_plain_python_gives_the_same_bytes(tmp_path, python, subprocess_env):

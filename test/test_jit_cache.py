@@ -17,7 +17,11 @@ def test_cache_dir_changes_with_kernel_sources(tmp_path, monkeypatch):
     assert _jit.source_hash() == before
     contact = pkg / "physics" / "contact.py"
     contact.write_text(contact.read_text() + "\n# changed\n")
-    assert _jit.source_hash() != before
+    changed = _jit.source_hash()
+    assert changed != before
+    csv = pkg / "core" / "csvfile.py"            # a kernel outside physics/ and integrators/
+    csv.write_text(csv.read_text() + "\n# changed\n")
+    assert _jit.source_hash() != changed
 
 
 def test_unwritable_user_cache_falls_back_to_temp(tmp_path, monkeypatch):

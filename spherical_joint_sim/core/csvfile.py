@@ -19,40 +19,11 @@ integration kernels; ``warmup`` compiles it).
 """
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
 
 import numpy as np
 
-from . import jit
 from .jit import njit
 
-if jit.JIT_ENABLED:
-    from numba.core import caching as _caching
-
-    class _ThisFileLocator(jit.ContentCacheLocator):
-        """The package's cache locator for this module's kernels, whose stamp adds this file's content:
-        the package's key covers only core/jit.py, physics/ and integrators/, so an edit here would
-        otherwise load the kernels compiled from the old source."""
-
-        _stamp = (jit.cache_key(), hashlib.sha1(Path(__file__).read_bytes()).hexdigest()[:16])
-
-        def get_source_stamp(self):
-            return self._stamp
-
-        @classmethod
-        def from_function(cls, py_func, py_file):
-            try:
-                if Path(py_file).resolve() != Path(__file__).resolve():
-                    return None
-            except OSError:
-                return None
-            return super().from_function(py_func, py_file)
-
-    _impl = getattr(_caching, "CacheImpl", None) or getattr(_caching, "_CacheImpl")
-    if not any(c.__name__ == _ThisFileLocator.__name__ and c.__module__ == __name__
-               for c in _impl._locator_classes):
-        _impl._locator_classes = [_ThisFileLocator] + list(_impl._locator_classes)
 
 # ---- the cached powers of ten: 10**k = f * 2**e, 2**63 <= f < 2**64, f rounded to nearest ----------
 _MIN_DEC_EXP = -300

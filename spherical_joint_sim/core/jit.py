@@ -9,7 +9,7 @@ locator (:class:`ContentCacheLocator`) files the package's kernels under
 
     <cache root>/spherical_joint_sim/numba-<key>/<module path>/
 
-with ``key`` a hash of the compiled sources' content (this file, ``physics/``, ``integrators/``),
+with ``key`` a hash of the compiled sources' content (this file and every module that uses ``njit``),
 the numba and Python versions: the same sources share one cache wherever they are installed, and
 any change of them starts a fresh one (numba itself would not notice a change in another module
 that a cached kernel inlines). numba's index adds the CPU name and features to each entry. The
@@ -29,15 +29,19 @@ from pathlib import Path
 JIT_ENABLED = os.environ.get("SPHERICAL_JOINT_SIM_NO_JIT", "") in ("", "0")
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
-KERNEL_SOURCES = ("core/jit.py", "physics", "integrators")
+
+
+def kernel_sources() -> list[Path]:
+    """The modules numba compiles: this file and every package module that uses ``njit``."""
+    here = Path(__file__).resolve()
+    return sorted({here} | {p for p in here.parents[1].rglob("*.py") if b"njit" in p.read_bytes()})
 
 
 def source_hash() -> str:
     """Hash of the sources numba compiles (relative path and content)."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha1()
-    files = [root / KERNEL_SOURCES[0]] + [p for d in KERNEL_SOURCES[1:] for p in (root / d).rglob("*.py")]
-    for path in sorted(files):
+    for path in kernel_sources():
         h.update(str(path.relative_to(root)).encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
