@@ -355,3 +355,18 @@ def test_tableau_literals_are_scipys():
                          (t.DOP853_E5, d8.E5), (t.DOP853_D, d8.D), (t.DOPRI5_A, RK45.A), (t.DOPRI5_B, RK45.B),
                          (t.DOPRI5_C, RK45.C), (t.DOPRI5_E, RK45.E), (t.DOPRI5_P, RK45.P)]:
         np.testing.assert_array_equal(ours, np.asarray(scipys, dtype=float))
+
+
+def test_rodas4_costs_the_same_late_in_a_run():
+    """The same motion 100 s later (a whole number of excitation periods, so the excitation's phase
+    is the same) takes RODAS4 about as many steps: its df/dt difference does not grow with |t|
+    (it was 1.5e-8 |t| wide, and at t = 100 s the method took ~20x the steps)."""
+    scene = Scene.default().with_values({"solver.method": "rodas4", "solver.rtol": 1e-7})
+    w = scene["excitation.frequency"]
+    steps = []
+    for t0 in (0.0, 2.0 * math.pi / w * round(100.0 * w / (2.0 * math.pi))):
+        sim = Simulation(scene)
+        y = sim.y.copy()
+        sim.method.advance(t0, y, t0 + 0.02, sim.data)
+        steps.append(sim.method.steps)
+    assert steps[1] < 1.3 * steps[0], steps

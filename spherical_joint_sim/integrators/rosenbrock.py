@@ -37,7 +37,7 @@ def jacobian(t, y, f0, p, data, sl, sp, J, ft, ytmp, ftmp):
     if centre:
         _linear_position_columns(p, data, contact_on(sl, sp, p), J)
     # df/dt: the field's own time scale is the excitation's (and the socket's spin), not |t|; a step
-    # relative to |t| (1.5e-8 t) made f_t wrong by ~1e-6 w t at late times and RODAS4 crawl
+    # relative to |t| (1.5e-8 t) made f_t wrong by ~1e-8 w t (relative) at late times and RODAS4 crawl
     # (1.5e6 steps per simulated second at t = 60 s against 6.6e4 at t = 0.2 s)
     dt = 1.5e-8 * TIME_SCALE
     rhs_mode(t + dt, y, p, data, sl, sp, ftmp)
