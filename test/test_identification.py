@@ -226,3 +226,78 @@ def test_why_no_modes_names_a_narrow_band_input():
     few = why_no_modes(res, contacts=3, contact_fraction=0.01, parameters={"ball.link_stiffness": 1e4,
                                                                            "ball.mass": 0.05})
     assert any("few contacts: 3" in r and "447.2" in r for r in few), few
+
+
+# ---------------------------------------------------------------------------------------------
+# the order scan's fast path: one blocked QR factorisation for every order
+# ---------------------------------------------------------------------------------------------
+def lagged_regressors(y, u, e, na, nb, nc, start):
+    """The regressor matrix written out as eq. 27a reads (y lags 1..na, u lags 0..nb-1, e lags 1..nc)."""
+    n = y.size
+    cols = [y[start - k: n - k] for k in range(1, na + 1)]
+    cols += [u[start - k: n - k] for k in range(nb)]
+    cols += [e[start - k: n - k] for k in range(1, nc + 1)]
+    return np.column_stack(cols), y[start:]
+
+
+@pytest.mark.parametrize("structure", ["armax", "arx", "arma", "ar"])
+def test_order_scan_equals_lstsq_at_every_order(structure, monkeypatch):
+    """Each order's coefficients and residual variance from the one factorisation equal numpy's lstsq
+    on that order's own regressor matrix (blocks smaller than the record, so several are stacked)."""
+    from spherical_joint_sim.analysis import identification as ident
+    monkeypatch.setattr(ident, "ROW_BLOCK", 1000)
+    rng = np.random.default_rng(5)
+    n, start, top = 12_345, 30, 9
+    u = signal.lfilter([1.0], [1.0, -0.6], rng.standard_normal(n))
+    y = signal.lfilter([0.0, 0.2, 0.1], [1.0, -1.5, 0.8], u) + 0.05 * rng.standard_normal(n)
+    e = rng.standard_normal(n)
+    uses_u, uses_c = structure in ("arx", "armax"), structure in ("armax", "arma")
+    orders = [(na, na if uses_u else 0, na - 1 if uses_c else 0) for na in range(2, top + 1)]
+    fits = ident._ls_scan(y, u if uses_u else None, e if uses_c else None, orders, start)
+    for fit, (na, nb, nc) in zip(fits, orders):
+        X, target = lagged_regressors(y, u, e, na, nb, nc, start)
+        theta, *_ = np.linalg.lstsq(X, target, rcond=None)
+        resid = target - X @ theta
+        assert (fit.na, fit.nb, fit.nc, fit.nobs) == (na, nb, nc, n - start)
+        np.testing.assert_allclose(np.r_[fit.ar, fit.b, fit.c], theta, rtol=1e-9, atol=1e-11)
+        assert fit.sigma2 == pytest.approx(resid @ resid / resid.size, rel=1e-10)
+        np.testing.assert_allclose(fit.resid, resid, rtol=0, atol=1e-10 * np.abs(target).max())
+
+
+def test_order_scan_on_a_rank_deficient_input_is_lstsq_minimum_norm():
+    """A sine input makes its lags linearly dependent (rank 2): the scan gives lstsq's truncated,
+    minimum-norm solution, not the blow-up of a triangular solve."""
+    from spherical_joint_sim.analysis.identification import _ls_scan
+    t = np.arange(5000) * DT
+    u = np.sin(800.0 * t)
+    y = signal.lfilter([0.0, 0.1], [1.0, -1.6, 0.81], u) + 1e-6 * np.random.default_rng(1).standard_normal(t.size)
+    orders = [(na, na, 0) for na in range(2, 8)]
+    for fit, (na, nb, nc) in zip(_ls_scan(y, u, None, orders, 10), orders):
+        X, target = lagged_regressors(y, u, None, na, nb, nc, 10)
+        theta, *_ = np.linalg.lstsq(X, target, rcond=None)
+        np.testing.assert_allclose(np.r_[fit.ar, fit.b], theta, rtol=1e-6, atol=1e-8)
+        assert np.abs(np.r_[fit.ar, fit.b]).max() < 1e3
+
+
+@pytest.mark.slow
+def test_long_record_recovers_the_2dof_modes_in_bounded_memory():
+    """1e6 samples of the exactly discretised 2-DOF system at 200 Hz (the second mode, 37 Hz, at 0.37
+    of the Nyquist frequency: nothing to decimate), fitted on all of them (regressors of 1e6 rows and
+    up to 49 columns: 0.4 GB if formed): both modes within 1 % / 15 %, and the fit's own memory a
+    few copies of the series, not the regressor matrix."""
+    import tracemalloc
+    dt = 1.0 / 200.0
+    ad, bd, *_ = signal.cont2discrete((A, B[:, :1], np.eye(4), np.zeros((4, 1))), dt, method="zoh")
+    num, den = signal.ss2tf(ad, bd, np.array([[1.0, 0, 0, 0]]), np.zeros((1, 1)))
+    rng = np.random.default_rng(11)
+    n = 1_000_000
+    u = 1e-4 * rng.standard_normal(n)
+    y = signal.lfilter(num[0], den, u)
+    y += 0.02 * y.std() * rng.standard_normal(n)
+    tracemalloc.start()
+    res = ModalModel(y, u, dt, decimate=1).fit()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert res.n_samples == n and res.decimation == 1 and max(res.channels[0].fits) == 16
+    assert_modes(res.modes)
+    assert peak < 120e6, f"{peak / 1e6:.0f} MB"        # the series are 8 MB each

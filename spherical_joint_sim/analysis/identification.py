@@ -12,8 +12,14 @@ ratios with the impulse invariance relation (eq. 29)::
     omega_k = sqrt(ln(l) ln(conj l)) / dt,   zeta_k = -ln(l conj l) / (2 sqrt(ln(l) ln(conj l)))
 
 Estimation is by linear least squares (ARX, as statsmodels' ``ARDL``); the MA part is estimated by the
-two-stage Hannan-Rissanen method (a long ARX/AR gives innovation estimates that enter as regressors),
-so a scan over 20 orders on 1e5 samples takes well under a second. Why by hand: statsmodels has no
+two-stage Hannan-Rissanen method (a long ARX/AR gives innovation estimates that enter as regressors).
+The whole order scan comes from one factorisation: every order is fitted on the same samples and its
+regressors, ordered y_{t-1}, u_t, y_{t-2}, u_{t-1}, e_{t-1}, ..., are the first columns of the largest
+order's, so one QR of [X | y] (built and reduced ``ROW_BLOCK`` rows at a time, never formed whole) gives
+each order's least-squares solution and residual sum of squares from its leading block of R; the
+solution is lstsq's (the same minimum-norm truncation when X is rank deficient, as under a sine input).
+The residuals are FIR filters of the series. Memory is a few copies of the series whatever the record
+length; 1e6 samples and 16 orders take about a second. Why by hand: statsmodels has no
 transfer-function ARMAX (its ARIMA/SARIMAX ``exog`` is regression with ARMA errors), and its ``ARDL`` and
 ``hannan_rissanen`` were 3-7x slower on the order scan; statsmodels is the tests' oracle, not a runtime
 dependency.
@@ -39,9 +45,11 @@ Preprocessing (reported in ``Results.preprocessing``):
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Sequence
 
 import numpy as np
 from scipy import signal
@@ -117,8 +125,12 @@ def _as_2d(name: str, x) -> np.ndarray:
 
 def principal_direction(x: np.ndarray) -> np.ndarray:
     """Unit vector of the largest motion of the centred series x (N, d); sign: largest entry > 0."""
-    xc = x - x.mean(axis=0)
-    _, _, vt = np.linalg.svd(xc, full_matrices=False)
+    mean = x.mean(axis=0)
+    r = np.zeros((0, x.shape[1]))
+    with one_blas_thread():                  # SVD of the R of the centred x (same right singular vectors)
+        for a in range(0, x.shape[0], ROW_BLOCK):
+            r = np.linalg.qr(np.vstack([r, x[a:a + ROW_BLOCK] - mean]), mode="r")
+        _, _, vt = np.linalg.svd(r)
     v = vt[0]
     return v if v[np.argmax(np.abs(v))] >= 0 else -v
 
@@ -180,9 +192,8 @@ def decimate_pair(y: np.ndarray, u: np.ndarray | None, q: int) -> tuple[np.ndarr
 # ---------------------------------------------------------------------------------------------
 # least-squares fits
 # ---------------------------------------------------------------------------------------------
-def _lagged(x: np.ndarray, lags: Sequence[int], start: int) -> np.ndarray:
-    n = x.size
-    return np.column_stack([x[start - k: n - k] for k in lags]) if len(lags) else np.zeros((n - start, 0))
+ROW_BLOCK = 4096            # rows of the regressor built at a time: memory is independent of the record
+                            # (4096 was the fastest of 1024..32768 on one thread; 2.2 MB at 66 columns)
 
 
 @dataclass
@@ -195,27 +206,153 @@ class _Fit:
     c: np.ndarray
     sigma2: float
     nobs: int
-    resid: np.ndarray                # y[start:] minus its one-step prediction
+    series: tuple = (None, None, None, 0)    # (y, u, e, start) the fit was made on (shared, not copied)
 
     @property
     def k(self) -> int:
         return self.na + self.nb + self.nc
 
+    @property
+    def resid(self) -> np.ndarray:
+        """y[start:] minus its one-step prediction (computed on demand by FIR filtering)."""
+        y, u, e, start = self.series
+        return _residual(y, u, e, self.ar, self.b, self.c, start)
+
+
+def _residual(y, u, e, ar, b, c, start) -> np.ndarray:
+    """y_t - sum_i ar_i y_{t-i} - sum_j b_j u_{t-j} - sum_k c_k e_{t-k}, for t >= start (no matrix:
+    each sum is an FIR filter of its series, exact for t >= the longest lag <= start)."""
+    pred = signal.lfilter(np.r_[0.0, ar], [1.0], y)
+    if u is not None and b.size:
+        pred += signal.lfilter(b, [1.0], u)
+    if e is not None and c.size:
+        pred += signal.lfilter(np.r_[0.0, c], [1.0], e)
+    return y[start:] - pred[start:]
+
+
+def _columns(na: int, nb: int, nc: int) -> list[tuple[int, int]]:
+    """Regressor columns as (series, lag), series 0 = y, 1 = u, 2 = e, interleaved by lag so that the
+    columns of an order scan (nb = na or 0, nc = na - 1 or 0) are a prefix of those of the largest order:
+    y_{t-1}, u_t, y_{t-2}, u_{t-1}, e_{t-1}, y_{t-3}, ..."""
+    cols = []
+    for k in range(1, max(na, nb, nc + 1) + 1):
+        if k <= na:
+            cols.append((0, k))
+        if k <= nb:
+            cols.append((1, k - 1))
+        if 2 <= k <= nc + 1:
+            cols.append((2, k - 1))
+    return cols
+
+
+def _triangular_factor(y, u, e, cols, start) -> np.ndarray:
+    """R of the QR factorisation of [X | y[start:]], X the lagged regressors ``cols`` for t >= start.
+
+    Tall-skinny QR by blocks of ``ROW_BLOCK`` rows (R of [R_prev; next rows]): Householder-stable like a
+    least-squares solver on the whole matrix, which is never formed (memory: one block)."""
+    series = (y, u, e)
+    n, k = y.size, len(cols) + 1
+    r = np.zeros((0, k))
+    for a in range(start, n, ROW_BLOCK):
+        b = min(a + ROW_BLOCK, n)
+        block = np.empty((r.shape[0] + b - a, k))
+        block[:r.shape[0]] = r
+        rows = block[r.shape[0]:]
+        for j, (s, lag) in enumerate(cols):
+            rows[:, j] = series[s][a - lag: b - lag]
+        rows[:, -1] = y[a:b]
+        r = np.linalg.qr(block, mode="r")
+    if r.shape[0] < k:                                   # fewer rows than columns
+        r = np.vstack([r, np.zeros((k - r.shape[0], k))])
+    return r
+
+
+def _openblas_thread_controls() -> list[tuple]:
+    """(get, set) of the thread count of each OpenBLAS loaded in this process (numpy's and scipy's
+    wheels each bundle one), found by name in /proc/self/maps; empty where that is not possible."""
+    try:
+        with open("/proc/self/maps") as f:
+            paths = sorted({line.split()[-1] for line in f if "openblas" in line.rsplit("/", 1)[-1]
+                            and ".so" in line})
+    except OSError:
+        return []
+    controls = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path, mode=getattr(os, "RTLD_NOLOAD", 0) | os.RTLD_LAZY)
+        except OSError:
+            continue
+        for prefix in ("scipy_openblas", "openblas"):
+            for suffix in ("64_", "_64_", ""):
+                get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
+                put = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
+                if get is not None and put is not None:
+                    get.restype, put.argtypes = ctypes.c_int, [ctypes.c_int]
+                    controls.append((get, put))
+                    break
+            else:
+                continue
+            break
+    return controls
+
+
+@contextlib.contextmanager
+def one_blas_thread():
+    """BLAS/LAPACK on one thread inside the block (restored after). The order scan is hundreds of QR
+    calls on blocks of ``ROW_BLOCK`` rows: OpenBLAS's threads gain nothing there, and on a machine whose
+    cores are busy they made the scan 5-50x slower than one thread (measured on a shared 2-core box)."""
+    controls = _openblas_thread_controls()
+    saved = [get() for get, _ in controls]
+    for _, put in controls:
+        put(1)
+    try:
+        yield
+    finally:
+        for (_, put), n in zip(controls, saved):
+            put(n)
+
+
+def _solve_prefix(r: np.ndarray, p: int, nobs: int) -> tuple[np.ndarray, float]:
+    """Least squares on the first p regressor columns from the factor of [X | y]: (theta, residual sum
+    of squares). The same solution as ``numpy.linalg.lstsq(X_p, y, rcond=None)`` (X_p = Q R_p, so the
+    singular values and the minimum-norm truncated solution are R_p's; rcond is lstsq's default for the
+    full X_p)."""
+    rp, qy = r[:p, :p], r[:p, -1]
+    theta, *_ = np.linalg.lstsq(rp, qy, rcond=np.finfo(float).eps * max(nobs, p))
+    rss = float(r[p:, -1] @ r[p:, -1]) + float(np.sum((rp @ theta - qy) ** 2))
+    return theta, rss
+
+
+def _unpack(theta, cols, y, u, e, start, nobs, rss) -> _Fit:
+    parts = {0: [], 1: [], 2: []}
+    for (s, lag), value in zip(cols, theta):
+        parts[s].append((lag, value))
+    ar, b, c = (np.array([v for _, v in sorted(parts[s])]) for s in (0, 1, 2))
+    return _Fit(ar.size, b.size, c.size, ar, b, c, rss / nobs, nobs, (y, u, e, start))
+
 
 def _ls_fit(y, u, e, na, nb, nc, start) -> _Fit:
-    cols = [_lagged(y, range(1, na + 1), start)]
-    if u is not None and nb:
-        cols.append(_lagged(u, range(0, nb), start))
-    if e is not None and nc:
-        cols.append(_lagged(e, range(1, nc + 1), start))
-    X = np.hstack(cols)
-    target = y[start:]
-    theta, *_ = np.linalg.lstsq(X, target, rcond=None)
-    resid = target - X @ theta
-    ar = theta[:na]
-    b = theta[na: na + (nb if u is not None else 0)]
-    c = theta[na + b.size:]
-    return _Fit(na, b.size, c.size, ar, b, c, float(resid @ resid / resid.size), resid.size, resid)
+    """One least-squares fit (no order scan): na lags of y, nb of u (from lag 0), nc of e."""
+    return _ls_scan(y, u, e, [(na, nb if u is not None else 0, nc if e is not None else 0)], start)[0]
+
+
+def _ls_scan(y, u, e, orders, start) -> list[_Fit]:
+    """Least-squares fits at several orders (na, nb, nc) on the same samples t >= start, from one
+    factorisation: the columns of each order must be a prefix of those of the largest (an order scan
+    with nb, nc tied to na is; see ``_columns``)."""
+    big = max(orders, key=lambda o: len(_columns(*o)))
+    cols = _columns(*big)
+    with one_blas_thread():
+        r = _triangular_factor(y, u, e, cols, start)
+    nobs = y.size - start
+    fits = []
+    for o in orders:
+        own = _columns(*o)
+        if own != cols[:len(own)]:
+            raise ValueError(f"order {o} is not nested in {big}")
+        theta, rss = _solve_prefix(r, len(own), nobs)
+        fits.append(_unpack(theta, own, y, u, e, start, nobs, rss))
+    return fits
 
 
 def _innovations(y, u, order) -> np.ndarray:
@@ -350,8 +487,9 @@ class ModalModel:
         q, band, why = min((self._decimation(y - y.mean()) for _, y, _, _ in channels), key=lambda d: d[0])
         if len(channels) > 1:
             why += " (the widest band of the fitted axes)"
-        for label, y, u, notes in channels:
-            per_channel.append(self._fit_channel(label, y, u, list(notes), q, band, why))
+        with one_blas_thread():
+            for label, y, u, notes in channels:
+                per_channel.append(self._fit_channel(label, y, u, list(notes), q, band, why))
         return ModalResults(self, per_channel)
 
     def _fit_channel(self, label, y, u, notes, q, band, why) -> "ChannelFit":
@@ -391,8 +529,8 @@ class ModalModel:
         uu = u if uses_u else None
         e = _innovations(y, uu, long_order) if uses_c else None
         start = (long_order if uses_c else 0) + max_order   # same samples for every order (fair IC)
-        fits = {na: _ls_fit(y, uu, e, na, na if uses_u else 0, (na - 1) if uses_c else 0, start)
-                for na in range(2, max_order + 1)}
+        orders = [(na, na if uses_u else 0, (na - 1) if uses_c else 0) for na in range(2, max_order + 1)]
+        fits = {f.na: f for f in _ls_scan(y, uu, e, orders, start)}
         return ChannelFit(label, notes, q, dt, n_raw, n, band_edge, fits, self, y, u)
 
 
