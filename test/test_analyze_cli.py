@@ -136,3 +136,46 @@ def test_bad_options_exit_2(default_run, args, match):
     proc = cli(["analyze", out / "run.mcap", *args], env, check=False)
     assert proc.returncode == 2 and match in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.fixture(scope="module")
+def synthetic_recording(tmp_path_factory):
+    """30 000 synthetic samples at 1 kHz in blocks, as simulate writes them (chunks of 0.5 s)."""
+    from spherical_joint_sim.recording import McapRecorder
+    from spherical_joint_sim.recording.synthetic import synthetic_samples
+    path = tmp_path_factory.mktemp("pieces") / "run.mcap"
+    with McapRecorder(path, {"joint": {"clearance": 1e-3}}) as rec:
+        for s in range(0, 30_000, 2500):
+            rec.write(synthetic_samples(2500, start=s))
+    return path
+
+
+@pytest.mark.parametrize("start, end", [(None, None), (3.21, 17.0), (None, 9.9995), (12.0, None),
+                                        (0.0, 29.999)])
+def test_long_run_read_in_pieces_equals_one_read(synthetic_recording, monkeypatch, start, end):
+    """load_run reads a long window in time pieces; put together they are read_run's one read, sample
+    for sample (a sample on a cut between pieces taken once), and only the window is asked for."""
+    from spherical_joint_sim.analysis import runs
+    from spherical_joint_sim.recording import read_run
+    whole = read_run(synthetic_recording, start=start, end=end)
+    calls = []
+
+    def spy(path, start=None, end=None):
+        calls.append((start, end))
+        return read_run(path, start=start, end=end)
+
+    monkeypatch.setattr(runs, "PIECE_SAMPLES", 4000)
+    monkeypatch.setattr("spherical_joint_sim.recording.read_run", spy)
+    run = runs.load_run(synthetic_recording, start, end, force=False)
+    assert len(calls) >= 2
+    assert calls[0][0] == start and calls[-1][1] == end                 # the window asked for, tiled
+    assert all(b == a for (_, b), (a, _) in zip(calls, calls[1:]))
+    inner = [x for c in calls for x in c if x is not None]
+    assert all((start is None or x >= start) and (end is None or x <= end) for x in inner)
+    for name in ("t", "ball_position", "socket_position", "excitation"):
+        got = getattr(run, name)
+        np.testing.assert_array_equal(got, getattr(whole, name))
+        assert got.flags.c_contiguous                                   # no view of the reader's pose rows
+    assert run.force is None and run.parameters == {"joint.clearance": 1e-3}
+    full = runs.load_run(synthetic_recording, start, end)            # force kept by default
+    np.testing.assert_array_equal(full.force, whole.force)

@@ -64,17 +64,106 @@ def read_csv(path) -> Run:
                       "(it is the excitation for a prescribed socket)"])
 
 
-def _read_mcap(path, start, end) -> tuple[Run, bool]:
+PIECE_SAMPLES = 100_000      # a long recording is read in time pieces of about this many ball_pose samples
+                             # (1e6 samples: 299 MB peak RSS of the process, one read 433 MB, same time)
+
+
+def _span(path) -> tuple[float, float, int] | None:
+    """(first, last log time [s], ball_pose messages) from the summary; None without a usable one."""
+    from mcap.reader import make_reader
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        stats = summary.statistics
+        count = sum(stats.channel_message_counts.get(c.id, 0) for c in summary.channels.values()
+                    if c.topic.rsplit("/", 1)[-1] == "ball_pose")
+        return stats.message_start_time / 1e9, stats.message_end_time / 1e9, int(count)
+    except Exception:                         # no summary (a cut-off file) or a foreign one: one read
+        return None
+
+
+def _pieces(path, start, end) -> tuple[list[tuple[float | None, float | None]], int | None]:
+    """Time windows that tile start..end, and the file's ball_pose message count (None without a
+    summary). Several windows when the summary says the window holds more than ``PIECE_SAMPLES``
+    samples (each is read alone, so the reader's own arrays, ~230 B a sample of every topic, exist for
+    one piece at a time), else the one window asked for."""
+    span = _span(path)
+    if span is None:
+        return [(start, end)], None
+    first, last, count = span
+    lo = first if start is None else max(start, first)
+    hi = last if end is None else min(end, last)
+    n = int(np.ceil(count * (hi - lo) / (last - first) / PIECE_SAMPLES)) if hi > lo and last > first else 1
+    if n <= 1:
+        return [(start, end)], count
+    cuts = np.linspace(lo, hi, n + 1)
+    return [(start if i == 0 else float(cuts[i]), end if i == n - 1 else float(cuts[i + 1]))
+            for i in range(n)], count
+
+
+def _own(rec, names) -> dict:
+    """Contiguous copies: the reader's positions are column views of its (N, 7) pose arrays (force of
+    an (N, 6) wrench), which a view would keep alive."""
+    return {name: None if getattr(rec, name, None) is None else np.array(getattr(rec, name), dtype=float)
+            for name in names}
+
+
+def _read_pieces(path, pieces, capacity, names) -> tuple[dict, dict | None, bool] | None:
+    """The pieces' samples in arrays allocated once for ``capacity`` samples (pages never written are
+    not resident); None when the log times are out of order (pieces would reorder them)."""
     from ..recording import read_run
-    takes_window = {"start", "end"} <= set(inspect.signature(read_run).parameters)
-    rec = read_run(path, start=start, end=end) if takes_window else read_run(path)
+    own, params, truncated, n, last = None, None, False, 0, -np.inf
+    for lo, hi in pieces:
+        rec = read_run(path, start=lo, end=hi)
+        t = np.asarray(rec.t, dtype=float)
+        if np.any(np.diff(t) < 0) or (t.size and t[0] < last):
+            return None
+        keep = t > last                                    # the sample on the cut came with the piece before
+        m = int(keep.sum())
+        if own is None:
+            params = rec.parameters
+            own = {name: None if getattr(rec, name, None) is None
+                   else np.empty((capacity,) + np.shape(getattr(rec, name))[1:]) for name in names}
+        if n + m > capacity:                               # more samples than the summary counted
+            capacity = 2 * (n + m)
+            own = {k: None if v is None else np.concatenate([v[:n], np.empty((capacity - n,) + v.shape[1:])])
+                   for k, v in own.items()}
+        for name in names:
+            a = getattr(rec, name, None)
+            if (a is None) != (own[name] is None):
+                raise ValueError(f"{path}: {name} present in only some time windows")
+            if a is not None:
+                own[name][n:n + m] = np.asarray(a)[keep]
+        truncated = truncated or bool(getattr(rec, "truncated", False))
+        n += m
+        last = float(t[-1]) if t.size else last
+        del rec
+    return {k: None if v is None else v[:n] for k, v in own.items()}, params, truncated
+
+
+def _read_mcap(path, start, end, force: bool = True) -> tuple[Run, bool]:
+    """The run's t, ball and socket positions, excitation (and force) as contiguous arrays of their own.
+
+    A long window is read piece by piece (``_pieces``, ``_read_pieces``): a piece's window includes
+    both its ends, a sample on a cut is taken once, and ``read_run`` returns a window equal to the same
+    slice of a full read, so the pieces put together are the full read (test_analyze_cli.py checks)."""
     from ..core.parameters import flatten
-    force = getattr(rec, "force", None)
-    params = flatten(dict(rec.parameters)) if rec.parameters else None
-    run = Run(np.asarray(rec.t, dtype=float), rec.ball_position, rec.socket_position, rec.excitation,
-              None if force is None else np.asarray(force), params, "mcap",
-              bool(getattr(rec, "truncated", False)))
-    return run, takes_window
+    from ..recording import read_run
+    names = ("t", "ball_position", "socket_position", "excitation") + (("force",) if force else ())
+    windowed = {"start", "end"} <= set(inspect.signature(read_run).parameters)
+    got = None
+    if windowed:
+        pieces, capacity = _pieces(path, start, end)
+        if len(pieces) > 1:
+            got = _read_pieces(path, pieces, capacity, names)
+    if got is None:
+        rec = read_run(path, start=start, end=end) if windowed else read_run(path)
+        got = _own(rec, names), rec.parameters, bool(getattr(rec, "truncated", False))
+        del rec
+    own, params, truncated = got
+    run = Run(own["t"], own["ball_position"], own["socket_position"], own["excitation"], own.get("force"),
+              flatten(dict(params)) if params else None, "mcap", truncated)
+    return run, windowed
 
 
 def window(run: Run, start: float | None = None, end: float | None = None) -> Run:
@@ -98,15 +187,17 @@ def window(run: Run, start: float | None = None, end: float | None = None) -> Ru
                                                   f"{int(keep.sum())} samples"])
 
 
-def load_run(path, start: float | None = None, end: float | None = None) -> Run:
-    """A run from ``.csv`` (``simulate``) or an MCAP recording, windowed to start <= t <= end [s]."""
+def load_run(path, start: float | None = None, end: float | None = None, *, force: bool = True) -> Run:
+    """A run from ``.csv`` (``simulate``) or an MCAP recording, windowed to start <= t <= end [s].
+
+    ``force=False``: an MCAP's force series is not kept (``Run.force`` None; the analysis needs none)."""
     path = Path(path)
     if start is not None and end is not None and not end > start:
         raise ValueError(f"--end {end:g} must be later than --start {start:g}")
     if path.suffix.lower() == ".csv":
         run = read_csv(path)
         return window(run, start, end)
-    run, windowed = _read_mcap(path, start, end)
+    run, windowed = _read_mcap(path, start, end, force)
     return run if windowed else window(run, start, end)
 
 

@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..recording import NotMcapError
     try:
-        rec = load_run(path, args.start, args.end)
+        rec = load_run(path, args.start, args.end, force=False)     # force: not analysed
     except NotMcapError as exc:                    # not a recording at all: the user's mistake
         return _fail(f"{path}: cannot read the recording: {exc}", 2)
     except Exception as exc:                       # a damaged or foreign file: say which and why
