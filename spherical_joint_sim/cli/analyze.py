@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         clearance = clearance_of(rec, params)
         if clearance is not None and rec.socket_position is not None:
             from ..core.samples import contact_onsets
-            pen = np.linalg.norm(rec.ball_position - rec.socket_position, axis=1) - clearance
+            pen = _penetration(rec.ball_position, rec.socket_position, clearance)
             contacts, fraction = int(contact_onsets(pen).size), float(np.mean(pen >= 0.0))
         reasons = why_no_modes(res, duration=duration, contacts=contacts, contact_fraction=fraction,
                                parameters=params if params is not None else None)
@@ -130,6 +130,14 @@ def run(args: argparse.Namespace) -> int:
         if args.plot:
             print(f"spectrum plot: {args.plot}")
     return 0
+
+
+def _penetration(ball, socket, clearance, block: int = 65536) -> np.ndarray:
+    """|r2 - r1| - clearance [m], in blocks (no (N, 3) temporaries on a long run)."""
+    pen = np.empty(len(ball))
+    for a in range(0, len(ball), block):
+        pen[a:a + block] = np.linalg.norm(ball[a:a + block] - socket[a:a + block], axis=1) - clearance
+    return pen
 
 
 def _with_socket_as_input(rec):
