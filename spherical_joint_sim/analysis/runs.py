@@ -101,11 +101,21 @@ def _pieces(path, start, end) -> tuple[list[tuple[float | None, float | None]], 
             for i in range(n)], count
 
 
-def _own(rec, names) -> dict:
-    """Contiguous copies: the reader's positions are column views of its (N, 7) pose arrays (force of
-    an (N, 6) wrench), which a view would keep alive."""
-    return {name: None if getattr(rec, name, None) is None else np.array(getattr(rec, name), dtype=float)
-            for name in names}
+def _read_whole(path, start, end, names, windowed: bool) -> tuple[dict, dict | None, bool]:
+    """One read_run, its series copied one at a time with the reader's run already dropped: its
+    positions are column views of (N, 7) pose arrays (force of an (N, 6) wrench) that a view would
+    keep alive, and a copy of each at once would double them."""
+    from ..recording import read_run
+    rec = read_run(path, start=start, end=end) if windowed else read_run(path)
+    views = {name: getattr(rec, name, None) for name in names}
+    params, truncated = rec.parameters, bool(getattr(rec, "truncated", False))
+    del rec
+    own = {}
+    for name in names:
+        view = views.pop(name)
+        own[name] = None if view is None else np.array(view, dtype=float, order="C")
+        del view
+    return own, params, truncated
 
 
 def _read_pieces(path, pieces, capacity, names) -> tuple[dict, dict | None, bool] | None:
@@ -157,9 +167,7 @@ def _read_mcap(path, start, end, force: bool = True) -> tuple[Run, bool]:
         if len(pieces) > 1:
             got = _read_pieces(path, pieces, capacity, names)
     if got is None:
-        rec = read_run(path, start=start, end=end) if windowed else read_run(path)
-        got = _own(rec, names), rec.parameters, bool(getattr(rec, "truncated", False))
-        del rec
+        got = _read_whole(path, start, end, names, windowed)
     own, params, truncated = got
     run = Run(own["t"], own["ball_position"], own["socket_position"], own["excitation"], own.get("force"),
               flatten(dict(params)) if params else None, "mcap", truncated)
