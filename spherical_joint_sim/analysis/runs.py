@@ -65,7 +65,8 @@ def read_csv(path) -> Run:
 
 
 PIECE_SAMPLES = 100_000      # a long recording is read in time pieces of about this many ball_pose samples
-                             # (1e6 samples: 299 MB peak RSS of the process, one read 433 MB, same time)
+                             # (1e6 samples, the command line's imports loaded: 299 MB peak RSS, one read
+                             # 433 MB, about the same time; 50 000: 271 MB)
 
 
 def _span(path) -> tuple[float, float, int] | None:
@@ -120,7 +121,8 @@ def _read_whole(path, start, end, names, windowed: bool) -> tuple[dict, dict | N
 
 def _read_pieces(path, pieces, capacity, names) -> tuple[dict, dict | None, bool] | None:
     """The pieces' samples in arrays allocated once for ``capacity`` samples (pages never written are
-    not resident); None when the log times are out of order (pieces would reorder them)."""
+    not resident); None when the log times are out of order (pieces would reorder them) or a series
+    is missing from some pieces: the caller then reads the window in one piece."""
     from ..recording import read_run
     own, params, truncated, n, last = None, None, False, 0, -np.inf
     for lo, hi in pieces:
@@ -140,8 +142,8 @@ def _read_pieces(path, pieces, capacity, names) -> tuple[dict, dict | None, bool
                    for k, v in own.items()}
         for name in names:
             a = getattr(rec, name, None)
-            if (a is None) != (own[name] is None):
-                raise ValueError(f"{path}: {name} present in only some time windows")
+            if (a is None) != (own[name] is None):          # a series in some pieces only: one read
+                return None
             if a is not None:
                 own[name][n:n + m] = np.asarray(a)[keep]
         truncated = truncated or bool(getattr(rec, "truncated", False))
