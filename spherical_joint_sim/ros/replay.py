@@ -38,6 +38,9 @@ from ..interface import topics as T
 from ..recording import ChannelInfo, iter_messages, read_channels
 from .qos import message_class, rclpy_qos
 
+#: [s] waited after every awaited publisher has a subscriber (``Replay.wait_for_subscribers``)
+MATCH_SETTLE = 0.2
+
 
 class Replay(Node):
     """Publishers for the selected channels of one recording, and the timed playback loop."""
@@ -81,11 +84,16 @@ class Replay(Node):
         return samples or list(self.publishers_by_channel.values())
 
     def wait_for_subscribers(self, timeout: float) -> bool:
-        """Wait until each awaited publisher has a subscriber (at most ``timeout`` s)."""
+        """Wait until each awaited publisher has a subscriber (at most ``timeout`` s), then
+        ``MATCH_SETTLE`` s more: a publisher counts a subscription as soon as its own side of
+        discovery matched it, and the subscriber drops what arrives before its side matched the
+        publisher too (a keep-last history cannot resend it later; seen under load: the first of
+        100 messages lost)."""
         deadline = time.monotonic() + timeout
         pubs = self.awaited_publishers()
         while time.monotonic() < deadline and rclpy.ok(context=self.context):
             if all(p.get_subscription_count() > 0 for p in pubs):
+                time.sleep(MATCH_SETTLE)
                 return True
             time.sleep(0.02)
         return False
