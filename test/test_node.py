@@ -6,6 +6,7 @@ import math
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -444,6 +445,131 @@ def test_exception_in_a_step_leaves_a_readable_recording(tmp_path, default_param
     batch = round(node_module.FREE_RUN_BATCH_SECONDS * scene_of(default_params_file)["node.rate"])
     samples = 1 + 4 * batch                   # t = 0, then four batches before the failure
     assert summary.statistics.message_count == len(T.RECORDED_TOPICS) * samples
+
+
+def test_exception_in_a_realtime_tick_propagates(tmp_path, default_params_file, monkeypatch):
+    """main() in this process, real time: the 5th tick raises in the pacing thread; main() raises
+    it (as a callback's), the pacing thread is stopped and the MCAP is complete."""
+    from mcap.reader import make_reader
+
+    from spherical_joint_sim.ros import node as node_module
+    calls, threads = [], set()
+    advance = node_module.SphericalJointSimNode._advance
+
+    def failing(self, n):
+        calls.append(n)
+        threads.add(threading.current_thread().name)
+        if len(calls) == 5:
+            raise RuntimeError("injected failure")
+        advance(self, n)
+
+    monkeypatch.setattr(node_module.SphericalJointSimNode, "_advance", failing)
+    path = tmp_path / "crash.mcap"
+    switch = sys.getswitchinterval()
+    with pytest.raises(RuntimeError, match="injected failure"):
+        node_module.main(["node", "--ros-args", "--params-file", str(default_params_file),
+                          "-p", "node.realtime:=true", "-p", f"node.record:={path}",
+                          "-p", "node.marker_rate:=0.0"])
+    assert threads == {"pacing"}
+    assert not any(t.name == "pacing" for t in threading.enumerate())
+    assert sys.getswitchinterval() == switch              # restored when the node closed
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    samples = 1 + sum(calls[:4])              # t = 0, then the periods of the four good ticks
+    assert summary.statistics.message_count == len(T.RECORDED_TOPICS) * samples
+
+
+class _FakeHandle:
+    """Stands for rclpy's publisher handle: a context (entered while publishing) with publish_raw."""
+
+    def __init__(self, topic, sent):
+        self.topic, self.sent, self.entered = topic, sent, 0
+
+    def __enter__(self):
+        self.entered += 1
+
+    def __exit__(self, *exc):
+        self.entered -= 1
+
+    def publish_raw(self, data):
+        assert self.entered == 1 and isinstance(data, bytes)
+        self.sent.append((self.topic, data))
+
+
+def test_free_run_publishes_every_sample(default_params_file, context):
+    """In this process, free run: every sample of every batch reaches the publishers' C++ publish
+    (what DDS then sends; a Python subscriber cannot keep up to check it), once, in stamp order,
+    wrench, ball_pose, socket_pose per sample, with the bytes of the offline simulation."""
+    from types import SimpleNamespace
+
+    from spherical_joint_sim.recording.cdr import FRAME_LEN_OFFSET, RECORD_HEADER
+    from spherical_joint_sim.ros import node as node_module
+    argv = ["node", "--ros-args", "--params-file", str(default_params_file), "-p", "node.realtime:=false",
+            "-p", "node.marker_rate:=0.0"]
+    node = node_module.SphericalJointSimNode(argv, context=context, cli_args=argv[1:])
+    assert not node.realtime and node.pacing is None
+    try:
+        sent = []
+        node.sample_pubs = tuple((topic, SimpleNamespace(handle=_FakeHandle(topic, sent)))
+                                 for topic, _ in node.sample_pubs)
+        for _ in range(3):
+            node.on_free_run()                 # batches for 10 ms of wall time each
+        node._advance(7)                       # and a block of another length
+        n = node.samples - 1                   # the t = 0 sample went to the real publishers
+    finally:
+        node.close()
+        node.destroy_node()
+    topics = (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)
+    assert n > 3 * node.batch and len(sent) == 3 * n
+    assert [topic for topic, _ in sent] == list(topics) * n
+    scene = scene_of(default_params_file, node__realtime=False)
+    dt_ns = int(T.stamp_ns(scene.sample_interval))
+    expected = T.message_values(simulate(scene, n * dt_ns * 1e-9))
+    frame_len = FRAME_LEN_OFFSET - RECORD_HEADER
+    for j, topic in enumerate(topics):
+        payloads = [data for _, data in sent[j::3]]
+        sec = np.array([int.from_bytes(d[4:8], "little", signed=True) for d in payloads])
+        nanosec = np.array([int.from_bytes(d[8:12], "little") for d in payloads])
+        np.testing.assert_array_equal(sec * 1_000_000_000 + nanosec, dt_ns * np.arange(1, n + 1))
+        k = expected[topic].shape[1]
+        values = np.array([np.frombuffer(d[-8 * k:], dtype="<f8") for d in payloads])
+        np.testing.assert_allclose(values, expected[topic][1:n + 1], rtol=1e-12, atol=1e-15)
+        frame = payloads[0][frame_len + 4:frame_len + 4 + int.from_bytes(payloads[0][frame_len:frame_len + 4], "little")]
+        assert frame.rstrip(b"\0").decode() == node.frames[topic]
+
+
+def test_pacing_thread_holds_an_absolute_schedule():
+    """PacingThread: ticks on deadlines k * period from its start (monotonic clock), a slow tick
+    makes the next one skip to the next deadline after it (the pacer counts the missed ones as
+    overruns), stop() waits for the running tick, an exception goes to on_error."""
+    from spherical_joint_sim.ros.pacing import PacingThread, RealTimePacer
+    period = 10_000_000
+    pacer = RealTimePacer(period * 1e-9)
+    ticks, errors = [], []
+
+    def tick(now, next_deadline):
+        ticks.append((now, next_deadline, pacer.due(now, next_deadline)))
+        if len(ticks) == 10:
+            time.sleep(5.5 * period * 1e-9)    # a slow tick: five deadlines pass
+        if len(ticks) == 30:
+            raise ValueError("tick failed")
+
+    thread = PacingThread(period, tick, errors.append)
+    thread.start()
+    end = time.monotonic() + 5
+    while not errors and time.monotonic() < end:
+        time.sleep(0.01)
+    thread.stop()
+    assert not thread.running
+    assert [str(e) for e in errors] == ["tick failed"] and len(ticks) == 30
+    nows, deadlines, due = (np.array(c) for c in zip(*ticks))
+    assert np.all(np.diff(deadlines) % period == 0) and np.all(nows < deadlines)
+    assert np.all(deadlines - nows <= period)
+    steps = np.diff(deadlines) // period      # 1 when on time (a loaded machine may add some)
+    assert steps[9] >= 5, steps              # after the slow 10th tick: the deadline after it
+    np.testing.assert_array_equal(due[1:], steps)     # the missed periods are caught up...
+    assert pacer.overruns == int((steps - 1).sum())   # ...and counted
+    assert pacer.intervals.values().size == 29
 
 
 def test_markers_in_a_namespaced_world_frame(subprocess_env, default_params_file, context):

@@ -62,17 +62,19 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
         return best * 1e6
 
     samples = sim.step(batch)
-    payloads = cdr_payloads(samples)
+    payloads = cdr_payloads(samples, node.frames)
 
-    def publish():
+    def publish():                         # rclpy's Publisher.publish per message (for reference)
         for i in range(batch):
             for topic, pub in node.sample_pubs:
                 pub.publish(payloads[topic][i].tobytes())
 
     rows = {"Simulation.step (physics, samples)": per_sample(lambda: sim.step(batch)),
-            "cdr_payloads (serialization)": per_sample(lambda: cdr_payloads(samples)),
-            "3 x Publisher.publish (no subscriber)": per_sample(publish),
-            "whole _advance (all of the above + /clock)": per_sample(lambda: node._advance(batch))}
+            "finite_rows (non-finite check)": per_sample(lambda: N.finite_rows(samples)),
+            "cdr_payloads (serialization)": per_sample(lambda: cdr_payloads(samples, node.frames)),
+            "node._send: 3 publishes (no subscriber)": per_sample(lambda: node._send(payloads)),
+            "  same with 3 x Publisher.publish": per_sample(publish),
+            "whole _advance (all but the reference)": per_sample(lambda: node._advance(batch))}
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     guard = node.create_guard_condition(lambda: guard.trigger())

@@ -13,9 +13,12 @@ input, calls ``Simulation.step`` and turns the sample into messages, so its numb
 
 Stepping modes (see docs/node.md):
 
-* ``node.realtime: true``: a steady-clock timer at ``node.rate`` (absolute schedule); one period per
-  tick, missed deadlines caught up and counted as overruns (beyond 50 ms dropped: simulated time
-  then falls behind the wall clock, real-time factor < 1).
+* ``node.realtime: true``: a pacing thread at ``node.rate`` (absolute schedule of the monotonic
+  clock: sleep, then a short spin to the deadline; ``pacing.PacingThread``); one period per tick,
+  missed deadlines caught up and counted as overruns (beyond 50 ms dropped: simulated time then
+  falls behind the wall clock, real-time factor < 1). The executor serves services, parameters,
+  diagnostics and the excitation topic in the main thread; one lock keeps a tick and a callback
+  from running at once.
 * ``node.realtime: false``: free run, as fast as possible, ``/clock`` published; with
   ``excitation.source: topic`` it runs in *lockstep* instead: every accepted ``excitation``
   message advances exactly one period with that input (a deterministic handshake).
@@ -30,9 +33,12 @@ is closed and the node goes on without it. Every such event is logged and shown 
 """
 from __future__ import annotations
 
+import functools
+import gc
 import logging
 import signal
 import sys
+import threading
 import time
 from dataclasses import fields
 from pathlib import Path
@@ -66,7 +72,8 @@ from . import parameters as P
 from .diagnostics import diagnostic_array, disk_warning, shutdown_report, simulation_status
 from .inputs import InputWatch, input_limit, input_problem
 from .markers import MarkerPublisher
-from .pacing import FREE_RUN_BATCH_SECONDS, FREE_RUN_SLICE, RealTimePacer, free_run_batch  # noqa: F401
+from .pacing import (FREE_RUN_BATCH_SECONDS, FREE_RUN_SLICE, PacingThread, RealTimePacer,  # noqa: F401
+                     free_run_batch)
 from .qos import rclpy_qos
 
 #: Topics whose reliability ``node.qos_reliability`` sets.
@@ -79,15 +86,25 @@ TRIAL_PERIODS = 20
 TRIAL_SECONDS = 0.05
 #: A fault keeps /diagnostics at ERROR for this long of wall time [s] (a late subscriber sees it).
 ERROR_HOLD = 10.0
+#: Real time: the interpreter's switch interval [s] (how long a thread waits for the GIL before
+#: the holder is asked to drop it).
+REALTIME_SWITCH_INTERVAL = 1e-4
+
+
+_FIELDS = tuple(f.name for f in fields(Samples))
 
 
 def finite_rows(samples: Samples) -> np.ndarray:
     """Per sample, whether every published number of it is finite."""
-    ok = np.ones(len(samples), dtype=bool)
-    for f in fields(Samples):
-        values = getattr(samples, f.name)
-        ok &= np.isfinite(values.reshape(len(samples), -1)).all(axis=1)
-    return ok
+    n = len(samples)
+    values = np.concatenate([getattr(samples, name).reshape(n, -1) for name in _FIELDS], axis=1)
+    return np.isfinite(values).all(axis=1)
+
+
+def payload_rows(block: np.ndarray) -> list[bytes]:
+    """An (N, size) block of serialized messages as N ``bytes`` (what rclpy publishes)."""
+    raw, size = block.tobytes(), block.shape[1]
+    return [raw[i:i + size] for i in range(0, len(raw), size)]
 
 
 def select_rows(samples: Samples, keep: np.ndarray) -> Samples:
@@ -97,6 +114,22 @@ def select_rows(samples: Samples, keep: np.ndarray) -> Samples:
 def _recording_path(path: Path, run: int) -> Path:
     """``run.mcap`` for the first run, ``run-1.mcap``, ``run-2.mcap``... after each reset."""
     return path if run == 0 else path.with_name(f"{path.stem}-{run}{path.suffix}")
+
+
+class _PacerFigures:
+    """A ``RealTimePacer``'s counters with its percentiles taken beforehand (outside the lock)."""
+
+    def __init__(self, pacer: RealTimePacer, jitter_p99: float, latency_p99: float | None):
+        self._pacer, self._jitter, self._latency = pacer, jitter_p99, latency_p99
+
+    def __getattr__(self, name):
+        return getattr(self._pacer, name)
+
+    def jitter_p99(self) -> float:
+        return self._jitter
+
+    def latency_p99(self) -> float | None:
+        return self._latency
 
 
 class _ToRclpyLog(logging.Handler):
@@ -123,6 +156,9 @@ class SphericalJointSimNode(Node):
     def __init__(self, argv=None, **kwargs):
         # undeclared names reach on_set_parameters, which refuses them with a suggestion
         super().__init__(NODE_NAME, allow_undeclared_parameters=True, **kwargs)
+        # one tick or one executor callback at a time (real time: the pacing thread ticks); reentrant:
+        # a tick that rolls a change back sets parameters, which calls the parameter callbacks
+        self.lock = threading.RLock()
         package_log = logging.getLogger("spherical_joint_sim")
         package_log.addHandler(_ToRclpyLog(self.get_logger()))
         package_log.setLevel(logging.INFO)
@@ -164,6 +200,7 @@ class SphericalJointSimNode(Node):
         self.clock_pub = None if self.realtime else self.create_publisher(ClockMsg, T.CLOCK, qos[T.CLOCK])
         self.sample_pubs = ((T.WRENCH, self.wrench_pub), (T.BALL_POSE, self.ball_pub),
                             (T.SOCKET_POSE, self.socket_pub))
+        self._clock_msg = ClockMsg()
         self.markers = None
         marker_rate = self.ros_params["node.marker_rate"]
         if marker_rate > 0:
@@ -175,26 +212,28 @@ class SphericalJointSimNode(Node):
         if self.topic_input:
             # (message, info): the info's publisher sequence numbers count what was lost before
             # the callback (a keep-last queue that overflowed)
-            self.input_sub = self.create_subscription(Vector3Stamped, T.EXCITATION, self.on_excitation,
-                                                      qos[T.EXCITATION])
-        self.reset_srv = self.create_service(Trigger, "~/reset", self.on_reset)
+            self.input_sub = self.create_subscription(Vector3Stamped, T.EXCITATION,
+                                                      self._locked(self.on_excitation), qos[T.EXCITATION])
+        self.reset_srv = self.create_service(Trigger, "~/reset", self._locked(self.on_reset))
 
         self.recorder = None
         self.run_index = 0
         self.inputs = InputWatch()
         self._new_run()
 
-        self.step_timer = self.free_run = None
+        self.pacing_error: BaseException | None = None
+        self._switch_interval: float | None = None
+        self.step_timer = self.free_run = self.pacing = None
         if self.realtime:
-            self.step_timer = self.create_timer(self.sim.dt, self.on_tick, clock=self.steady)
+            self.pacing = PacingThread(self.pacer.period_ns, self.on_tick, self._pacing_failed)
         elif not self.lockstep:
             self.batch = free_run_batch(self.sim.dt)
             self.free_run = self.create_guard_condition(self.on_free_run)
             self.free_run.trigger()
         self.diag_timer = self.create_timer(1.0, self.on_diagnostics, clock=self.steady)
         self.add_pre_set_parameters_callback(P.pre_set)
-        self.add_on_set_parameters_callback(self.on_set_parameters)
-        self.add_post_set_parameters_callback(self.on_parameters_set)
+        self.add_on_set_parameters_callback(self._locked(self.on_set_parameters))
+        self.add_post_set_parameters_callback(self._locked(self.on_parameters_set))
         self._publish(self.sim.current_sample())
         if self.topic_input:
             self.get_logger().info(f"excitation messages above {self.input_limit:.3g} m are dropped "
@@ -205,6 +244,46 @@ class SphericalJointSimNode(Node):
         self.get_logger().info(
             f"{1.0 / self.sim.dt:g} Hz, {mode}, method {self.scene['solver.method']}, excitation "
             f"{self.scene['excitation.source']}" + (f", recording to {self.recorder.path}" if self.recorder else ""))
+        if self.pacing is not None:
+            self._prepare_realtime()
+            self.pacing.start()
+
+    # -- threads --
+    def _prepare_realtime(self) -> None:
+        """Before the pacing thread starts: the objects of start-up (modules, compiled kernels,
+        rclpy) out of the garbage collector's reach (``gc.freeze``: a full collection then scans
+        only what the run allocates, ~1 ms instead of ~50 ms in a tick), and the interpreter's
+        switch interval short, so the pacing thread gets the GIL within 0.1 ms of its deadline
+        when the main thread runs Python (the default, 5 ms, would be five periods)."""
+        gc.collect()
+        gc.freeze()
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch_interval, REALTIME_SWITCH_INTERVAL))
+        self.on_diagnostics_warmup()
+
+    def on_diagnostics_warmup(self) -> None:
+        """The diagnostics path once before the run (its first call costs ~5 ms: numpy's
+        percentile and the message classes, cold), without publishing or touching the window."""
+        self.pacer.jitter_p99()
+        self.pacer.latency_p99()
+        window = self._window
+        self._diagnostics(self.pacer)
+        self._window = window
+
+    def _locked(self, callback):
+        """An executor callback that waits for a running tick (and keeps the next one waiting)."""
+        lock = self.lock
+
+        @functools.wraps(callback)           # its signature too: rclpy passes the message info
+        def locked(*args):                   # to a subscription callback of two parameters
+            with lock:
+                return callback(*args)
+        return locked
+
+    def _pacing_failed(self, exc: BaseException) -> None:
+        """A tick raised in the pacing thread: the main loop stops and raises it (as a callback's)."""
+        self.pacing_error = exc
+        self.stop_requested = True
 
     # -- parameters --
     def on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -272,18 +351,21 @@ class SphericalJointSimNode(Node):
             self.get_logger().info("parameters changed: " + ", ".join(f"{k}={v!r}" for k, v in changed.items()))
 
     # -- stepping: message -> core call -> message --
-    def on_tick(self) -> None:
-        """Real time: the periods due by the timer's absolute schedule (see ``pacing``)."""
-        now = self.steady.now().nanoseconds
-        due = self.pacer.due(now, now + self.step_timer.time_until_next_call())
-        if due > 1 and self.on_stiff_fallback:
-            # the stiff method may cost more than a period per period: no catch-up (its periods are
-            # lost, simulated time falls behind), so diagnostics and services are served
-            self.pacer.lost_periods += due - 1
-            due = 1
-        if self.topic_input:
-            self._check_input_age(due)
-        self._advance(due)
+    def on_tick(self, now_ns: int, next_deadline_ns: int) -> None:
+        """Real time (pacing thread): the periods due at ``now_ns`` on the absolute schedule whose
+        next deadline is ``next_deadline_ns`` (monotonic clock; see ``pacing``)."""
+        with self.lock:
+            if self.stop_requested:
+                return
+            due = self.pacer.due(now_ns, next_deadline_ns)
+            if due > 1 and self.on_stiff_fallback:
+                # the stiff method may cost more than a period per period: no catch-up (its periods
+                # are lost, simulated time falls behind), so diagnostics and services are served
+                self.pacer.lost_periods += due - 1
+                due = 1
+            if self.topic_input:
+                self._check_input_age(due)
+            self._advance(due)
 
     def on_free_run(self) -> None:
         """Free run: batches of periods for FREE_RUN_SLICE s of wall time, then re-trigger (queued
@@ -466,13 +548,10 @@ class SphericalJointSimNode(Node):
                 self._recording_failed(exc)
         if payloads is None:
             payloads = cdr_payloads(samples, self.frames)
-        rows = [(pub.publish, payloads[topic]) for topic, pub in self.sample_pubs]
-        for i in range(len(samples)):
-            for publish, block in rows:
-                publish(block[i].tobytes())
+        self._send(payloads)
         stamp = int(T.stamp_ns(samples.t[-1]))
         if self.clock_pub is not None:
-            clock = ClockMsg()
+            clock = self._clock_msg
             clock.clock.sec, clock.clock.nanosec = T.stamp_fields(stamp)
             self.clock_pub.publish(clock)
         if self.markers is not None and stamp >= self._next_marker_ns:
@@ -490,6 +569,21 @@ class SphericalJointSimNode(Node):
         self._in_contact = bool(samples.penetration[-1] >= 0.0)
         self.samples += len(samples)
         self._last = samples
+
+    def _send(self, payloads: dict[str, np.ndarray]) -> None:
+        """Publish a block's serialized messages, sample by sample (wrench, ball_pose, socket_pose
+        of sample i, then of i + 1): the bytes of each message cut from the block at once, and
+        rclpy's ``Publisher.publish`` unrolled: its type dispatch once, its handle (which keeps the
+        publisher from being destroyed while in use) entered once per block, the C++ publish_raw
+        per message (``Publisher.publish`` does the same per message, ~1 us of Python each)."""
+        ha, hb, hc = (pub.handle for _, pub in self.sample_pubs)
+        wrench, ball, socket = (payload_rows(payloads[topic]) for topic, _ in self.sample_pubs)
+        with ha, hb, hc:
+            pa, pb, pc = ha.publish_raw, hb.publish_raw, hc.publish_raw
+            for x, y, z in zip(wrench, ball, socket):
+                pa(x)
+                pb(y)
+                pc(z)
 
     # -- reset, recording --
     def on_reset(self, request, response):
@@ -584,14 +678,25 @@ class SphericalJointSimNode(Node):
 
     # -- diagnostics --
     def on_diagnostics(self) -> None:
-        """~1 Hz: real-time factor, overruns, jitter, contact, dropped inputs, energy, method stats."""
+        """~1 Hz: real-time factor, overruns, jitter, contact, dropped inputs, energy, method stats.
+        The node's state is read under the lock; the percentiles (over 10 s of ticks) are taken
+        and the message built and published outside it, so a real-time tick waits ~0.1 ms at most."""
+        pacer = self.pacer
+        timing = _PacerFigures(pacer, pacer.jitter_p99(), pacer.latency_p99())
+        with self.lock:
+            msg = self._diagnostics(timing if pacer is self.pacer else self.pacer)
+        self.diag_pub.publish(msg)
+        if self.recorder is not None:
+            self._check_disk()
+
+    def _diagnostics(self, pacer) -> DiagnosticArray:
         now = time.monotonic()
         w_start, t_start, overruns_start = self._window
         rtf = (self.sim.t - t_start) / (now - w_start) if now > w_start else 0.0
         self._window = (now, self.sim.t, self.pacer.overruns)
         mode = "realtime" if self.realtime else ("lockstep" if self.lockstep else "free_run")
         problems, values = simulation_status(
-            mode, self.sim.t, self.sim.dt, rtf, self.pacer, overruns_start, self.inputs, self._last,
+            mode, self.sim.t, self.sim.dt, rtf, pacer, overruns_start, self.inputs, self._last,
             self.contact_count, self.sim.method.stats())
         errors = [e for e in (self.error and f"ERROR state: {self.error}", self.recording_error) if e]
         self._recent_errors = [(w, e) for w, e in self._recent_errors if now - w <= ERROR_HOLD]
@@ -601,10 +706,8 @@ class SphericalJointSimNode(Node):
                                      "on" if self.recorder is not None else "off"),
                        "input_limit_m": f"{self.input_limit:.6g}",
                        **{k: str(v) for k, v in self.faults.items()}})
-        self.diag_pub.publish(diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems,
-                                               values, int(T.stamp_ns(self.sim.t)), errors))
-        if self.recorder is not None:
-            self._check_disk()
+        return diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems, values,
+                                int(T.stamp_ns(self.sim.t)), errors)
 
     def jitter_p99(self) -> float:
         """99th percentile of |tick interval - period| over the last 10 s [s]."""
@@ -622,8 +725,29 @@ class SphericalJointSimNode(Node):
             time.monotonic() - self.run_started, self.pacer.overruns, self.pacer.lost_periods,
             self._recording_size()))
 
+    def stop_pacing(self) -> None:
+        """Stop the pacing thread after its running tick; the interpreter's settings back
+        (idempotent)."""
+        if self.pacing is not None:
+            self.pacing.stop()
+            if self._switch_interval is not None:
+                sys.setswitchinterval(self._switch_interval)
+                self._switch_interval = None
+                gc.unfreeze()
+
+    def raise_pacing_error(self) -> None:
+        """Raise what a tick in the pacing thread raised (in the main thread, as a callback's)."""
+        if self.pacing_error is not None:
+            error, self.pacing_error = self.pacing_error, None
+            raise error
+
+    def destroy_node(self):
+        self.stop_pacing()
+        return super().destroy_node()
+
     def close(self) -> None:
-        """Finish the recording (idempotent), stop the timers, log what the run did."""
+        """Finish the recording (idempotent), stop the pacing and the timers, log what the run did."""
+        self.stop_pacing()
         if self.recorder is not None:
             recorder = self.recorder
             self._close_recorder()
@@ -672,6 +796,7 @@ def main(args=None) -> int:
         executor.add_node(node)
         while not node.stop_requested and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
+        node.raise_pacing_error()
     except ParameterError as exc:
         rclpy.logging.get_logger(NODE_NAME).error(f"invalid parameters: {exc}")
         return 2

@@ -1,14 +1,19 @@
-"""Pacing: how many periods a tick advances, and the timing statistics of the ticks (no rclpy).
+"""Pacing: how many periods a tick advances, the timing statistics of the ticks, and the thread
+that paces real time (no rclpy).
 
-* Real time (``node.realtime: true``): a steady-clock timer at ``node.rate`` on an absolute
-  schedule; one period per tick when on time, missed deadlines caught up (counted as overruns) up to
-  ``MAX_CATCH_UP`` s, beyond that dropped (simulated time then falls behind the wall clock).
+* Real time (``node.realtime: true``): a dedicated thread (:class:`PacingThread`) on an absolute
+  schedule of the monotonic clock: it sleeps until ``SPIN_BEFORE`` s before each deadline, then
+  spins on the clock until the deadline and ticks; one period per tick when on time, missed
+  deadlines caught up (counted as overruns) up to ``MAX_CATCH_UP`` s, beyond that dropped
+  (simulated time then falls behind the wall clock).
 * Free run: batches of ``FREE_RUN_BATCH_SECONDS`` of periods, as fast as possible, for
   ``FREE_RUN_SLICE`` s of wall time per callback.
 """
 from __future__ import annotations
 
-from collections import deque
+import os
+import threading
+import time
 
 import numpy as np
 
@@ -21,6 +26,12 @@ FREE_RUN_SLICE = 0.01
 MAX_CATCH_UP = 0.05
 #: Tick statistics kept for the diagnostics' percentiles [s].
 WINDOW_SECONDS = 10.0
+#: Real time: the pacing thread sleeps until this long before a deadline, then spins on the clock
+#: [s] (a sleep wakes ~50-100 us late on an idle core; the spin costs this much CPU per period).
+SPIN_BEFORE = 2.0e-4
+#: Real time: a pacing thread that is behind sleeps this long between ticks [s] (without it, it
+#: would take the node's lock back at once and starve diagnostics and services).
+YIELD = 2.0e-4
 
 
 def free_run_batch(dt: float) -> int:
@@ -34,8 +45,8 @@ class RealTimePacer:
         self.period_ns = int(round(dt * 1e9))
         self.max_catch_up = max(1, int(round(MAX_CATCH_UP / dt)))
         window = max(2, int(WINDOW_SECONDS / dt))
-        self.intervals: deque[int] = deque(maxlen=window)
-        self.lateness: deque[int] = deque(maxlen=window)
+        self.intervals = _Ring(window)
+        self.lateness = _Ring(window)
         self.overruns = 0
         self.lost_periods = 0
         self._ticks = 0
@@ -66,9 +77,89 @@ class RealTimePacer:
         """99th percentile of |tick interval - period| over the last 10 s [s]."""
         if not self.intervals:
             return 0.0
-        dev = np.abs(np.asarray(self.intervals, dtype=np.int64) - self.period_ns)
+        dev = np.abs(self.intervals.values() - self.period_ns)
         return float(np.percentile(dev, 99)) * 1e-9
 
     def latency_p99(self) -> float | None:
         """99th percentile of how late a tick ran after its deadline [s] (None before the first)."""
-        return float(np.percentile(self.lateness, 99)) * 1e-9 if self.lateness else None
+        return float(np.percentile(self.lateness.values(), 99)) * 1e-9 if self.lateness else None
+
+
+class _Ring:
+    """The last ``size`` integers appended (a preallocated array: no per-tick allocation, no list
+    to convert for the percentiles)."""
+
+    def __init__(self, size: int):
+        self._data = np.zeros(size, dtype=np.int64)
+        self._n = 0
+
+    def append(self, value: int) -> None:
+        self._data[self._n % len(self._data)] = value
+        self._n += 1
+
+    def __len__(self) -> int:
+        return min(self._n, len(self._data))
+
+    def values(self) -> np.ndarray:
+        return self._data[:len(self)]
+
+
+class PacingThread:
+    """Calls ``tick(now_ns, next_deadline_ns)`` once per ``period_ns`` on an absolute schedule of
+    the monotonic clock (``time.monotonic_ns``, the steady clock): sleeps until ``spin`` s before
+    the deadline, spins until it, ticks. A tick that ends after one or more deadlines goes on at
+    once with the next deadline after now (``RealTimePacer.due`` counts what was missed). A tick's
+    exception stops the thread and is handed to ``on_error``. ``priority`` > 0: the thread asks for
+    SCHED_FIFO at that priority (``fifo`` says whether it got it, ``fifo_error`` why not)."""
+
+    def __init__(self, period_ns: int, tick, on_error, spin: float = SPIN_BEFORE, priority: int = 0):
+        self.period_ns = int(period_ns)
+        self.spin_ns = int(spin * 1e9)
+        self.priority = priority
+        self.fifo = False
+        self.fifo_error: str | None = None
+        self._tick, self._on_error = tick, on_error
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="pacing", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop after the running tick (never cuts one in half) and wait for it."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def _set_priority(self) -> None:
+        if self.priority <= 0:
+            return
+        try:                                     # pid 0: this thread only (Linux)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
+            self.fifo = True
+        except (AttributeError, OSError) as exc:
+            self.fifo_error = str(exc) or type(exc).__name__
+
+    def _run(self) -> None:
+        self._set_priority()
+        now_ns, sleep, stopped = time.monotonic_ns, time.sleep, self._stop.is_set
+        period, spin, tick = self.period_ns, self.spin_ns, self._tick
+        deadline = now_ns() + period
+        try:
+            while not stopped():
+                left = deadline - now_ns()
+                if left > spin:
+                    sleep((left - spin) * 1e-9)
+                while now_ns() < deadline:
+                    pass
+                now = now_ns()
+                deadline += ((now - deadline) // period + 1) * period
+                tick(now, deadline)
+                if now_ns() >= deadline:         # behind (a tick costs more than a period): let
+                    sleep(YIELD)                 # the waiting executor callbacks take the lock
+        except BaseException as exc:             # noqa: BLE001 - handed to the node's main thread
+            self._on_error(exc)
