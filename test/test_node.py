@@ -538,6 +538,21 @@ def test_free_run_publishes_every_sample(default_params_file, context):
         assert frame.rstrip(b"\0").decode() == node.frames[topic]
 
 
+def test_payload_buffers_are_the_recorders_bytes(default_params_file):
+    """The node's preallocated serialization gives cdr_payloads' bytes, for every block length and
+    when a length's buffers are reused; namespaced frames too."""
+    from spherical_joint_sim.recording import cdr_payloads
+    from spherical_joint_sim.ros.node import PayloadBuffers, select_rows
+    samples = simulate(scene_of(default_params_file), 0.12)
+    for frames in (T.sample_frames(), T.sample_frames("cell1/world", "cell1/socket")):
+        payloads = PayloadBuffers(frames)
+        for a, b in ((0, 50), (50, 100), (100, 107), (107, 108), (3, 53), (0, 1)):
+            block = select_rows(samples, np.arange(len(samples))[a:b])
+            got, expected = payloads(block), cdr_payloads(block, frames)
+            for topic in T.SAMPLE_TOPICS:
+                assert got[topic].tobytes() == expected[topic].tobytes(), (topic, a, b)
+
+
 def test_pacing_thread_holds_an_absolute_schedule():
     """PacingThread: ticks on deadlines k * period from its start (monotonic clock), a slow tick
     makes the next one skip to the next deadline after it (the pacer counts the missed ones as

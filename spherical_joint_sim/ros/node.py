@@ -66,6 +66,7 @@ from ..core.samples import Samples, contact_onsets
 from ..integrators import IntegrationError
 from ..interface import topics as T
 from ..recording import cdr_payloads
+from ..recording.cdr import RECORD_HEADER, record_dtype
 from ..simulation import Simulation
 from ..simulation.runner import DivergenceError
 from . import parameters as P
@@ -99,6 +100,56 @@ def finite_rows(samples: Samples) -> np.ndarray:
     n = len(samples)
     values = np.concatenate([getattr(samples, name).reshape(n, -1) for name in _FIELDS], axis=1)
     return np.isfinite(values).all(axis=1)
+
+
+class PayloadBuffers:
+    """``recording.cdr_payloads`` for the node's blocks, the same bytes (tested) into buffers kept
+    per block length: the parts of a message that never change (CDR header, frame id, padding)
+    are written once, a block writes only stamps and values (~0.3 us a sample less than building
+    the MCAP records and cutting their headers off). A block of one sample (real time) goes to
+    ``cdr_payloads``, whose one-row path is cheaper still. The arrays returned are reused by the
+    next block of the same length."""
+
+    MAX_LENGTHS = 8                              # block lengths kept (free run: the batch, a rest)
+
+    def __init__(self, frames: dict[str, str]):
+        self.frames = frames
+        self._buffers: dict[int, dict[str, np.ndarray]] = {}
+
+    def _make(self, n: int, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if len(self._buffers) >= self.MAX_LENGTHS:
+            self._buffers.clear()
+        buffers = {}
+        for topic in T.SAMPLE_TOPICS:
+            record, frame = record_dtype(self.frames[topic], values[topic].shape[1])
+            names = record.names[record.names.index("encapsulation"):]
+            dtype = np.dtype({"names": names, "formats": [record.fields[k][0] for k in names],
+                              "offsets": [record.fields[k][1] - RECORD_HEADER for k in names],
+                              "itemsize": record.itemsize - RECORD_HEADER})
+            buf = np.zeros(n, dtype=dtype)
+            buf["encapsulation"] = 0x0100        # bytes 00 01 00 00: CDR little endian
+            buf["frame_len"] = len(frame)
+            buf["frame"] = frame
+            buffers[topic] = buf
+        self._buffers[n] = buffers
+        return buffers
+
+    def __call__(self, samples: Samples) -> dict[str, np.ndarray]:
+        n = len(samples)
+        if n == 1:
+            return cdr_payloads(samples, self.frames)
+        values = T.message_values(samples)
+        sec, nanosec = T.split_stamp(T.stamp_ns(samples.t))
+        if sec.min() < -2**31 or sec.max() >= 2**31:
+            raise ValueError("header stamp out of int32 seconds range")
+        buffers = self._buffers.get(n) or self._make(n, values)
+        out = {}
+        for topic, buf in buffers.items():
+            buf["sec"] = sec
+            buf["nanosec"] = nanosec
+            buf["values"] = values[topic]
+            out[topic] = buf.view(np.uint8).reshape(n, buf.dtype.itemsize)
+        return out
 
 
 def payload_rows(block: np.ndarray) -> list[bytes]:
@@ -201,6 +252,7 @@ class SphericalJointSimNode(Node):
         self.sample_pubs = ((T.WRENCH, self.wrench_pub), (T.BALL_POSE, self.ball_pub),
                             (T.SOCKET_POSE, self.socket_pub))
         self._clock_msg = ClockMsg()
+        self._payloads = PayloadBuffers(self.frames)
         self.markers = None
         marker_rate = self.ros_params["node.marker_rate"]
         if marker_rate > 0:
@@ -547,7 +599,7 @@ class SphericalJointSimNode(Node):
             except OSError as exc:
                 self._recording_failed(exc)
         if payloads is None:
-            payloads = cdr_payloads(samples, self.frames)
+            payloads = self._payloads(samples)
         self._send(payloads)
         stamp = int(T.stamp_ns(samples.t[-1]))
         if self.clock_pub is not None:
@@ -705,6 +757,8 @@ class SphericalJointSimNode(Node):
                        "recording": ("failed" if self.recording_error else
                                      "on" if self.recorder is not None else "off"),
                        "input_limit_m": f"{self.input_limit:.6g}",
+                       "pacing": ("n/a" if self.pacing is None else "realtime_policy" if
+                                  self.pacing.realtime_policy else "default_policy"),
                        **{k: str(v) for k, v in self.faults.items()}})
         return diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems, values,
                                 int(T.stamp_ns(self.sim.t)), errors)

@@ -2,8 +2,9 @@
 that paces real time (no rclpy).
 
 * Real time (``node.realtime: true``): a dedicated thread (:class:`PacingThread`) on an absolute
-  schedule of the monotonic clock: it sleeps until ``SPIN_BEFORE`` s before each deadline, then
-  spins on the clock until the deadline and ticks; one period per tick when on time, missed
+  schedule of the monotonic clock: it sleeps until the deadline (under a real-time scheduling
+  policy: until ``SPIN_BEFORE`` s before it, then spins on the clock) and ticks; one period per
+  tick when on time, missed
   deadlines caught up (counted as overruns) up to ``MAX_CATCH_UP`` s, beyond that dropped
   (simulated time then falls behind the wall clock).
 * Free run: batches of ``FREE_RUN_BATCH_SECONDS`` of periods, as fast as possible, for
@@ -28,6 +29,10 @@ MAX_CATCH_UP = 0.05
 WINDOW_SECONDS = 10.0
 #: Real time: the pacing thread sleeps until this long before a deadline, then spins on the clock
 #: [s] (a sleep wakes ~50-100 us late on an idle core; the spin costs this much CPU per period).
+#: Only under a real-time scheduling policy (``chrt -f``): under the default policy the spin's CPU
+#: counts against the node when cores are contended, and measured more overruns than none (see
+#: docs/node.md); there the thread sleeps to the deadline itself (timer slack 1 ns where Linux
+#: lets it set that).
 SPIN_BEFORE = 2.0e-4
 #: Real time: a pacing thread that is behind sleeps this long between ticks [s] (without it, it
 #: would take the node's lock back at once and starve diagnostics and services).
@@ -107,17 +112,16 @@ class _Ring:
 class PacingThread:
     """Calls ``tick(now_ns, next_deadline_ns)`` once per ``period_ns`` on an absolute schedule of
     the monotonic clock (``time.monotonic_ns``, the steady clock): sleeps until ``spin`` s before
-    the deadline, spins until it, ticks. A tick that ends after one or more deadlines goes on at
-    once with the next deadline after now (``RealTimePacer.due`` counts what was missed). A tick's
-    exception stops the thread and is handed to ``on_error``. ``priority`` > 0: the thread asks for
-    SCHED_FIFO at that priority (``fifo`` says whether it got it, ``fifo_error`` why not)."""
+    the deadline (0 unless the thread runs under SCHED_FIFO or SCHED_RR, e.g. the process started
+    with ``chrt -f``: ``realtime_policy``), spins until it, ticks. A tick that ends after one or
+    more deadlines goes on at once with the next deadline after now (``RealTimePacer.due`` counts
+    what was missed). A tick's exception stops the thread and is handed to ``on_error``."""
 
-    def __init__(self, period_ns: int, tick, on_error, spin: float = SPIN_BEFORE, priority: int = 0):
+    def __init__(self, period_ns: int, tick, on_error, spin: float = SPIN_BEFORE):
         self.period_ns = int(period_ns)
-        self.spin_ns = int(spin * 1e9)
-        self.priority = priority
-        self.fifo = False
-        self.fifo_error: str | None = None
+        self.spin = spin
+        self.spin_ns = 0                         # set in the thread from its scheduling policy
+        self.realtime_policy = False
         self._tick, self._on_error = tick, on_error
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="pacing", daemon=True)
@@ -135,17 +139,25 @@ class PacingThread:
     def running(self) -> bool:
         return self._thread.is_alive()
 
-    def _set_priority(self) -> None:
-        if self.priority <= 0:
+    def _set_timing(self) -> None:
+        """This thread's policy (pid 0: the calling thread, Linux; inherited from the process):
+        the spin only under a real-time one, else a 1 ns timer slack (the default 50 us makes
+        every sleep that much later)."""
+        try:
+            self.realtime_policy = os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+        except (AttributeError, OSError):
+            self.realtime_policy = False
+        if self.realtime_policy:
+            self.spin_ns = int(self.spin * 1e9)
             return
-        try:                                     # pid 0: this thread only (Linux)
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
-            self.fifo = True
-        except (AttributeError, OSError) as exc:
-            self.fifo_error = str(exc) or type(exc).__name__
+        try:
+            import ctypes
+            ctypes.CDLL(None, use_errno=True).prctl(29, 1, 0, 0, 0)     # PR_SET_TIMERSLACK
+        except (OSError, AttributeError):
+            pass
 
     def _run(self) -> None:
-        self._set_priority()
+        self._set_timing()
         now_ns, sleep, stopped = time.monotonic_ns, time.sleep, self._stop.is_set
         period, spin, tick = self.period_ns, self.spin_ns, self._tick
         deadline = now_ns() + period
