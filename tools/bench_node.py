@@ -71,7 +71,8 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
 
     rows = {"Simulation.step (physics, samples)": per_sample(lambda: sim.step(batch)),
             "finite_rows (non-finite check)": per_sample(lambda: N.finite_rows(samples)),
-            "cdr_payloads (serialization)": per_sample(lambda: cdr_payloads(samples, node.frames)),
+            "node._payloads (serialization, kept buffers)": per_sample(lambda: node._payloads(samples)),
+            "  same with recording.cdr_payloads": per_sample(lambda: cdr_payloads(samples, node.frames)),
             "node._send: 3 publishes (no subscriber)": per_sample(lambda: node._send(payloads)),
             "  same with 3 x Publisher.publish": per_sample(publish),
             "whole _advance (all but the reference)": per_sample(lambda: node._advance(batch))}
@@ -87,8 +88,8 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
         best = min(best, (time.thread_time() - t) / 200)
     print(f"free run, batch of {batch} samples, thread CPU per sample, best of {rounds}:")
     for name, us in rows.items():
-        print(f"  {name:44s} {us:6.2f} us")
-    print(f"  {'executor wait + dispatch, per callback':44s} {best * 1e6:6.1f} us")
+        print(f"  {name:46s} {us:6.2f} us")
+    print(f"  {'executor wait + dispatch, per callback':46s} {best * 1e6:6.1f} us")
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
