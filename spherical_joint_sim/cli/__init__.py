@@ -60,14 +60,6 @@ def _log_to_stderr() -> None:
         log.propagate = False
 
 
-def _is_integration_error(exc: BaseException) -> bool:
-    """An ``IntegrationError``, without importing the integrators (and numba, ~0.3 s and ~160 MB)
-    for the subcommands that never run them (analyze, replay, ...): if they were not imported, it is
-    not one."""
-    base = sys.modules.get("spherical_joint_sim.integrators.base")
-    return base is not None and isinstance(exc, base.IntegrationError)
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     _log_to_stderr()
@@ -76,20 +68,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args._argv = argv                      # the words given (a subcommand may record its command)
     from ..core.parameters import ParameterError
+    from ..integrators import IntegrationError     # (the methods, and numba, load only when used)
     try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except ParameterError as exc:
+    except (ParameterError, IntegrationError) as exc:
         print(f"spherical-joint-sim {args.command}: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:                  # a file the user named: one line, no traceback
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"spherical-joint-sim {args.command}: {where}{exc.strerror or exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:
-        if not _is_integration_error(exc):
-            raise
-        print(f"spherical-joint-sim {args.command}: {exc}", file=sys.stderr)
         return 2

@@ -46,11 +46,17 @@ def register(cls: type["Method"]) -> type["Method"]:
     return cls
 
 
+def load_methods() -> dict[str, type["Method"]]:
+    """``METHODS``, with the method modules imported (they register themselves; they load numba)."""
+    from . import adaptive, paper_euler  # noqa: F401  (register)
+    return METHODS
+
+
 def get_method(method: "str | type[Method]") -> type["Method"]:
     if isinstance(method, type) and issubclass(method, Method):
         return method
     try:
-        return METHODS[method]
+        return load_methods()[method]
     except KeyError:
         raise ValueError(f"solver.method = {method!r} is not allowed: one of "
                          + ", ".join(repr(m) for m in METHODS)) from None
