@@ -43,17 +43,21 @@ def friction_force(law, mu_fn, radius, U, nx, ny, nz, dvx, dvy, dvz,
         k = mu_fn / scale
         return k * sx, k * sy, k * sz
     if law == COULOMB:
-        # slip of the ball's material point at r2 + R2 n against the socket's at the same place
-        bx, by, bz = cross(w2x, w2y, w2z, radius * nx, radius * ny, radius * nz)
-        arm = U + radius
-        sx, sy, sz = cross(w1x, w1y, w1z, arm * nx, arm * ny, arm * nz)
-        vx = dvx + bx - sx
-        vy = dvy + by - sy
-        vz = dvz + bz - sz
-        vn = vx * nx + vy * ny + vz * nz
-        vx -= vn * nx
-        vy -= vn * ny
-        vz -= vn * nz
+        vx, vy, vz = slip_velocity(radius, U, nx, ny, nz, dvx, dvy, dvz, w2x, w2y, w2z, w1x, w1y, w1z)
         k = -mu_fn / math.sqrt(vx * vx + vy * vy + vz * vz + v_reg * v_reg)
         return k * vx, k * vy, k * vz
     return 0.0, 0.0, 0.0
+
+
+@njit(inline="always")
+def slip_velocity(radius, U, nx, ny, nz, dvx, dvy, dvz, w2x, w2y, w2z, w1x, w1y, w1z):
+    """v_t: the tangential slip of the ball's material point at r2 + R2 n against the socket's
+    there (translation and spin of both; dv = v_ball - v_socket)."""
+    bx, by, bz = cross(w2x, w2y, w2z, radius * nx, radius * ny, radius * nz)
+    arm = U + radius
+    sx, sy, sz = cross(w1x, w1y, w1z, arm * nx, arm * ny, arm * nz)
+    vx = dvx + bx - sx
+    vy = dvy + by - sy
+    vz = dvz + bz - sz
+    vn = vx * nx + vy * ny + vz * nz
+    return vx - vn * nx, vy - vn * ny, vz - vn * nz
