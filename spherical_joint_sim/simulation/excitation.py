@@ -89,6 +89,7 @@ class ArmaSeries(_Segments):
         self._per_output = rate / scene["node.rate"]      # series samples per output interval
         self._buffer = np.empty(0)
         self._first = 0          # index of _buffer[0]
+        self._end_k, self._end = -1, None   # the last segment's end (k + 1, x_k+1)
 
     def value(self, k: int) -> np.ndarray:
         """x_k dir; k only moves forward by small amounts (buffer refilled in blocks)."""
@@ -112,7 +113,11 @@ class ArmaSeries(_Segments):
         return (1.0 - frac) * self.value(j) + frac * self.value(j + 1)
 
     def segment(self, k: int):
-        return self.at_output(k), self.at_output(k + 1)
+        """(x_k, x_k+1): the start is the previous interval's end when the run goes on (no second
+        interpolation per interval)."""
+        x0 = self._end if k == self._end_k else self.at_output(k)
+        self._end_k, self._end = k + 1, self.at_output(k + 1)
+        return x0, self._end
 
 
 class HeldInput(_Segments):
