@@ -46,6 +46,25 @@ def quat_matrix(q):
         np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
+def jazzy_cdr(type_name: str, stamp: int, frame_id: str, values,
+              little_endian: bool = True) -> bytes:
+    """A ``*Stamped`` sample message (wrench: 6 values, pose: 7, vector: 3) as rosbags builds
+    and serializes it from its Jazzy types: an independent writer of the node's messages."""
+    ty = JAZZY.types
+    sec, nsec = divmod(int(stamp), 10**9)
+    header = ty["std_msgs/msg/Header"](ty["builtin_interfaces/msg/Time"](sec, nsec), frame_id)
+    V3 = ty["geometry_msgs/msg/Vector3"]
+    if type_name == T.WRENCH_STAMPED:
+        body = ty["geometry_msgs/msg/Wrench"](V3(*values[:3]), V3(*values[3:]))
+    elif type_name == T.POSE_STAMPED:
+        body = ty["geometry_msgs/msg/Pose"](ty["geometry_msgs/msg/Point"](*values[:3]),
+                                            ty["geometry_msgs/msg/Quaternion"](*values[3:]))
+    else:
+        body = V3(*values)
+    return JAZZY.serialize_cdr(ty[type_name](header, body), type_name,
+                               little_endian=little_endian)
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """A 3000-sample run written in uneven blocks, small chunks so there are several."""
@@ -384,33 +403,21 @@ def test_foreign_recording_namespaced_without_metadata(tmp_path):
                  for base in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)}
         unrelated = writer.add_connection("/spherical_joint_sim/other", T.VECTOR3_STAMPED,
                                           typestore=JAZZY)
-        Time = JAZZY.types["builtin_interfaces/msg/Time"]
-        Header = JAZZY.types["std_msgs/msg/Header"]
-        V3 = JAZZY.types["geometry_msgs/msg/Vector3"]
-        Pose = JAZZY.types["geometry_msgs/msg/Pose"]
-        Point = JAZZY.types["geometry_msgs/msg/Point"]
-        Quat = JAZZY.types["geometry_msgs/msg/Quaternion"]
         for i in range(len(s)):
             if i == 150:
                 continue                                  # one dropped socket_pose below
-            sec, nsec = divmod(int(stamps[i]), 10**9)
-            header = {"socket": Header(Time(sec, nsec), "socket"),
-                      "world": Header(Time(sec, nsec), "world")}
-            recv = 1_700_000_000_000_000_000 + int(stamps[i])
-            w = values[T.WRENCH][i]
-            msg = JAZZY.types[T.WRENCH_STAMPED](header["socket"], JAZZY.types[
-                "geometry_msgs/msg/Wrench"](V3(*w[:3]), V3(*w[3:])))
-            writer.write(conns[T.WRENCH], recv + 3000, JAZZY.serialize_cdr(msg, T.WRENCH_STAMPED))
+            stamp = int(stamps[i])
+            recv = 1_700_000_000_000_000_000 + stamp
+            writer.write(conns[T.WRENCH], recv + 3000,
+                         jazzy_cdr(T.WRENCH_STAMPED, stamp, "socket", values[T.WRENCH][i]))
             for base, jitter in ((T.BALL_POSE, 1000), (T.SOCKET_POSE, 2000)):
                 if base == T.SOCKET_POSE and i == 149:
                     continue
-                v = values[base][i]
-                pose = JAZZY.types[T.POSE_STAMPED](header["world"],
-                                                   Pose(Point(*v[:3]), Quat(*v[3:])))
-                writer.write(conns[base], recv + jitter, JAZZY.serialize_cdr(pose, T.POSE_STAMPED))
+                writer.write(conns[base], recv + jitter,
+                             jazzy_cdr(T.POSE_STAMPED, stamp, "world", values[base][i]))
             if i % 50 == 0:
-                other = JAZZY.types[T.VECTOR3_STAMPED](header["world"], V3(9.0, 9.0, 9.0))
-                writer.write(unrelated, recv, JAZZY.serialize_cdr(other, T.VECTOR3_STAMPED))
+                writer.write(unrelated, recv,
+                             jazzy_cdr(T.VECTOR3_STAMPED, stamp, "world", (9.0, 9.0, 9.0)))
     files = list(bag.glob("*.mcap"))
     assert len(files) == 1
     run = R.read_run(files[0])
@@ -722,29 +729,18 @@ def test_foreign_layout_reads_via_rosbags(tmp_path):
     bag = tmp_path / "bag"
     stamps = T.stamp_ns(s.t)
     values = T.message_values(s)
-    Time = JAZZY.types["builtin_interfaces/msg/Time"]
-    Header = JAZZY.types["std_msgs/msg/Header"]
-    V3 = JAZZY.types["geometry_msgs/msg/Vector3"]
-    Pose = JAZZY.types["geometry_msgs/msg/Pose"]
-    Point = JAZZY.types["geometry_msgs/msg/Point"]
-    Quat = JAZZY.types["geometry_msgs/msg/Quaternion"]
     with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         conns = {base: writer.add_connection(f"/{base}", T.TOPICS[base].type, typestore=JAZZY)
                  for base in (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)}
         for i in range(len(s)):
-            sec, nsec = divmod(int(stamps[i]), 10**9)
-            w = values[T.WRENCH][i]
-            wrench = JAZZY.types[T.WRENCH_STAMPED](Header(Time(sec, nsec), "socket"), JAZZY.types[
-                "geometry_msgs/msg/Wrench"](V3(*w[:3]), V3(*w[3:])))
-            writer.write(conns[T.WRENCH], int(stamps[i]),
-                         JAZZY.serialize_cdr(wrench, T.WRENCH_STAMPED, little_endian=False))
+            stamp = int(stamps[i])
+            writer.write(conns[T.WRENCH], stamp,
+                         jazzy_cdr(T.WRENCH_STAMPED, stamp, "socket", values[T.WRENCH][i],
+                                   little_endian=False))
             for base in (T.BALL_POSE, T.SOCKET_POSE):
-                v = values[base][i]
                 frame = "world" if base == T.SOCKET_POSE else "w" * (1 + i % 5)
-                pose = JAZZY.types[T.POSE_STAMPED](Header(Time(sec, nsec), frame),
-                                                   Pose(Point(*v[:3]), Quat(*v[3:])))
-                writer.write(conns[base], int(stamps[i]),
-                             JAZZY.serialize_cdr(pose, T.POSE_STAMPED))
+                writer.write(conns[base], stamp,
+                             jazzy_cdr(T.POSE_STAMPED, stamp, frame, values[base][i]))
     (path,) = bag.glob("*.mcap")
     from spherical_joint_sim.recording import run as run_module
     slow = []
