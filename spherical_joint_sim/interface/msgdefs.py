@@ -185,8 +185,9 @@ DEFINITIONS: dict[str, str] = {name: full_text(name, _embedded) for name in (
 
 
 @functools.cache
-def _jazzy_store():
-    from rosbags.typesys import Stores, get_typestore     # ~0.2 s: only when a hash is asked for
+def jazzy_typestore():
+    """rosbags' Jazzy typestore, built once per process (~0.2 s: only when it is asked for)."""
+    from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -194,7 +195,7 @@ def _jazzy_store():
 def type_hash(type_name: str) -> str:
     """The ``RIHS01_`` type description hash of a Jazzy message type (rosbags computes it)."""
     try:
-        return _jazzy_store().hash_rihs01(type_name)
+        return jazzy_typestore().hash_rihs01(type_name)
     except KeyError:
         raise LookupError(f"no Jazzy message type {type_name}") from None
 
@@ -207,7 +208,7 @@ def definition(type_name: str) -> str:
     if type_name in DEFINITIONS:
         return DEFINITIONS[type_name]
     try:
-        return _jazzy_store().generate_msgdef(type_name, ros_version=2)[0]
+        return jazzy_typestore().generate_msgdef(type_name, ros_version=2)[0]
     except KeyError:
         raise LookupError(f"no Jazzy message type {type_name}") from None
 

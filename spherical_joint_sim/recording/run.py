@@ -21,7 +21,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 from ..interface import topics as T
-from ..interface.msgdefs import DEFINITIONS
+from ..interface.msgdefs import DEFINITIONS, jazzy_typestore
 from .cdr import FRAME_LEN_OFFSET, RECORD_HEADER, record_dtype
 from .layout import METADATA_NAME
 from .reader import ChannelInfo, ChunkData, LostChunk, Scan
@@ -83,11 +83,6 @@ def _schema_store(type_name: str, schema: bytes):
     return store
 
 
-@functools.cache
-def _jazzy():
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
 def _typestore(scan: Scan, channel: ChannelInfo):
     """A rosbags typestore with the channel's type as its schema defines it (Jazzy if none)."""
     if channel.schema_encoding == "ros2msg" and channel.schema_data:
@@ -96,7 +91,7 @@ def _typestore(scan: Scan, channel: ChannelInfo):
         except Exception as exc:                # rosbags raises its own parser errors
             raise ValueError(f"{scan.path}: topic {channel.topic}: cannot parse the ros2msg "
                              f"schema of {channel.type}: {exc}") from None
-    return _jazzy()
+    return jazzy_typestore()
 
 
 def _standard(scan: Scan, channel: ChannelInfo) -> bool:
@@ -107,7 +102,7 @@ def _standard(scan: Scan, channel: ChannelInfo) -> bool:
         return True
     try:
         return (_typestore(scan, channel).hash_rihs01(channel.type)
-                == _jazzy().hash_rihs01(channel.type))
+                == jazzy_typestore().hash_rihs01(channel.type))
     except Exception:                           # unparsable: the rosbags path reports it
         return False
 
