@@ -31,14 +31,10 @@ MESSAGE_HEAD = RECORD_HEADER - 9
 FRAME_LEN_OFFSET = RECORD_HEADER + 4 + 4 + 4
 
 
+@functools.lru_cache(maxsize=64)
 def record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
     """Packed dtype of one MCAP Message record holding a little-endian CDR ``*Stamped`` message
     (header, then ``n_values`` float64s) with this frame id; and the frame id's CDR bytes."""
-    return _record_dtype(frame_id, n_values)
-
-
-@functools.lru_cache(maxsize=64)
-def _record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
     frame = frame_id.encode() + b"\0"
     pad = -(12 + len(frame)) % 8                # float64s align to 8 after the 4-byte CDR header
     parts = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
@@ -53,7 +49,7 @@ def _record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
 def message_records(channel: int, frame_id: str, stamps: np.ndarray, log_times: np.ndarray,
                     values: np.ndarray) -> np.ndarray:
     """(N, record size) uint8: one MCAP Message record (CDR ``*Stamped`` payload) per row."""
-    dtype, frame = _record_dtype(frame_id, values.shape[1])
+    dtype, frame = record_dtype(frame_id, values.shape[1])
     if len(stamps) == 1:                        # numpy field by field costs ~25 us for one row
         return _message_record_row(channel, frame_id, int(stamps[0]), int(log_times[0]),
                                    values[0].tolist())
@@ -76,8 +72,8 @@ def message_records(channel: int, frame_id: str, stamps: np.ndarray, log_times: 
 
 @functools.lru_cache(maxsize=64)
 def _record_struct(frame_id: str, n_values: int) -> struct.Struct:
-    """The layout of ``_record_dtype`` as a ``struct.Struct``."""
-    dtype, frame = _record_dtype(frame_id, n_values)
+    """The layout of ``record_dtype`` as a ``struct.Struct``."""
+    dtype, frame = record_dtype(frame_id, n_values)
     pad = -(12 + len(frame)) % 8
     layout = struct.Struct(f"<BQHIQQIiII{len(frame)}s{pad}x{n_values}d")
     assert layout.size == dtype.itemsize
