@@ -112,7 +112,6 @@ class ChunkedFile:
         self._chunk: list[bytes] = []
         self.chunk_bytes = 0
         self._chunk_index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
-        self.chunk_start_time = 0
         self._chunk_end_time = 0
         self._chunk_min_time: int | None = None
         self._chunk_indexes = bytearray()       # serialized ChunkIndex records (summary)
@@ -171,8 +170,6 @@ class ChunkedFile:
         n = len(block)
         if n == 0:
             return
-        if not self._chunk:
-            self.chunk_start_time = int(log_times[0])
         row = block.shape[1]
         base = self.chunk_bytes + row * np.arange(n, dtype=np.uint64)
         for channel, offset in layout:
@@ -221,7 +218,6 @@ class ChunkedFile:
         self._chunk_indexes += chunk_index
         self.chunk_count += 1
         self._commit()
-        self._chunk.clear()
         self._drop_open_chunk()
 
     def close(self) -> None:

@@ -103,6 +103,7 @@ class McapRecorder:
         self._busy = False
         self._close_pending = False
         self._flushed = 0
+        self._chunk_start = 0                   # log time of the open chunk's first message
         self.error: OSError | None = None
         self._file = ChunkedFile(self.path, "ros2", LIBRARY, chunk_size, fsync,
                                  first_chunk_size=first_chunk_size, stream=stream)
@@ -245,16 +246,16 @@ class McapRecorder:
         row = block.shape[1]
         while i < n:
             if not f.chunk_bytes:
-                f.chunk_start_time = int(log_times[i])
+                self._chunk_start = int(log_times[i])
             limit = f.chunk_limit
             room = max(1, -(-(limit - f.chunk_bytes) // row))
-            until = int(np.searchsorted(log_times, f.chunk_start_time + self._chunk_ns,
+            until = int(np.searchsorted(log_times, self._chunk_start + self._chunk_ns,
                                         side="right"))
             j = min(n, i + room, max(until, i + 1))
             f.add_records(block[i:j], log_times[i:j], layout)
             i = j
             if (i < n or f.chunk_bytes >= limit
-                    or int(log_times[i - 1]) - f.chunk_start_time >= self._chunk_ns):
+                    or int(log_times[i - 1]) - self._chunk_start >= self._chunk_ns):
                 f.finish_chunk()
                 self._flushed = f.message_count
 
