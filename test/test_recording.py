@@ -619,6 +619,24 @@ def test_write_returns_the_cdr_payloads(tmp_path, n):
         np.testing.assert_array_equal(got[topic], want[topic])
 
 
+@pytest.mark.parametrize("n", [0, 1, 37])
+def test_write_returns_every_payload_when_a_sample_topic_is_not_recorded(tmp_path, n):
+    """Recording only some topics: write() still returns all sample topics' payloads, with
+    the recorder's frames, and the file holds only the recorded topics."""
+    s = synthetic_samples(max(n, 1))
+    s = dataclasses.replace(s, **{f.name: getattr(s, f.name)[:n] for f in dataclasses.fields(s)})
+    frames = T.sample_frames("robot_cell_1/world", "robot_cell_1/socket")   # longer rows
+    path = tmp_path / "some.mcap"
+    with R.McapRecorder(path, topics={T.BALL_POSE: "/ball_pose"}, frames=frames) as rec:
+        got = rec.write(s)
+    want = R.cdr_payloads(s, frames)
+    assert set(got) == set(want) == set(T.SAMPLE_TOPICS)
+    for topic in T.SAMPLE_TOPICS:
+        assert got[topic].shape == want[topic].shape      # row size depends on the frame id
+        np.testing.assert_array_equal(got[topic], want[topic])
+    assert R.read_run(path).topics == {"/ball_pose": n}
+
+
 def test_rosbag2_metadata_written_at_open_lists_the_topics(tmp_path):
     """A recording cut off before close(): its (open-time) rosbag2 metadata names every topic."""
     path = tmp_path / "open.mcap"

@@ -155,7 +155,7 @@ class McapRecorder:
         self._check_open()
         n = len(samples)
         if n == 0:
-            return cdr_payloads(samples)
+            return cdr_payloads(samples, self._frames)
         log_times = T.stamp_ns(samples.t)
         if log_times[0] < 0 or (n > 1 and np.any(np.diff(log_times) < 0)):
             raise ValueError(f"{self.path}: sample times must be >= 0 and non-decreasing "
@@ -163,20 +163,22 @@ class McapRecorder:
         values = T.message_values(samples)
         parts, layout, offset, payloads = [], [], 0, {}
         for base in T.RECORDED_TOPICS:
-            if base not in self._channels or (base == T.EXCITATION
-                                              and not self._excitation_from_samples):
+            recorded = base in self._channels and (base != T.EXCITATION
+                                                   or self._excitation_from_samples)
+            if not recorded and base not in T.SAMPLE_TOPICS:
                 continue
-            block = message_records(self._channels[base], self._frames[base], log_times,
-                                     log_times, values[base])
-            parts.append(block)
+            # a sample topic left out of the file still gets its payload (channel id 0: not
+            # part of the payload)
+            block = message_records(self._channels[base] if recorded else 0, self._frames[base],
+                                    log_times, log_times, values[base])
             payloads[base] = block[:, RECORD_HEADER:]
-            layout.append((self._channels[base], offset))
-            offset += block.shape[1]
+            if recorded:
+                parts.append(block)
+                layout.append((self._channels[base], offset))
+                offset += block.shape[1]
         if parts:
             self._append(np.hstack(parts), log_times, layout)
-        if all(base in payloads for base in T.SAMPLE_TOPICS):
-            return {base: payloads[base] for base in T.SAMPLE_TOPICS}
-        return cdr_payloads(samples, self._frames)
+        return {base: payloads[base] for base in T.SAMPLE_TOPICS}
 
     def write_message(self, base: str, log_time_ns: int, payload: bytes) -> None:
         """Record one serialized CDR message on an optional topic (``OPTIONAL_TOPICS``: the node's
