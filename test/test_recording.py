@@ -671,6 +671,11 @@ def _assert_window_is_slice(path, start, end):
         np.testing.assert_array_equal(getattr(part, name), value[keep], err_msg=name)
     assert part.parameters == full.parameters
     assert part.force_frame == (full.force_frame if len(part) else None)   # none read: unknown
+    in_window = dict.fromkeys(full.topics, 0)           # every topic's messages in the window
+    for m in R.iter_messages(path):
+        t = m.log_time / 1e9
+        in_window[m.channel.topic] += (start is None or t >= start) and (end is None or t <= end)
+    assert part.topics == in_window
     return full, part
 
 

@@ -202,12 +202,7 @@ class _Series:
         self.count += len(logs)
         keep = None
         if lo is not None or hi is not None:
-            t = logs / 1e9
-            keep = np.ones(len(logs), dtype=bool)
-            if lo is not None:
-                keep &= t >= lo
-            if hi is not None:
-                keep &= t <= hi
+            keep = _in_window(logs, lo, hi)
             if keep.all():
                 keep = None
         k = len(logs) if keep is None else int(keep.sum())
@@ -427,14 +422,10 @@ def _take_chunk(scan: Scan, chunk: ChunkData, series: dict[int, _Series], counts
             lo = start if base == T.BALL_POSE else None
             hi = end if base == T.BALL_POSE or is_held else None
             s.add(chunk.data, offsets, lo, hi)
-            if not windowed:
-                counts[cid] = counts.get(cid, 0) + len(offsets)
-            else:
-                counts[cid] = counts.get(cid, 0) + _in_window(chunk.data, offsets, start, end)
-        elif not windowed:
-            counts[cid] = counts.get(cid, 0) + len(offsets)
-        elif not chunk.before_window:
-            counts[cid] = counts.get(cid, 0) + _in_window(chunk.data, offsets, start, end)
+        if not chunk.before_window:             # (its messages all precede the window)
+            counts[cid] = counts.get(cid, 0) + (
+                int(_in_window(_log_times(chunk.data, offsets), start, end).sum()) if windowed
+                else len(offsets))
 
 
 def _to_world_in_place(wrench: np.ndarray, socket_orientation: np.ndarray,
@@ -458,11 +449,12 @@ def _capacity(scan: Scan, channel: int, windowed: bool) -> int | None:
     return scan.statistics.channel_message_counts.get(channel) or None
 
 
-def _in_window(data: bytes, offsets: np.ndarray, start, end) -> int:
-    t = _log_times(data, offsets) / 1e9
+def _in_window(log_times: np.ndarray, start: float | None, end: float | None) -> np.ndarray:
+    """Which log times [ns] lie in the window [start, end] [s] (an open side: None)."""
+    t = log_times / 1e9
     keep = np.ones(len(t), dtype=bool)
     if start is not None:
         keep &= t >= start
     if end is not None:
         keep &= t <= end
-    return int(keep.sum())
+    return keep
