@@ -23,7 +23,7 @@ import yaml
 from ..core.samples import Samples
 from ..interface import topics as T
 from ..interface.msgdefs import definition, type_hash
-from .cdr import RECORD_HEADER, cdr_payloads, message_records
+from .cdr import MESSAGE_HEAD, RECORD_HEADER, cdr_payloads, message_records
 from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, ROS_DISTRO,
                      ROSBAG2_METADATA_VERSION)
 from .mcapfile import ChunkedFile
@@ -189,7 +189,8 @@ class McapRecorder:
         log = int(log_time_ns)
         if log < 0:
             raise ValueError(f"{self.path}: negative log time {log_time_ns} ns")
-        head = struct.pack("<BQHIQQ", Opcode.MESSAGE, 2 + 4 + 8 + 8 + len(payload), self._channels[base], 0, log, log)
+        head = struct.pack("<BQHIQQ", Opcode.MESSAGE, MESSAGE_HEAD + len(payload),
+                           self._channels[base], 0, log, log)
         row = np.frombuffer(head + bytes(payload), dtype=np.uint8).reshape(1, -1)
         self._append(row, np.array([log], dtype=np.int64), [(self._channels[base], 0)])
 
