@@ -840,6 +840,23 @@ def test_first_chunks_are_small_and_grow(tmp_path):
     assert sizes[0] < 17 * 1024 and max(sizes) <= R.DEFAULT_CHUNK_SIZE + row
 
 
+
+@pytest.mark.parametrize("first, kept", [(R.DEFAULT_FIRST_CHUNK_SIZE, 276),
+                                         (R.DEFAULT_CHUNK_SIZE, 0)])
+def test_small_disk_keeps_the_small_first_chunks(tmp_path, first, kept):
+    """docs/recording.md's figure: on a 200 kB disk a 1 kHz run keeps its first 276 samples in
+    3 chunks with the growing bound, none with one 256 KiB bound from the start."""
+    path = tmp_path / "small.mcap"
+    s = synthetic_samples(2000)
+    rec = R.McapRecorder(path, stream=FullDisk(path, 200_000), first_chunk_size=first)
+    with pytest.raises(OSError, match="No space left"):
+        for k in range(0, len(s), 500):
+            rec.write(dataclasses.replace(s, **{f.name: getattr(s, f.name)[k:k + 500]
+                                                for f in dataclasses.fields(s)}))
+    assert len(R.read_run(path)) == kept
+    assert f"in {3 if kept else 0} chunks, with summary" in str(rec.error)
+
+
 def test_disk_smaller_than_one_chunk_keeps_a_readable_file(tmp_path):
     """ENOSPC on a 200 kB disk: one clear error naming the file, the complete chunks kept and
     the file finished with a summary in the room the cut-off chunk freed; close() is quiet."""
