@@ -4,8 +4,8 @@ Kept by hand rather than ``mcap.writer.Writer`` for a measured reason, speed: th
 over a whole block of message records as one numpy array, and this file appends it with its message
 index built by numpy, while the library takes one ``add_message`` call per message. Writing 1e5
 samples (4e5 messages, 48.5 MB, the same CDR payloads, uncompressed chunks of the same size):
-0.14 s here, 1.49 s through ``mcap.writer.Writer`` (10.5x; best of 3, 2-core test machine;
-``python tools/bench_recording.py --samples 100000`` reruns it). Also: each finished chunk goes to
+0.09-0.14 s here, 1.40-2.1 s through ``mcap.writer.Writer`` (10-19x; best of 3 per run, over runs
+on a shared 2-core machine; ``python tools/bench_recording.py --samples 100000`` reruns it). Also: each finished chunk goes to
 the descriptor at once (``os.write``, optionally ``fsync``), after the schemas, channels and
 metadata, so a killed process leaves a file that the reader recovers up to its last chunk; the
 library writes through the caller's buffered file object and gives no hook at chunk ends.
