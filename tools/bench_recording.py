@@ -10,6 +10,9 @@ its peak RSS (the whole process), so that long recordings can be measured withou
 
     python tools/bench_recording.py --make /tmp/long.mcap --samples 1000000
     python tools/bench_recording.py --read-only /tmp/long.mcap
+
+``--serialize`` times only the serialization of the sample messages, per message, against rosbags
+and mcap_ros2 (the figures in ``recording/cdr.py``).
 """
 from __future__ import annotations
 
@@ -97,6 +100,57 @@ def read_only(path: Path, start, end) -> int:
     return 0
 
 
+def serialize(samples: int, block: int) -> int:
+    """Per-message cost of serializing the sample messages: ``cdr_payloads`` on blocks, rosbags'
+    ``serialize_cdr`` of message objects already built, ``mcap_ros2``'s ``Writer.write_message``
+    from dicts (into memory, chunking included)."""
+    import io
+    from mcap_ros2.writer import Writer as Ros2Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from spherical_joint_sim.recording import cdr_payloads
+    blocks = blocks_of(samples, block)
+    n = samples * len(T.SAMPLE_TOPICS)
+    t0 = time.perf_counter()
+    for b in blocks:
+        cdr_payloads(b)
+    ours = (time.perf_counter() - t0) / n
+    few = synthetic_samples(min(2000, samples))
+    dicts = [m for i in range(len(few)) for m in
+             ((topic, T.sample_messages(few, i)[topic]) for topic in T.SAMPLE_TOPICS)]
+    store = get_typestore(Stores.ROS2_JAZZY)
+    objects = [(T.TOPICS[topic].type, _rosbags_message(store, T.TOPICS[topic].type, msg))
+               for topic, msg in dicts]
+    t0 = time.perf_counter()
+    for type_name, msg in objects:
+        store.serialize_cdr(msg, type_name)
+    rosbags = (time.perf_counter() - t0) / len(objects)
+    writer = Ros2Writer(io.BytesIO())
+    schemas = {T.TOPICS[t].type: writer.register_msgdef(T.TOPICS[t].type,
+                                                       DEFINITIONS[T.TOPICS[t].type])
+               for t in T.SAMPLE_TOPICS}
+    t0 = time.perf_counter()
+    for k, (topic, msg) in enumerate(dicts):
+        writer.write_message("/" + topic, schemas[T.TOPICS[topic].type], msg, log_time=k)
+    ros2 = (time.perf_counter() - t0) / len(dicts)
+    writer.finish()
+    print(f"serialize the sample messages, per message ({samples} samples in blocks of {block}; "
+          f"{len(dicts)} messages for the others):")
+    print(f"  cdr_payloads:                      {ours * 1e6:.2f} us")
+    print(f"  rosbags serialize_cdr (built):     {rosbags * 1e6:.2f} us")
+    print(f"  mcap_ros2 Writer.write_message:    {ros2 * 1e6:.2f} us")
+    return 0
+
+
+def _rosbags_message(store, type_name: str, value):
+    """A rosbags message object from the plain dict of ``topics.sample_messages``."""
+    if not isinstance(value, dict):
+        return value
+    fields = store.fielddefs[type_name][1]          # (name, (node type, field type name))
+    return store.types[type_name](**{name: _rosbags_message(store, spec[1], value[name])
+                                      for name, spec in fields})
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=100_000)
@@ -105,11 +159,16 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3, help="runs per figure (best is printed)")
     ap.add_argument("--make", type=Path, help="only write a recording of --samples (10 kHz) here")
     ap.add_argument("--read-only", type=Path, help="only time read_run of this recording")
+    ap.add_argument("--serialize", action="store_true",
+                    help="only time serializing the sample messages, per message: cdr_payloads "
+                         "against rosbags and mcap_ros2")
     ap.add_argument("--start", type=float, help="with --read-only: window start [s]")
     ap.add_argument("--end", type=float, help="with --read-only: window end [s]")
     args = ap.parse_args()
     if args.read_only:
         return read_only(args.read_only, args.start, args.end)
+    if args.serialize:
+        return serialize(args.samples, args.block)
     if args.make:
         block = 10_000
         write_recorder(args.make, (synthetic_samples(min(block, args.samples - s), start=s,

@@ -5,9 +5,10 @@ layout once the frame id is fixed: 4-byte CDR header, ``sec``, ``nanosec``, the 
 padding that aligns the float64s to 8, and 3, 6 or 7 float64s. A structured numpy dtype covering
 the MCAP record header too lets the recorder build a block of records in one pass, and lets the
 reader decode them back the same way. Kept by hand for a measured reason: ``cdr_payloads`` costs
-0.14 us a message (blocks of 4096 samples), rosbags' ``serialize_cdr`` 4.4-5.0 us (message object
-already built) and ``mcap_ros2``'s ``Writer.write_message`` 36 us (from a dict, file write
-included), 2-core test machine. Tests check these bytes against ``mcap_ros2`` and ``rosbags``.
+0.14-0.16 us a message (blocks of 4096 samples), rosbags' ``serialize_cdr`` 4.9-7.3 us (message
+object already built) and ``mcap_ros2``'s ``Writer.write_message`` 14-19 us (from a dict, into
+memory), over runs of ``python tools/bench_recording.py --serialize`` on a shared 2-core machine.
+Tests check these bytes against ``mcap_ros2`` and ``rosbags``.
 """
 from __future__ import annotations
 
@@ -83,7 +84,7 @@ def _record_struct(frame_id: str, n_values: int) -> struct.Struct:
 def cdr_payloads(samples, frames: dict[str, str] | None = None) -> dict[str, np.ndarray]:
     """Per sample topic, (N, size) uint8 CDR messages of a block: the payloads of the recorder's
     MCAP Message records (one serialization for the wire and the file; publishing bytes skips
-    rclpy's per-message conversion, ~1.5 us instead of ~14 us a message). ``frames``: the
+    rclpy's conversion of a message object, message by message). ``frames``: the
     header.frame_id per topic (``topics.sample_frames``; default the interface's own)."""
     frames = frames or T.sample_frames()
     stamps = T.stamp_ns(samples.t)
