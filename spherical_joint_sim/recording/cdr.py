@@ -5,9 +5,10 @@ layout once the frame id is fixed: 4-byte CDR header, ``sec``, ``nanosec``, the 
 padding that aligns the float64s to 8, and 3, 6 or 7 float64s. A structured numpy dtype covering
 the MCAP record header too lets the recorder build a block of records in one pass, and lets the
 reader decode them back the same way. Kept by hand for a measured reason: ``cdr_payloads`` costs
-0.14 us a message (blocks of 4096 samples), rosbags' ``serialize_cdr`` 4.4-5.0 us (message object
-already built) and ``mcap_ros2``'s ``Writer.write_message`` 36 us (from a dict, file write
-included), 2-core test machine. Tests check these bytes against ``mcap_ros2`` and ``rosbags``.
+0.14-0.16 us a message (blocks of 4096 samples), rosbags' ``serialize_cdr`` 4.9-7.3 us (message
+object already built) and ``mcap_ros2``'s ``Writer.write_message`` 14-19 us (from a dict, into
+memory), over runs of ``python tools/bench_recording.py --serialize`` on a shared 2-core machine.
+Tests check these bytes against ``mcap_ros2`` and ``rosbags``.
 """
 from __future__ import annotations
 
@@ -31,14 +32,10 @@ MESSAGE_HEAD = RECORD_HEADER - 9
 FRAME_LEN_OFFSET = RECORD_HEADER + 4 + 4 + 4
 
 
+@functools.lru_cache(maxsize=64)
 def record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
     """Packed dtype of one MCAP Message record holding a little-endian CDR ``*Stamped`` message
     (header, then ``n_values`` float64s) with this frame id; and the frame id's CDR bytes."""
-    return _record_dtype(frame_id, n_values)
-
-
-@functools.lru_cache(maxsize=64)
-def _record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
     frame = frame_id.encode() + b"\0"
     pad = -(12 + len(frame)) % 8                # float64s align to 8 after the 4-byte CDR header
     parts = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
@@ -53,7 +50,7 @@ def _record_dtype(frame_id: str, n_values: int) -> tuple[np.dtype, bytes]:
 def message_records(channel: int, frame_id: str, stamps: np.ndarray, log_times: np.ndarray,
                     values: np.ndarray) -> np.ndarray:
     """(N, record size) uint8: one MCAP Message record (CDR ``*Stamped`` payload) per row."""
-    dtype, frame = _record_dtype(frame_id, values.shape[1])
+    dtype, frame = record_dtype(frame_id, values.shape[1])
     if len(stamps) == 1:                        # numpy field by field costs ~25 us for one row
         return _message_record_row(channel, frame_id, int(stamps[0]), int(log_times[0]),
                                    values[0].tolist())
@@ -76,8 +73,8 @@ def message_records(channel: int, frame_id: str, stamps: np.ndarray, log_times: 
 
 @functools.lru_cache(maxsize=64)
 def _record_struct(frame_id: str, n_values: int) -> struct.Struct:
-    """The layout of ``_record_dtype`` as a ``struct.Struct``."""
-    dtype, frame = _record_dtype(frame_id, n_values)
+    """The layout of ``record_dtype`` as a ``struct.Struct``."""
+    dtype, frame = record_dtype(frame_id, n_values)
     pad = -(12 + len(frame)) % 8
     layout = struct.Struct(f"<BQHIQQIiII{len(frame)}s{pad}x{n_values}d")
     assert layout.size == dtype.itemsize
@@ -87,7 +84,7 @@ def _record_struct(frame_id: str, n_values: int) -> struct.Struct:
 def cdr_payloads(samples, frames: dict[str, str] | None = None) -> dict[str, np.ndarray]:
     """Per sample topic, (N, size) uint8 CDR messages of a block: the payloads of the recorder's
     MCAP Message records (one serialization for the wire and the file; publishing bytes skips
-    rclpy's per-message conversion, ~1.5 us instead of ~14 us a message). ``frames``: the
+    rclpy's conversion of a message object, message by message). ``frames``: the
     header.frame_id per topic (``topics.sample_frames``; default the interface's own)."""
     frames = frames or T.sample_frames()
     stamps = T.stamp_ns(samples.t)

@@ -21,7 +21,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 from ..interface import topics as T
-from ..interface.msgdefs import DEFINITIONS
+from ..interface.msgdefs import DEFINITIONS, jazzy_typestore
 from .cdr import FRAME_LEN_OFFSET, RECORD_HEADER, record_dtype
 from .layout import METADATA_NAME
 from .reader import ChannelInfo, ChunkData, LostChunk, Scan
@@ -83,11 +83,6 @@ def _schema_store(type_name: str, schema: bytes):
     return store
 
 
-@functools.cache
-def _jazzy():
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
 def _typestore(scan: Scan, channel: ChannelInfo):
     """A rosbags typestore with the channel's type as its schema defines it (Jazzy if none)."""
     if channel.schema_encoding == "ros2msg" and channel.schema_data:
@@ -96,7 +91,7 @@ def _typestore(scan: Scan, channel: ChannelInfo):
         except Exception as exc:                # rosbags raises its own parser errors
             raise ValueError(f"{scan.path}: topic {channel.topic}: cannot parse the ros2msg "
                              f"schema of {channel.type}: {exc}") from None
-    return _jazzy()
+    return jazzy_typestore()
 
 
 def _standard(scan: Scan, channel: ChannelInfo) -> bool:
@@ -107,7 +102,7 @@ def _standard(scan: Scan, channel: ChannelInfo) -> bool:
         return True
     try:
         return (_typestore(scan, channel).hash_rihs01(channel.type)
-                == _jazzy().hash_rihs01(channel.type))
+                == jazzy_typestore().hash_rihs01(channel.type))
     except Exception:                           # unparsable: the rosbags path reports it
         return False
 
@@ -207,12 +202,7 @@ class _Series:
         self.count += len(logs)
         keep = None
         if lo is not None or hi is not None:
-            t = logs / 1e9
-            keep = np.ones(len(logs), dtype=bool)
-            if lo is not None:
-                keep &= t >= lo
-            if hi is not None:
-                keep &= t <= hi
+            keep = _in_window(logs, lo, hi)
             if keep.all():
                 keep = None
         k = len(logs) if keep is None else int(keep.sum())
@@ -432,14 +422,10 @@ def _take_chunk(scan: Scan, chunk: ChunkData, series: dict[int, _Series], counts
             lo = start if base == T.BALL_POSE else None
             hi = end if base == T.BALL_POSE or is_held else None
             s.add(chunk.data, offsets, lo, hi)
-            if not windowed:
-                counts[cid] = counts.get(cid, 0) + len(offsets)
-            else:
-                counts[cid] = counts.get(cid, 0) + _in_window(chunk.data, offsets, start, end)
-        elif not windowed:
-            counts[cid] = counts.get(cid, 0) + len(offsets)
-        elif not chunk.before_window:
-            counts[cid] = counts.get(cid, 0) + _in_window(chunk.data, offsets, start, end)
+        if not chunk.before_window:             # (its messages all precede the window)
+            counts[cid] = counts.get(cid, 0) + (
+                int(_in_window(_log_times(chunk.data, offsets), start, end).sum()) if windowed
+                else len(offsets))
 
 
 def _to_world_in_place(wrench: np.ndarray, socket_orientation: np.ndarray,
@@ -463,11 +449,12 @@ def _capacity(scan: Scan, channel: int, windowed: bool) -> int | None:
     return scan.statistics.channel_message_counts.get(channel) or None
 
 
-def _in_window(data: bytes, offsets: np.ndarray, start, end) -> int:
-    t = _log_times(data, offsets) / 1e9
+def _in_window(log_times: np.ndarray, start: float | None, end: float | None) -> np.ndarray:
+    """Which log times [ns] lie in the window [start, end] [s] (an open side: None)."""
+    t = log_times / 1e9
     keep = np.ones(len(t), dtype=bool)
     if start is not None:
         keep &= t >= start
     if end is not None:
         keep &= t <= end
-    return int(keep.sum())
+    return keep

@@ -23,7 +23,7 @@ import yaml
 from ..core.samples import Samples
 from ..interface import topics as T
 from ..interface.msgdefs import definition, type_hash
-from .cdr import RECORD_HEADER, cdr_payloads, message_records
+from .cdr import MESSAGE_HEAD, RECORD_HEADER, cdr_payloads, message_records
 from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, ROS_DISTRO,
                      ROSBAG2_METADATA_VERSION)
 from .mcapfile import ChunkedFile
@@ -103,6 +103,7 @@ class McapRecorder:
         self._busy = False
         self._close_pending = False
         self._flushed = 0
+        self._chunk_start = 0                   # log time of the open chunk's first message
         self.error: OSError | None = None
         self._file = ChunkedFile(self.path, "ros2", LIBRARY, chunk_size, fsync,
                                  first_chunk_size=first_chunk_size, stream=stream)
@@ -154,7 +155,7 @@ class McapRecorder:
         self._check_open()
         n = len(samples)
         if n == 0:
-            return cdr_payloads(samples)
+            return cdr_payloads(samples, self._frames)
         log_times = T.stamp_ns(samples.t)
         if log_times[0] < 0 or (n > 1 and np.any(np.diff(log_times) < 0)):
             raise ValueError(f"{self.path}: sample times must be >= 0 and non-decreasing "
@@ -162,20 +163,22 @@ class McapRecorder:
         values = T.message_values(samples)
         parts, layout, offset, payloads = [], [], 0, {}
         for base in T.RECORDED_TOPICS:
-            if base not in self._channels or (base == T.EXCITATION
-                                              and not self._excitation_from_samples):
+            recorded = base in self._channels and (base != T.EXCITATION
+                                                   or self._excitation_from_samples)
+            if not recorded and base not in T.SAMPLE_TOPICS:
                 continue
-            block = message_records(self._channels[base], self._frames[base], log_times,
-                                     log_times, values[base])
-            parts.append(block)
+            # a sample topic left out of the file still gets its payload (channel id 0: not
+            # part of the payload)
+            block = message_records(self._channels[base] if recorded else 0, self._frames[base],
+                                    log_times, log_times, values[base])
             payloads[base] = block[:, RECORD_HEADER:]
-            layout.append((self._channels[base], offset))
-            offset += block.shape[1]
+            if recorded:
+                parts.append(block)
+                layout.append((self._channels[base], offset))
+                offset += block.shape[1]
         if parts:
             self._append(np.hstack(parts), log_times, layout)
-        if all(base in payloads for base in T.SAMPLE_TOPICS):
-            return {base: payloads[base] for base in T.SAMPLE_TOPICS}
-        return cdr_payloads(samples, self._frames)
+        return {base: payloads[base] for base in T.SAMPLE_TOPICS}
 
     def write_message(self, base: str, log_time_ns: int, payload: bytes) -> None:
         """Record one serialized CDR message on an optional topic (``OPTIONAL_TOPICS``: the node's
@@ -186,7 +189,8 @@ class McapRecorder:
         log = int(log_time_ns)
         if log < 0:
             raise ValueError(f"{self.path}: negative log time {log_time_ns} ns")
-        head = struct.pack("<BQHIQQ", Opcode.MESSAGE, 2 + 4 + 8 + 8 + len(payload), self._channels[base], 0, log, log)
+        head = struct.pack("<BQHIQQ", Opcode.MESSAGE, MESSAGE_HEAD + len(payload),
+                           self._channels[base], 0, log, log)
         row = np.frombuffer(head + bytes(payload), dtype=np.uint8).reshape(1, -1)
         self._append(row, np.array([log], dtype=np.int64), [(self._channels[base], 0)])
 
@@ -245,16 +249,16 @@ class McapRecorder:
         row = block.shape[1]
         while i < n:
             if not f.chunk_bytes:
-                f.chunk_start_time = int(log_times[i])
+                self._chunk_start = int(log_times[i])
             limit = f.chunk_limit
             room = max(1, -(-(limit - f.chunk_bytes) // row))
-            until = int(np.searchsorted(log_times, f.chunk_start_time + self._chunk_ns,
+            until = int(np.searchsorted(log_times, self._chunk_start + self._chunk_ns,
                                         side="right"))
             j = min(n, i + room, max(until, i + 1))
             f.add_records(block[i:j], log_times[i:j], layout)
             i = j
             if (i < n or f.chunk_bytes >= limit
-                    or int(log_times[i - 1]) - f.chunk_start_time >= self._chunk_ns):
+                    or int(log_times[i - 1]) - self._chunk_start >= self._chunk_ns):
                 f.finish_chunk()
                 self._flushed = f.message_count
 
