@@ -8,7 +8,6 @@ of the run.
 """
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -102,12 +101,12 @@ def _pieces(path, start, end) -> tuple[list[tuple[float | None, float | None]], 
             for i in range(n)], count
 
 
-def _read_whole(path, start, end, names, windowed: bool) -> tuple[dict, dict | None, bool]:
+def _read_whole(path, start, end, names) -> tuple[dict, dict | None, bool]:
     """One read_run, its series copied one at a time with the reader's run already dropped: its
     positions are column views of (N, 7) pose arrays (force of an (N, 6) wrench) that a view would
     keep alive, and a copy of each at once would double them."""
     from ..recording import read_run
-    rec = read_run(path, start=start, end=end) if windowed else read_run(path)
+    rec = read_run(path, start=start, end=end)
     views = {name: getattr(rec, name, None) for name in names}
     params, truncated = rec.parameters, bool(getattr(rec, "truncated", False))
     del rec
@@ -153,27 +152,21 @@ def _read_pieces(path, pieces, capacity, names) -> tuple[dict, dict | None, bool
     return {k: None if v is None else v[:n] for k, v in own.items()}, params, truncated
 
 
-def _read_mcap(path, start, end, force: bool = True) -> tuple[Run, bool]:
+def _read_mcap(path, start, end, force: bool = True) -> Run:
     """The run's t, ball and socket positions, excitation (and force) as contiguous arrays of their own.
 
     A long window is read piece by piece (``_pieces``, ``_read_pieces``): a piece's window includes
     both its ends, a sample on a cut is taken once, and ``read_run`` returns a window equal to the same
     slice of a full read, so the pieces put together are the full read (test_analyze_cli.py checks)."""
     from ..core.parameters import flatten
-    from ..recording import read_run
     names = ("t", "ball_position", "socket_position", "excitation") + (("force",) if force else ())
-    windowed = {"start", "end"} <= set(inspect.signature(read_run).parameters)
-    got = None
-    if windowed:
-        pieces, capacity = _pieces(path, start, end)
-        if len(pieces) > 1:
-            got = _read_pieces(path, pieces, capacity, names)
+    pieces, capacity = _pieces(path, start, end)
+    got = _read_pieces(path, pieces, capacity, names) if len(pieces) > 1 else None
     if got is None:
-        got = _read_whole(path, start, end, names, windowed)
+        got = _read_whole(path, start, end, names)
     own, params, truncated = got
-    run = Run(own["t"], own["ball_position"], own["socket_position"], own["excitation"], own.get("force"),
-              flatten(dict(params)) if params else None, "mcap", truncated)
-    return run, windowed
+    return Run(own["t"], own["ball_position"], own["socket_position"], own["excitation"], own.get("force"),
+               flatten(dict(params)) if params else None, "mcap", truncated)
 
 
 def window(run: Run, start: float | None = None, end: float | None = None) -> Run:
@@ -207,8 +200,7 @@ def load_run(path, start: float | None = None, end: float | None = None, *, forc
     if path.suffix.lower() == ".csv":
         run = read_csv(path)
         return window(run, start, end)
-    run, windowed = _read_mcap(path, start, end, force)
-    return run if windowed else window(run, start, end)
+    return _read_mcap(path, start, end, force)
 
 
 def clearance_of(run: Run, parameters: dict | None = None) -> float | None:
