@@ -35,8 +35,9 @@ from ..core.samples import contact_force, contact_onsets
 __all__ = ["Axis", "parse_vary", "derive_seed", "Task", "make_tasks", "run_metrics", "run_task",
            "Sweep", "SweepResult", "METRICS"]
 
-METRICS = ("peak_force", "rms_force", "contacts", "contact_fraction", "frequency_1", "damping_1",
-           "frequency_2", "frequency_3", "frequency_4")
+# the identified modes: NaN in a run without that mode, so a point also counts the runs with it (``_n``)
+MODE_METRICS = ("frequency_1", "damping_1", "frequency_2", "frequency_3", "frequency_4")
+METRICS = ("peak_force", "rms_force", "contacts", "contact_fraction") + MODE_METRICS
 
 
 # ---------------------------------------------------------------------------------------------
@@ -145,8 +146,7 @@ def run_metrics(samples, identify: Mapping[str, Any] | None = None) -> dict[str,
            "rms_force": float(np.sqrt(np.mean(f ** 2))) if f.size else math.nan,
            "contacts": float(contact_count(samples.penetration)),
            "contact_fraction": float(np.mean(np.asarray(samples.penetration) >= 0.0)),
-           "frequency_1": math.nan, "damping_1": math.nan, "frequency_2": math.nan, "frequency_3": math.nan,
-           "frequency_4": math.nan}
+           **dict.fromkeys(MODE_METRICS, math.nan)}
     if identify is not None:
         from .identification import identify_record
         try:
@@ -305,7 +305,7 @@ class SweepResult:
         cols = ["point"] + [a.name for a in self.axes] + ["runs", "failed_runs"]
         for m in METRICS:
             cols += [f"{m}_{s}" for s in ("mean", "std", "ci_low", "ci_high")]
-            if m in ("frequency_1", "damping_1", "frequency_2", "frequency_3", "frequency_4"):
+            if m in MODE_METRICS:
                 cols.append(f"{m}_n")
         return cols
 
@@ -325,7 +325,7 @@ def aggregate(axes: list[Axis], rows: list[dict]) -> list[dict]:
         for m in METRICS:
             s = summarize((r[m] for r in mine), nonnegative=True)     # every metric is >= 0
             point.update({f"{m}_{k}": s[k] for k in ("mean", "std", "ci_low", "ci_high")})
-            if m in ("frequency_1", "damping_1", "frequency_2", "frequency_3", "frequency_4"):
+            if m in MODE_METRICS:
                 point[f"{m}_n"] = s["n"]
         points.append(point)
     return points
