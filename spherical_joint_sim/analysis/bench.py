@@ -546,30 +546,30 @@ def horizon_windows(scene: Scene, windows: list[tuple[float, float]], block: flo
     sim = Simulation(scene)
     warm_up(scene)
     n_block = max(1, int(round(block / sim.dt)))
-    rows, w = [], 0
-    cpu = 0.0
-    mark = None
-    while w < len(windows):
-        lo, hi = windows[w]
-        if mark is None and sim.t >= lo - 1e-12:
-            st = sim.method.stats()
-            mark = (sim.t, cpu, st["steps"], st["rejected_steps"], st.get("events", 0))
-        n = n_block if mark is not None else max(1, min(n_block, int(round((lo - sim.t) / sim.dt))))
-        if mark is not None:
-            n = max(1, min(n, int(round((hi - sim.t) / sim.dt))))
-        t0 = time.process_time()
-        sim.step(n)
-        cpu += time.process_time() - t0
-        if mark is not None and sim.t >= hi - 1e-12:
-            st = sim.method.stats()
-            span = sim.t - mark[0]
-            rows.append({"window": f"{lo:g}-{hi:g} s", "start": lo, "end": hi,
-                         "cpu_ms_per_s": 1e3 * (cpu - mark[1]) / span,
-                         "steps_per_s": (st["steps"] - mark[2]) / span,
-                         "rejected_per_s": (st["rejected_steps"] - mark[3]) / span,
-                         "events_per_s": (st.get("events", 0) - mark[4]) / span})
-            mark = None
-            w += 1
+
+    def advance(to: float) -> float:
+        """Step to simulated time ``to`` in blocks of at most ``block`` s; the CPU time of the steps."""
+        cpu = 0.0
+        while sim.t < to - 1e-12:
+            n = max(1, min(n_block, int(round((to - sim.t) / sim.dt))))
+            t0 = time.process_time()
+            sim.step(n)
+            cpu += time.process_time() - t0
+        return cpu
+
+    def counts() -> tuple[float, int, int, int]:
+        st = sim.method.stats()
+        return sim.t, st["steps"], st["rejected_steps"], st.get("events", 0)
+
+    rows = []
+    for lo, hi in windows:
+        advance(lo)
+        before = counts()
+        cpu = advance(hi)
+        span, steps, rejected, events = (b - a for a, b in zip(before, counts()))
+        rows.append({"window": f"{lo:g}-{hi:g} s", "start": lo, "end": hi,
+                     "cpu_ms_per_s": 1e3 * cpu / span, "steps_per_s": steps / span,
+                     "rejected_per_s": rejected / span, "events_per_s": events / span})
     first = rows[0]["cpu_ms_per_s"]
     for r in rows:
         r["ratio_to_first"] = r["cpu_ms_per_s"] / first
