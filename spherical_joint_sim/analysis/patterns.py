@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.samples import contact_onsets
 from .accuracy import mean_interval
 
 __all__ = ["ContactPattern", "contact_pattern", "contact_intervals", "SUSTAINED"]
@@ -131,16 +130,15 @@ def contact_pattern(t, ball, socket, clearance: float, parameters: dict | None =
     u = np.linalg.norm(d, axis=1)
     pen = u - clearance
     inside = pen >= 0.0
-    on = contact_onsets(pen)
-    starts, ends = contact_intervals(inside)
+    starts, ends = contact_intervals(inside)      # starts: the contact onsets (eq. 4)
     lengths = (ends - starts) * dt                 # [s] (samples in contact x dt)
     notes = []
     parts = np.array_split(np.arange(t.size), batches)
     span = [(k.size * dt) for k in parts]
-    per_rate = [np.count_nonzero((on >= k[0]) & (on <= k[-1])) / s for k, s in zip(parts, span)]
+    begun = [(starts >= k[0]) & (starts <= k[-1]) for k in parts]     # the contacts begun in each batch
+    per_rate = [np.count_nonzero(b) / s for b, s in zip(begun, span)]
     per_frac = [inside[k].mean() for k in parts]
-    per_len = [lengths[(starts >= k[0]) & (starts <= k[-1])].mean()
-               if np.any((starts >= k[0]) & (starts <= k[-1])) else math.nan for k in parts]
+    per_len = [lengths[b].mean() if b.any() else math.nan for b in begun]
     mean_len = _batch_stat(per_len)
     osc = tuple(math.pi / x if x and np.isfinite(x) else math.nan
                 for x in (mean_len[0], mean_len[2], mean_len[1]))
@@ -161,9 +159,9 @@ def contact_pattern(t, ball, socket, clearance: float, parameters: dict | None =
     sustained = (float(lengths[long].mean()), *mean_interval(lengths[long], 0.95, nonnegative=True)) \
         if long.any() else (math.nan, math.nan, math.nan)
     sfrac = float(lengths[long].sum() / (t.size * dt))
-    if not on.size:
+    if not starts.size:
         notes.append("no contact in the run: the clearance is never closed")
-    return ContactPattern(float(t[-1] - t[0] + dt), int(t.size), dt, float(clearance), int(on.size),
+    return ContactPattern(float(t[-1] - t[0] + dt), int(t.size), dt, float(clearance), int(starts.size),
                           _batch_stat(per_rate), _batch_stat(per_frac), mean_len, osc, link, threshold,
                           int(np.count_nonzero(long)), sustained, sfrac, float(max(pen.max(), 0.0)),
                           theory, notes)

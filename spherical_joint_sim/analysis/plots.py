@@ -25,8 +25,8 @@ def contact_pattern(samples: Samples, scene: Scene, path, zoom: int = 4) -> None
 
 def _zoom_window(t, inside, zoom: int) -> tuple[float, float]:
     """A window holding ``zoom`` consecutive contacts from the middle of the run (whole run if fewer)."""
-    from ..core.samples import contact_onsets
-    on = contact_onsets(np.where(inside, 0.0, -1.0))
+    from .patterns import contact_intervals
+    on, _ = contact_intervals(inside)
     if on.size <= zoom:
         return float(t[0]), float(t[-1])
     k = max(0, on.size // 2 - zoom // 2)
