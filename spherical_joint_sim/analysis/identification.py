@@ -19,10 +19,10 @@ order's, so one QR of [X | y] (built and reduced ``ROW_BLOCK`` rows at a time, n
 each order's least-squares solution and residual sum of squares from its leading block of R; the
 solution is lstsq's (the same minimum-norm truncation when X is rank deficient, as under a sine input).
 The residuals are FIR filters of the series. Memory is a few copies of the series whatever the record
-length; 1e6 samples and 16 orders take about a second. Why by hand: statsmodels has no
-transfer-function ARMAX (its ARIMA/SARIMAX ``exog`` is regression with ARMA errors), and its ``ARDL`` and
-``hannan_rissanen`` were 3-7x slower on the order scan; statsmodels is the tests' oracle, not a runtime
-dependency.
+length (``tools/bench_analyze.py`` times the whole command on a recording). Why by hand: statsmodels
+has no transfer-function ARMAX (its ARIMA/SARIMAX ``exog`` is regression with ARMA errors), and its
+``ARDL`` and ``hannan_rissanen`` were slower on the order scan when this was written (3-7x, by a
+comparison not kept); statsmodels is the tests' oracle, not a runtime dependency.
 
 Why not a low-order pure AR: a displacement sampled under white forcing is ARMA(2n, 2n-1), and an
 AR(2n) fitted to it biases the damping by tens of percent. We therefore fit ARMA/ARMAX models, scan
