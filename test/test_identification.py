@@ -301,3 +301,16 @@ def test_long_record_recovers_the_2dof_modes_in_bounded_memory():
     assert res.n_samples == n and res.decimation == 1 and max(res.channels[0].fits) == 16
     assert_modes(res.modes)
     assert peak < 120e6, f"{peak / 1e6:.0f} MB"        # the series are 8 MB each
+
+
+def test_one_blas_thread_sets_one_thread_and_restores():
+    """Inside the block every OpenBLAS found runs one thread; after it, the counts are as before (also
+    when the block is entered again: the libraries are looked up once)."""
+    from spherical_joint_sim.analysis.identification import _openblas_thread_controls, one_blas_thread
+    controls = _openblas_thread_controls()
+    before = [get() for get, _ in controls]
+    for _ in range(2):
+        with one_blas_thread():
+            assert all(get() == 1 for get, _ in controls)
+        assert [get() for get, _ in controls] == before
+    assert _openblas_thread_controls() is controls

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 from dataclasses import dataclass
 from functools import cached_property
@@ -267,33 +268,33 @@ def _triangular_factor(y, u, e, cols, start) -> np.ndarray:
     return r
 
 
-def _openblas_thread_controls() -> list[tuple]:
+_THREAD_FUNCTIONS = [(f"{prefix}_get_num_threads{suffix}", f"{prefix}_set_num_threads{suffix}")
+                     for prefix in ("scipy_openblas", "openblas") for suffix in ("64_", "_64_", "")]
+
+
+@functools.cache
+def _openblas_thread_controls() -> tuple[tuple, ...]:
     """(get, set) of the thread count of each OpenBLAS loaded in this process (numpy's and scipy's
-    wheels each bundle one), found by name in /proc/self/maps; empty where that is not possible."""
+    wheels each bundle one), found by name in /proc/self/maps; empty where that is not possible.
+    Looked up once: both are loaded by the time this module is imported (it imports scipy.signal)."""
     try:
         with open("/proc/self/maps") as f:
             paths = sorted({line.split()[-1] for line in f if "openblas" in line.rsplit("/", 1)[-1]
                             and ".so" in line})
     except OSError:
-        return []
+        return ()
     controls = []
     for path in paths:
         try:
             lib = ctypes.CDLL(path, mode=getattr(os, "RTLD_NOLOAD", 0) | os.RTLD_LAZY)
         except OSError:
             continue
-        for prefix in ("scipy_openblas", "openblas"):
-            for suffix in ("64_", "_64_", ""):
-                get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
-                put = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
-                if get is not None and put is not None:
-                    get.restype, put.argtypes = ctypes.c_int, [ctypes.c_int]
-                    controls.append((get, put))
-                    break
-            else:
-                continue
-            break
-    return controls
+        pair = next(((getattr(lib, g), getattr(lib, s)) for g, s in _THREAD_FUNCTIONS
+                     if hasattr(lib, g) and hasattr(lib, s)), None)
+        if pair is not None:
+            pair[0].restype, pair[1].argtypes = ctypes.c_int, [ctypes.c_int]
+            controls.append(pair)
+    return tuple(controls)
 
 
 @contextlib.contextmanager
