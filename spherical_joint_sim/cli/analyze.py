@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             pen = _penetration(rec.ball_position, rec.socket_position, clearance)
             contacts, fraction = int(contact_onsets(pen).size), float(np.mean(pen >= 0.0))
         reasons = why_no_modes(res, duration=duration, contacts=contacts, contact_fraction=fraction,
-                               parameters=params if params is not None else None)
+                               parameters=params)
     if args.plot:
         plot_spectrum(res, args.plot, reasons)
     if args.json:
