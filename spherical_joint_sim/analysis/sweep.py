@@ -22,7 +22,6 @@ import importlib
 import itertools
 import math
 import os
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
