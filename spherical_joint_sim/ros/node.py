@@ -71,7 +71,7 @@ from ..simulation import Simulation
 from ..simulation.runner import DivergenceError
 from . import parameters as P
 from .diagnostics import diagnostic_array, disk_warning, shutdown_report, simulation_status
-from .inputs import InputWatch, input_limit, input_problem
+from .inputs import INPUT_FRAMES, InputWatch, input_limit, input_problem
 from .markers import MarkerPublisher
 from .pacing import (FREE_RUN_BATCH_SECONDS, FREE_RUN_SLICE, PacingThread, RealTimePacer,  # noqa: F401
                      free_run_batch)
@@ -217,7 +217,7 @@ class SphericalJointSimNode(Node):
         self.scene, self.ros_params = P.declare_all(self, sys.argv if argv is None else argv)
         # the frames of the published and recorded messages: namespace-aware, so two cells do not collide
         self.frames = T.sample_frames(self.ros_params["node.world_frame"], self.ros_params["node.socket_frame"])
-        self.input_frames = tuple(dict.fromkeys(("", T.WORLD_FRAME, "base", self.ros_params["node.world_frame"])))
+        self.input_frames = tuple(dict.fromkeys(INPUT_FRAMES + (self.ros_params["node.world_frame"],)))
         self.sim = Simulation(self.scene)
         try:
             self.sim.step(1)             # warm-up: kernels compiled before the clock starts
@@ -239,7 +239,6 @@ class SphericalJointSimNode(Node):
         self.lockstep = self.topic_input and not self.realtime
         self.stop_requested = False
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.started = time.monotonic()
 
         reliability = self.ros_params["node.qos_reliability"]
         qos = {name: rclpy_qos(T.with_reliability(spec.qos, reliability) if name in DATA_TOPICS
@@ -275,7 +274,7 @@ class SphericalJointSimNode(Node):
 
         self.pacing_error: BaseException | None = None
         self._switch_interval: float | None = None
-        self.step_timer = self.free_run = self.pacing = None
+        self.free_run = self.pacing = None
         if self.realtime:
             self.pacing = PacingThread(self.pacer.period_ns, self.on_tick, self._pacing_failed)
         elif not self.lockstep:
@@ -610,7 +609,7 @@ class SphericalJointSimNode(Node):
             now = time.monotonic_ns()            # at most node.marker_rate per simulated and per wall second
             if now >= self._next_marker_wall:
                 self.markers.publish(samples, -1, self.sim.scene)
-                if self.recorder is not None and self._record_markers:
+                if self.recorder is not None:
                     try:                                 # the recording holds what was published
                         self.recorder.write_message(T.MARKERS, stamp, serialize_message(self.markers.msg))
                     except OSError as exc:
@@ -642,7 +641,7 @@ class SphericalJointSimNode(Node):
         """Restart from the initial state at t = 0 with the current parameters (same random
         streams, no integrator state carried over); a new recording file."""
         self.sim.reset()
-        if self.sim.method.name != self.scene["solver.method"]:
+        if self.on_stiff_fallback:
             self.sim.use_method(self.scene["solver.method"])
         self._input = self._good_input = (0.0, 0.0, 0.0)
         self._rollback = None
@@ -687,8 +686,7 @@ class SphericalJointSimNode(Node):
                  T.SOCKET_POSE: self.socket_pub.topic_name,
                  T.EXCITATION: (self.input_sub.topic_name if self.topic_input
                                 else self.resolve_topic_name(T.EXCITATION))}
-        self._record_markers = self.markers is not None
-        if self._record_markers:
+        if self.markers is not None:
             names[T.MARKERS] = self.markers.publisher.topic_name
         path = _recording_path(Path(path), self.run_index)
         try:
@@ -763,10 +761,6 @@ class SphericalJointSimNode(Node):
         return diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems, values,
                                 int(T.stamp_ns(self.sim.t)), errors)
 
-    def jitter_p99(self) -> float:
-        """99th percentile of |tick interval - period| over the last 10 s [s]."""
-        return self.pacer.jitter_p99()
-
     # -- stopping --
     def request_stop(self, signum=None, frame=None) -> None:
         """SIGINT/SIGTERM handler: stop the loop after the running callback (main then closes the
@@ -807,9 +801,7 @@ class SphericalJointSimNode(Node):
             self._close_recorder()
             if self.recording_error is None:
                 self.recorder = recorder          # closed; the shutdown report names it
-        for timer in (self.step_timer, self.diag_timer):
-            if timer is not None:
-                timer.cancel()
+        self.diag_timer.cancel()
         if not getattr(self, "_closed", False):
             self._closed = True
             self._log_summary()
