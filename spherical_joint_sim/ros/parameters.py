@@ -185,30 +185,23 @@ def _list_problem(value) -> str | None:
 
 
 def _file_problems(path: str) -> None:
-    """ParameterError for a params file rcl would refuse (or that would give the node nothing)."""
+    """ParameterError for a params file rcl would refuse (or that would give the node nothing).
+    The file is read once; ``ros_parameters_from_file`` names what is wrong when no section is
+    usable (the core matches the node's default name only; rcl also applies '/ns/name' and globs,
+    so any ``ros__parameters`` map will do)."""
     try:
-        with open(path, "rb") as stream:
-            empty = not stream.read(1 << 20).strip()
-    except OSError:
-        empty = False                           # ros_parameters_from_file names the problem
-    if empty:
-        raise ParameterError(f"parameters file {path!r} is empty")
-    try:
-        ros_parameters_from_file(path)
-    except ParameterError as exc:
-        # the core matches the node's default name only; rcl also applies '/ns/name' and globs
-        try:
-            doc = load_yaml(Path(path).read_text(encoding="utf-8"))
-        except Exception:
-            raise exc from None
-        if not (isinstance(doc, Mapping) and any(isinstance(v, Mapping) and isinstance(v.get("ros__parameters"), Mapping)
-                                                  for v in doc.values())):
-            raise exc from None
-    doc = load_yaml(Path(path).read_text(encoding="utf-8"))
-    for key, section in doc.items():
-        params = section.get("ros__parameters") if isinstance(section, Mapping) else None
-        if not isinstance(params, Mapping):
-            continue
+        text = Path(path).read_text(encoding="utf-8")
+        doc = load_yaml(text)
+    except Exception:                           # missing, a directory, not UTF-8, not YAML: below
+        text = doc = None
+    sections = {key: section["ros__parameters"] for key, section in doc.items()
+                if isinstance(section, Mapping) and isinstance(section.get("ros__parameters"), Mapping)
+                } if isinstance(doc, Mapping) else {}
+    if not sections:
+        if text is not None and not text.strip():
+            raise ParameterError(f"parameters file {path!r} is empty")
+        ros_parameters_from_file(path)          # raises, naming the problem
+    for key, params in sections.items():
         for name, value in flatten(params).items():
             problem = _list_problem(value)
             if problem is not None:
