@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config" / "truss_cell.yaml"
 
 
 def cpu_seconds(pid: int) -> float:
@@ -32,18 +33,60 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def breakdown(rounds: int = 7, reps: int = 20) -> int:
-    """Free run in this process, no subscriber: thread CPU time per sample of each part of a batch
-    (best of ``rounds``), and the executor's cost per callback (a guard condition doing nothing)."""
+def private_ros() -> None:
+    """A ROS domain of this process's own (0-101, as the tests), loopback only; the checkout importable."""
     os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     sys.path.insert(0, str(ROOT))
+
+
+def start_node(realtime: str, extra: list[str], fifo: int | None = None) -> subprocess.Popen:
+    """The node on config/truss_cell.yaml in a subprocess (under ``chrt -f fifo`` if given)."""
+    cmd = (["chrt", "-f", str(fifo)] if fifo else []) + [
+        sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file",
+        str(CONFIG), "-p", f"node.realtime:={realtime}"]
+    for e in extra:
+        cmd += ["-p", e]
+    return subprocess.Popen(cmd, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
+def subscribe_samples(probe, on_wrench=lambda m: None) -> None:
+    """Subscriptions to wrench, ball_pose and socket_pose with the interface's QoS."""
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+
+    from spherical_joint_sim.interface import topics as T
+    from spherical_joint_sim.ros.qos import rclpy_qos
+    qos = rclpy_qos(T.SAMPLE_QOS)
+    probe.create_subscription(WrenchStamped, T.WRENCH, on_wrench, qos)
+    probe.create_subscription(PoseStamped, T.BALL_POSE, lambda m: None, qos)
+    probe.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: None, qos)
+
+
+def spin_while(probe, condition) -> None:
+    import rclpy
+    while condition():
+        rclpy.spin_once(probe, timeout_sec=0.05)
+
+
+def stop(node: subprocess.Popen, probe, timeout: float) -> None:
+    """SIGINT to the node (it closes cleanly), then the probe and rclpy down."""
+    import rclpy
+    node.send_signal(signal.SIGINT)
+    node.wait(timeout=timeout)
+    probe.destroy_node()
+    rclpy.try_shutdown()
+
+
+def breakdown(rounds: int = 7, reps: int = 20) -> int:
+    """Free run in this process, no subscriber: thread CPU time per sample of each part of a batch
+    (best of ``rounds``), and the executor's cost per callback (a guard condition doing nothing)."""
+    private_ros()
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from spherical_joint_sim.recording import cdr_payloads
     from spherical_joint_sim.ros import node as N
-    argv = ["node", "--ros-args", "--params-file", str(ROOT / "config" / "truss_cell.yaml"),
+    argv = ["node", "--ros-args", "--params-file", str(CONFIG),
             "-p", "node.realtime:=false", "-p", "node.marker_rate:=0.0"]
     rclpy.init(args=argv)
     node = N.SphericalJointSimNode(argv)
@@ -115,23 +158,15 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
     the node's CPU time (/proc, 10 ms ticks) and the wall clock. The free run starts before this
     process has discovered the node, so the run is restarted (``~/reset``) once /clock arrives:
     the windows are measured from that t = 0 (same state and numbers as a fresh start)."""
-    os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    sys.path.insert(0, str(ROOT))
+    private_ros()
     import rclpy
-    from geometry_msgs.msg import PoseStamped, WrenchStamped
     from rosgraph_msgs.msg import Clock
     from std_srvs.srv import Trigger
 
     from spherical_joint_sim.interface import topics as T
     from spherical_joint_sim.ros.qos import rclpy_qos as qos_profile
 
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file",
-           str(ROOT / "config" / "truss_cell.yaml"), "-p", "node.realtime:=false"]
-    for e in extra:
-        cmd += ["-p", e]
-    node = subprocess.Popen(cmd, env=env)
+    node = start_node("false", extra)
     rclpy.init()
     probe = rclpy.create_node("bench_probe")
     marks = []                               # (simulated s, node CPU s, wall s)
@@ -150,25 +185,16 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
     probe.create_subscription(Clock, T.CLOCK, on_clock, qos_profile(T.TOPICS[T.CLOCK].qos))
     reset = probe.create_client(Trigger, "/spherical_joint_sim/reset")
     if subscriber:
-        qos = qos_profile(T.SAMPLE_QOS)
-        probe.create_subscription(WrenchStamped, T.WRENCH, lambda m: None, qos)
-        probe.create_subscription(PoseStamped, T.BALL_POSE, lambda m: None, qos)
-        probe.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: None, qos)
+        subscribe_samples(probe)
     end = windows[-1][1]
     try:
-        while (not marks or not reset.service_is_ready()) and node.poll() is None:
-            rclpy.spin_once(probe, timeout_sec=0.05)
+        spin_while(probe, lambda: (not marks or not reset.service_is_ready()) and node.poll() is None)
         future = reset.call_async(Trigger.Request())
         reset_sent = True
-        while not (future.done() and restarted[0]) and node.poll() is None:
-            rclpy.spin_once(probe, timeout_sec=0.05)
-        while (not marks or marks[-1][0] < end) and node.poll() is None:
-            rclpy.spin_once(probe, timeout_sec=0.05)
+        spin_while(probe, lambda: not (future.done() and restarted[0]) and node.poll() is None)
+        spin_while(probe, lambda: (not marks or marks[-1][0] < end) and node.poll() is None)
     finally:
-        node.send_signal(signal.SIGINT)
-        node.wait(timeout=30)
-        probe.destroy_node()
-        rclpy.try_shutdown()
+        stop(node, probe, timeout=30)
     if not marks or marks[-1][0] < end:
         print(f"the node stopped at {marks[-1][0] if marks else 0:.3g} s of simulated time", file=sys.stderr)
         return 1
@@ -211,50 +237,31 @@ def main() -> int:
         return windows_bench(args.windows, args.subscriber, args.p)
     if args.realtime is None:
         parser.error("--realtime true|false is required (or --windows, or --breakdown)")
-    args = parser.parse_args()
 
-    os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))   # 0-101, as the tests
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    sys.path.insert(0, str(ROOT))
+    private_ros()
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseStamped, WrenchStamped
 
     from spherical_joint_sim.interface import topics as T
-    from spherical_joint_sim.ros.qos import rclpy_qos as qos_profile
 
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = (["chrt", "-f", str(args.fifo)] if args.fifo else []) + [sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file",
-           str(ROOT / "config" / "truss_cell.yaml"), "-p", f"node.realtime:={args.realtime}"]
-    for extra in args.p:
-        cmd += ["-p", extra]
-    node = subprocess.Popen(cmd, env=env)
+    node = start_node(args.realtime, args.p, args.fifo)
     rclpy.init()
     probe = rclpy.create_node("bench_probe")
     arrivals, diags = [], []
-    qos = qos_profile(T.SAMPLE_QOS)
     if not args.no_subscriber:
-        probe.create_subscription(WrenchStamped, T.WRENCH, lambda m: arrivals.append(time.perf_counter()), qos)
-        probe.create_subscription(PoseStamped, T.BALL_POSE, lambda m: None, qos)
-        probe.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: None, qos)
+        subscribe_samples(probe, lambda m: arrivals.append(time.perf_counter()))
     probe.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: diags.append(
         {"cpu": cpu_seconds(node.pid), "t": time.perf_counter(), **{kv.key: kv.value for kv in m.status[0].values}}), 10)
     try:
-        while not diags and node.poll() is None:
-            rclpy.spin_once(probe, timeout_sec=0.05)
+        spin_while(probe, lambda: not diags and node.poll() is None)
         end_warmup = time.perf_counter() + args.warmup
-        while time.perf_counter() < end_warmup:
-            rclpy.spin_once(probe, timeout_sec=0.05)
+        spin_while(probe, lambda: time.perf_counter() < end_warmup)
         arrivals.clear()
         diags.clear()
         end = time.perf_counter() + args.seconds
-        while time.perf_counter() < end:
-            rclpy.spin_once(probe, timeout_sec=0.05)
+        spin_while(probe, lambda: time.perf_counter() < end)
     finally:
-        node.send_signal(signal.SIGINT)
-        node.wait(timeout=15)
-        probe.destroy_node()
-        rclpy.try_shutdown()
+        stop(node, probe, timeout=15)
     rtf = [float(d["real_time_factor"]) for d in diags]
     print(f"node: realtime={args.realtime}, {len(diags)} diagnostics windows")
     print(f"  real-time factor per ~1 s window: median {np.median(rtf):.3g}, min {min(rtf):.3g}, max {max(rtf):.3g}")
