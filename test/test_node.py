@@ -538,6 +538,27 @@ def test_free_run_publishes_every_sample(default_params_file, context):
         assert frame.rstrip(b"\0").decode() == node.frames[topic]
 
 
+def test_package_log_goes_to_the_node_alone_while_it_lives(default_params_file, context):
+    """The package's log (the kernels' compile notice) goes to the node's rclpy log alone while the
+    node lives (not also to a handler the command line installed), and the previous handlers are
+    back once it is destroyed: nodes made one after another in a process do not pile up handlers."""
+    import logging
+
+    from spherical_joint_sim.ros import node as node_module
+    log = logging.getLogger("spherical_joint_sim")
+    before = (log.handlers[:], log.level, log.propagate)
+    argv = ["node", "--ros-args", "--params-file", str(default_params_file), "-p", "node.realtime:=false",
+            "-p", "node.marker_rate:=0.0"]
+    for _ in range(2):
+        node = node_module.SphericalJointSimNode(argv, context=context, cli_args=argv[1:])
+        try:
+            assert [type(h) for h in log.handlers] == [node_module._ToRclpyLog] and not log.propagate
+        finally:
+            node.close()
+            node.destroy_node()
+        assert (log.handlers, log.level, log.propagate) == before
+
+
 def test_payload_buffers_are_the_recorders_bytes(default_params_file):
     """The node's preallocated serialization gives cdr_payloads' bytes, for every block length and
     when a length's buffers are reused; namespaced frames too."""

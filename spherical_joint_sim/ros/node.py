@@ -200,6 +200,17 @@ class _ToRclpyLog(logging.Handler):
             self._logger.info(text)
 
 
+def _route_package_log(logger) -> tuple:
+    """The package's log into ``logger`` alone while the node lives (the ``spherical-joint-sim``
+    command's stderr handler would print each line a second time); returns what to restore."""
+    package_log = logging.getLogger("spherical_joint_sim")
+    saved = (package_log.handlers[:], package_log.level, package_log.propagate)
+    package_log.handlers = [_ToRclpyLog(logger)]
+    package_log.setLevel(logging.INFO)
+    package_log.propagate = False
+    return saved
+
+
 class SphericalJointSimNode(Node):
     """Steps a ``Simulation`` at ``node.rate`` and publishes wrench, poses, markers, /clock and
     /diagnostics; ``~/reset`` restarts the run."""
@@ -210,11 +221,8 @@ class SphericalJointSimNode(Node):
         # one tick or one executor callback at a time (real time: the pacing thread ticks); reentrant:
         # a tick that rolls a change back sets parameters, which calls the parameter callbacks
         self.lock = threading.RLock()
-        package_log = logging.getLogger("spherical_joint_sim")
-        package_log.addHandler(_ToRclpyLog(self.get_logger()))
-        package_log.setLevel(logging.INFO)
-        package_log.propagate = False
         self.scene, self.ros_params = P.declare_all(self, sys.argv if argv is None else argv)
+        self._package_log = _route_package_log(self.get_logger())     # the compile notice, below
         # the frames of the published and recorded messages: namespace-aware, so two cells do not collide
         self.frames = T.sample_frames(self.ros_params["node.world_frame"], self.ros_params["node.socket_frame"])
         self.input_frames = tuple(dict.fromkeys(INPUT_FRAMES + (self.ros_params["node.world_frame"],)))
@@ -791,6 +799,9 @@ class SphericalJointSimNode(Node):
 
     def destroy_node(self):
         self.stop_pacing()
+        package_log = logging.getLogger("spherical_joint_sim")
+        package_log.handlers, level, package_log.propagate = self._package_log
+        package_log.setLevel(level)
         return super().destroy_node()
 
     def close(self) -> None:
