@@ -26,10 +26,12 @@ def diagnostic_array(name: str, hardware_id: str, problems: list[str], values: d
     return msg
 
 
-def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, overruns_before: int,
-                      inputs, last, contact_count: int, method_stats: dict) -> tuple[list[str], dict[str, str]]:
+def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, jitter_p99: float,
+                      latency_p99: float | None, overruns_before: int, inputs, last, contact_count: int,
+                      method_stats: dict) -> tuple[list[str], dict[str, str]]:
     """The problems of the last window (overruns since ``overruns_before``, a stale input, dropped
-    inputs) and the key/values of the status: ``pacer`` a ``pacing.RealTimePacer``, ``inputs`` an
+    inputs) and the key/values of the status: ``pacer`` a ``pacing.RealTimePacer`` (its counters;
+    its percentiles are passed, taken outside the node's lock), ``inputs`` an
     ``inputs.InputWatch``, ``last`` the last published block of samples."""
     problems = []
     if pacer.overruns > overruns_before:
@@ -41,7 +43,6 @@ def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, 
     if inputs.lost:
         problems.append(f"{inputs.lost} excitation messages lost before the callback")
     realtime = mode == "realtime"
-    latency = pacer.latency_p99()
     values = {
         "mode": mode,
         "sim_time_s": f"{sim_time:.9g}",
@@ -49,8 +50,8 @@ def simulation_status(mode: str, sim_time: float, dt: float, rtf: float, pacer, 
         "rate_hz": f"{1.0 / dt:g}",
         "overruns": str(pacer.overruns),
         "lost_periods": str(pacer.lost_periods),
-        "period_jitter_p99_ms": f"{pacer.jitter_p99() * 1e3:.4g}" if realtime else "n/a",
-        "tick_latency_p99_ms": f"{latency * 1e3:.4g}" if realtime and latency is not None else "n/a",
+        "period_jitter_p99_ms": f"{jitter_p99 * 1e3:.4g}" if realtime else "n/a",
+        "tick_latency_p99_ms": f"{latency_p99 * 1e3:.4g}" if realtime and latency_p99 is not None else "n/a",
         "contact": str(bool(last.penetration[-1] >= 0.0)).lower(),
         "contact_count": str(contact_count),
         "penetration_m": f"{last.penetration[-1]:.6g}",

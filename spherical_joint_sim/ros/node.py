@@ -167,22 +167,6 @@ def _recording_path(path: Path, run: int) -> Path:
     return path if run == 0 else path.with_name(f"{path.stem}-{run}{path.suffix}")
 
 
-class _PacerFigures:
-    """A ``RealTimePacer``'s counters with its percentiles taken beforehand (outside the lock)."""
-
-    def __init__(self, pacer: RealTimePacer, jitter_p99: float, latency_p99: float | None):
-        self._pacer, self._jitter, self._latency = pacer, jitter_p99, latency_p99
-
-    def __getattr__(self, name):
-        return getattr(self._pacer, name)
-
-    def jitter_p99(self) -> float:
-        return self._jitter
-
-    def latency_p99(self) -> float | None:
-        return self._latency
-
-
 class _ToRclpyLog(logging.Handler):
     """The package's Python log (the kernels' compile notice) into the node's rclpy log."""
 
@@ -323,10 +307,8 @@ class SphericalJointSimNode(Node):
     def on_diagnostics_warmup(self) -> None:
         """The diagnostics path once before the run (its first call costs ~5 ms: numpy's
         percentile and the message classes, cold), without publishing or touching the window."""
-        self.pacer.jitter_p99()
-        self.pacer.latency_p99()
         window = self._window
-        self._diagnostics(self.pacer)
+        diagnostic_array(*self._status(self.pacer.jitter_p99(), self.pacer.latency_p99()))
         self._window = window
 
     def _locked(self, callback):
@@ -738,24 +720,28 @@ class SphericalJointSimNode(Node):
     def on_diagnostics(self) -> None:
         """~1 Hz: real-time factor, overruns, jitter, contact, dropped inputs, energy, method stats.
         The node's state is read under the lock; the percentiles (over 10 s of ticks) are taken
-        and the message built and published outside it, so a real-time tick waits ~0.1 ms at most."""
+        and the message built and published outside it, so a real-time tick waits less."""
         pacer = self.pacer
-        timing = _PacerFigures(pacer, pacer.jitter_p99(), pacer.latency_p99())
+        percentiles = pacer.jitter_p99(), pacer.latency_p99()
         with self.lock:
-            msg = self._diagnostics(timing if pacer is self.pacer else self.pacer)
-        self.diag_pub.publish(msg)
+            if pacer is not self.pacer:          # a reset meanwhile: the new run's (few) ticks
+                percentiles = self.pacer.jitter_p99(), self.pacer.latency_p99()
+            status = self._status(*percentiles)
+        self.diag_pub.publish(diagnostic_array(*status))
         if self.recorder is not None:
             self._check_disk()
 
-    def _diagnostics(self, pacer) -> DiagnosticArray:
+    def _status(self, jitter_p99: float, latency_p99: float | None) -> tuple:
+        """The status of the window ending now, as ``diagnostic_array``'s arguments (under the lock:
+        it reads and restarts the window)."""
         now = time.monotonic()
         w_start, t_start, overruns_start = self._window
         rtf = (self.sim.t - t_start) / (now - w_start) if now > w_start else 0.0
         self._window = (now, self.sim.t, self.pacer.overruns)
         mode = "realtime" if self.realtime else ("lockstep" if self.lockstep else "free_run")
         problems, values = simulation_status(
-            mode, self.sim.t, self.sim.dt, rtf, pacer, overruns_start, self.inputs, self._last,
-            self.contact_count, self.sim.method.stats())
+            mode, self.sim.t, self.sim.dt, rtf, self.pacer, jitter_p99, latency_p99, overruns_start,
+            self.inputs, self._last, self.contact_count, self.sim.method.stats())
         errors = [e for e in (self.error and f"ERROR state: {self.error}", self.recording_error) if e]
         self._recent_errors = [(w, e) for w, e in self._recent_errors if now - w <= ERROR_HOLD]
         errors += [e for _, e in self._recent_errors if e not in errors][-5:]
@@ -766,8 +752,8 @@ class SphericalJointSimNode(Node):
                        "pacing": ("n/a" if self.pacing is None else "realtime_policy" if
                                   self.pacing.realtime_policy else "default_policy"),
                        **{k: str(v) for k, v in self.faults.items()}})
-        return diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems, values,
-                                int(T.stamp_ns(self.sim.t)), errors)
+        return (f"{self.get_name()}: simulation", NODE_NAME, problems, values,
+                int(T.stamp_ns(self.sim.t)), errors)
 
     # -- stopping --
     def request_stop(self, signum=None, frame=None) -> None:
