@@ -79,11 +79,16 @@ def stop(node: subprocess.Popen, probe, timeout: float) -> None:
 
 def breakdown(rounds: int = 7, reps: int = 20) -> int:
     """Free run in this process, no subscriber: thread CPU time per sample of each part of a batch
-    (best of ``rounds``), and the executor's cost per callback (a guard condition doing nothing)."""
+    (best of ``rounds``), a one-sample step as a real-time tick does it, the executor's cost per
+    callback (a guard condition doing nothing), and a full garbage collection after start-up with
+    and without ``gc.freeze`` (what the node does before a real-time run)."""
     private_ros()
+    import gc
+
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from spherical_joint_sim.interface import topics as T
     from spherical_joint_sim.recording import cdr_payloads
     from spherical_joint_sim.ros import node as N
     argv = ["node", "--ros-args", "--params-file", str(CONFIG),
@@ -95,14 +100,30 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
     node.diag_timer.cancel()
     batch, sim = node.batch, node.sim
 
-    def per_sample(f) -> float:
+    def per_call(f, calls: int = reps) -> float:
         best = float("inf")
         for _ in range(rounds):
             t = time.thread_time()
-            for _ in range(reps):
+            for _ in range(calls):
                 f()
-            best = min(best, (time.thread_time() - t) / (reps * batch))
+            best = min(best, (time.thread_time() - t) / calls)
         return best * 1e6
+
+    def per_sample(f) -> float:
+        return per_call(f) / batch
+
+    def full_collection_ms() -> float:
+        best = float("inf")
+        for _ in range(3):
+            t = time.perf_counter()
+            gc.collect()
+            best = min(best, time.perf_counter() - t)
+        return best * 1e3
+
+    collect_ms = full_collection_ms()
+    gc.freeze()
+    frozen_collect_ms = full_collection_ms()
+    gc.unfreeze()
 
     samples = sim.step(batch)
     payloads = cdr_payloads(samples, node.frames)
@@ -114,11 +135,14 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
 
     rows = {"Simulation.step (physics, samples)": per_sample(lambda: sim.step(batch)),
             "finite_rows (non-finite check)": per_sample(lambda: N.finite_rows(samples)),
+            "interface.topics.message_values": per_sample(lambda: T.message_values(samples)),
             "node._payloads (serialization, kept buffers)": per_sample(lambda: node._payloads(samples)),
             "  same with recording.cdr_payloads": per_sample(lambda: cdr_payloads(samples, node.frames)),
             "node._send: 3 publishes (no subscriber)": per_sample(lambda: node._send(payloads)),
             "  same with 3 x Publisher.publish": per_sample(publish),
             "whole _advance (all but the reference)": per_sample(lambda: node._advance(batch))}
+    single = {"Simulation.step(1)": per_call(lambda: sim.step(1), 200),
+              "_advance(1) (a real-time tick's work)": per_call(lambda: node._advance(1), 200)}
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     guard = node.create_guard_condition(lambda: guard.trigger())
@@ -133,6 +157,10 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
     for name, us in rows.items():
         print(f"  {name:46s} {us:6.2f} us")
     print(f"  {'executor wait + dispatch, per callback':46s} {best * 1e6:6.1f} us")
+    print(f"one sample per call (a real-time tick), thread CPU per call, best of {rounds}:")
+    for name, us in single.items():
+        print(f"  {name:46s} {us:6.1f} us")
+    print(f"full gc.collect() after start-up: {collect_ms:.1f} ms, after gc.freeze(): {frozen_collect_ms:.2f} ms")
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
