@@ -295,7 +295,8 @@ class SphericalJointSimNode(Node):
     def _prepare_realtime(self) -> None:
         """Before the pacing thread starts: the objects of start-up (modules, compiled kernels,
         rclpy) out of the garbage collector's reach (``gc.freeze``: a full collection then scans
-        only what the run allocates, ~1 ms instead of ~50 ms in a tick), and the interpreter's
+        only what the run allocates, not the 25-29 ms of start-up's objects that
+        ``tools/bench_node.py --breakdown`` measures), and the interpreter's
         switch interval short, so the pacing thread gets the GIL within 0.1 ms of its deadline
         when the main thread runs Python (the default, 5 ms, would be five periods)."""
         gc.collect()
