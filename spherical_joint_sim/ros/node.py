@@ -71,7 +71,7 @@ from ..simulation import Simulation
 from ..simulation.runner import DivergenceError
 from . import parameters as P
 from .diagnostics import diagnostic_array, disk_warning, shutdown_report, simulation_status
-from .inputs import InputWatch, input_limit, input_problem
+from .inputs import INPUT_FRAMES, InputWatch, input_limit, input_problem
 from .markers import MarkerPublisher
 from .pacing import (FREE_RUN_BATCH_SECONDS, FREE_RUN_SLICE, PacingThread, RealTimePacer,  # noqa: F401
                      free_run_batch)
@@ -167,22 +167,6 @@ def _recording_path(path: Path, run: int) -> Path:
     return path if run == 0 else path.with_name(f"{path.stem}-{run}{path.suffix}")
 
 
-class _PacerFigures:
-    """A ``RealTimePacer``'s counters with its percentiles taken beforehand (outside the lock)."""
-
-    def __init__(self, pacer: RealTimePacer, jitter_p99: float, latency_p99: float | None):
-        self._pacer, self._jitter, self._latency = pacer, jitter_p99, latency_p99
-
-    def __getattr__(self, name):
-        return getattr(self._pacer, name)
-
-    def jitter_p99(self) -> float:
-        return self._jitter
-
-    def latency_p99(self) -> float | None:
-        return self._latency
-
-
 class _ToRclpyLog(logging.Handler):
     """The package's Python log (the kernels' compile notice) into the node's rclpy log."""
 
@@ -200,6 +184,17 @@ class _ToRclpyLog(logging.Handler):
             self._logger.info(text)
 
 
+def _route_package_log(logger) -> tuple:
+    """The package's log into ``logger`` alone while the node lives (the ``spherical-joint-sim``
+    command's stderr handler would print each line a second time); returns what to restore."""
+    package_log = logging.getLogger("spherical_joint_sim")
+    saved = (package_log.handlers[:], package_log.level, package_log.propagate)
+    package_log.handlers = [_ToRclpyLog(logger)]
+    package_log.setLevel(logging.INFO)
+    package_log.propagate = False
+    return saved
+
+
 class SphericalJointSimNode(Node):
     """Steps a ``Simulation`` at ``node.rate`` and publishes wrench, poses, markers, /clock and
     /diagnostics; ``~/reset`` restarts the run."""
@@ -210,14 +205,11 @@ class SphericalJointSimNode(Node):
         # one tick or one executor callback at a time (real time: the pacing thread ticks); reentrant:
         # a tick that rolls a change back sets parameters, which calls the parameter callbacks
         self.lock = threading.RLock()
-        package_log = logging.getLogger("spherical_joint_sim")
-        package_log.addHandler(_ToRclpyLog(self.get_logger()))
-        package_log.setLevel(logging.INFO)
-        package_log.propagate = False
         self.scene, self.ros_params = P.declare_all(self, sys.argv if argv is None else argv)
+        self._package_log = _route_package_log(self.get_logger())     # the compile notice, below
         # the frames of the published and recorded messages: namespace-aware, so two cells do not collide
         self.frames = T.sample_frames(self.ros_params["node.world_frame"], self.ros_params["node.socket_frame"])
-        self.input_frames = tuple(dict.fromkeys(("", T.WORLD_FRAME, "base", self.ros_params["node.world_frame"])))
+        self.input_frames = tuple(dict.fromkeys(INPUT_FRAMES + (self.ros_params["node.world_frame"],)))
         self.sim = Simulation(self.scene)
         try:
             self.sim.step(1)             # warm-up: kernels compiled before the clock starts
@@ -239,7 +231,6 @@ class SphericalJointSimNode(Node):
         self.lockstep = self.topic_input and not self.realtime
         self.stop_requested = False
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.started = time.monotonic()
 
         reliability = self.ros_params["node.qos_reliability"]
         qos = {name: rclpy_qos(T.with_reliability(spec.qos, reliability) if name in DATA_TOPICS
@@ -275,7 +266,7 @@ class SphericalJointSimNode(Node):
 
         self.pacing_error: BaseException | None = None
         self._switch_interval: float | None = None
-        self.step_timer = self.free_run = self.pacing = None
+        self.free_run = self.pacing = None
         if self.realtime:
             self.pacing = PacingThread(self.pacer.period_ns, self.on_tick, self._pacing_failed)
         elif not self.lockstep:
@@ -304,7 +295,8 @@ class SphericalJointSimNode(Node):
     def _prepare_realtime(self) -> None:
         """Before the pacing thread starts: the objects of start-up (modules, compiled kernels,
         rclpy) out of the garbage collector's reach (``gc.freeze``: a full collection then scans
-        only what the run allocates, ~1 ms instead of ~50 ms in a tick), and the interpreter's
+        only what the run allocates, not the 25-29 ms of start-up's objects that
+        ``tools/bench_node.py --breakdown`` measures), and the interpreter's
         switch interval short, so the pacing thread gets the GIL within 0.1 ms of its deadline
         when the main thread runs Python (the default, 5 ms, would be five periods)."""
         gc.collect()
@@ -316,10 +308,8 @@ class SphericalJointSimNode(Node):
     def on_diagnostics_warmup(self) -> None:
         """The diagnostics path once before the run (its first call costs ~5 ms: numpy's
         percentile and the message classes, cold), without publishing or touching the window."""
-        self.pacer.jitter_p99()
-        self.pacer.latency_p99()
         window = self._window
-        self._diagnostics(self.pacer)
+        diagnostic_array(*self._status(self.pacer.jitter_p99(), self.pacer.latency_p99()))
         self._window = window
 
     def _locked(self, callback):
@@ -610,7 +600,7 @@ class SphericalJointSimNode(Node):
             now = time.monotonic_ns()            # at most node.marker_rate per simulated and per wall second
             if now >= self._next_marker_wall:
                 self.markers.publish(samples, -1, self.sim.scene)
-                if self.recorder is not None and self._record_markers:
+                if self.recorder is not None:
                     try:                                 # the recording holds what was published
                         self.recorder.write_message(T.MARKERS, stamp, serialize_message(self.markers.msg))
                     except OSError as exc:
@@ -642,7 +632,7 @@ class SphericalJointSimNode(Node):
         """Restart from the initial state at t = 0 with the current parameters (same random
         streams, no integrator state carried over); a new recording file."""
         self.sim.reset()
-        if self.sim.method.name != self.scene["solver.method"]:
+        if self.on_stiff_fallback:
             self.sim.use_method(self.scene["solver.method"])
         self._input = self._good_input = (0.0, 0.0, 0.0)
         self._rollback = None
@@ -687,8 +677,7 @@ class SphericalJointSimNode(Node):
                  T.SOCKET_POSE: self.socket_pub.topic_name,
                  T.EXCITATION: (self.input_sub.topic_name if self.topic_input
                                 else self.resolve_topic_name(T.EXCITATION))}
-        self._record_markers = self.markers is not None
-        if self._record_markers:
+        if self.markers is not None:
             names[T.MARKERS] = self.markers.publisher.topic_name
         path = _recording_path(Path(path), self.run_index)
         try:
@@ -732,24 +721,28 @@ class SphericalJointSimNode(Node):
     def on_diagnostics(self) -> None:
         """~1 Hz: real-time factor, overruns, jitter, contact, dropped inputs, energy, method stats.
         The node's state is read under the lock; the percentiles (over 10 s of ticks) are taken
-        and the message built and published outside it, so a real-time tick waits ~0.1 ms at most."""
+        and the message built and published outside it, so a real-time tick waits less."""
         pacer = self.pacer
-        timing = _PacerFigures(pacer, pacer.jitter_p99(), pacer.latency_p99())
+        percentiles = pacer.jitter_p99(), pacer.latency_p99()
         with self.lock:
-            msg = self._diagnostics(timing if pacer is self.pacer else self.pacer)
-        self.diag_pub.publish(msg)
+            if pacer is not self.pacer:          # a reset meanwhile: the new run's (few) ticks
+                percentiles = self.pacer.jitter_p99(), self.pacer.latency_p99()
+            status = self._status(*percentiles)
+        self.diag_pub.publish(diagnostic_array(*status))
         if self.recorder is not None:
             self._check_disk()
 
-    def _diagnostics(self, pacer) -> DiagnosticArray:
+    def _status(self, jitter_p99: float, latency_p99: float | None) -> tuple:
+        """The status of the window ending now, as ``diagnostic_array``'s arguments (under the lock:
+        it reads and restarts the window)."""
         now = time.monotonic()
         w_start, t_start, overruns_start = self._window
         rtf = (self.sim.t - t_start) / (now - w_start) if now > w_start else 0.0
         self._window = (now, self.sim.t, self.pacer.overruns)
         mode = "realtime" if self.realtime else ("lockstep" if self.lockstep else "free_run")
         problems, values = simulation_status(
-            mode, self.sim.t, self.sim.dt, rtf, pacer, overruns_start, self.inputs, self._last,
-            self.contact_count, self.sim.method.stats())
+            mode, self.sim.t, self.sim.dt, rtf, self.pacer, jitter_p99, latency_p99, overruns_start,
+            self.inputs, self._last, self.contact_count, self.sim.method.stats())
         errors = [e for e in (self.error and f"ERROR state: {self.error}", self.recording_error) if e]
         self._recent_errors = [(w, e) for w, e in self._recent_errors if now - w <= ERROR_HOLD]
         errors += [e for _, e in self._recent_errors if e not in errors][-5:]
@@ -760,12 +753,8 @@ class SphericalJointSimNode(Node):
                        "pacing": ("n/a" if self.pacing is None else "realtime_policy" if
                                   self.pacing.realtime_policy else "default_policy"),
                        **{k: str(v) for k, v in self.faults.items()}})
-        return diagnostic_array(f"{self.get_name()}: simulation", NODE_NAME, problems, values,
-                                int(T.stamp_ns(self.sim.t)), errors)
-
-    def jitter_p99(self) -> float:
-        """99th percentile of |tick interval - period| over the last 10 s [s]."""
-        return self.pacer.jitter_p99()
+        return (f"{self.get_name()}: simulation", NODE_NAME, problems, values,
+                int(T.stamp_ns(self.sim.t)), errors)
 
     # -- stopping --
     def request_stop(self, signum=None, frame=None) -> None:
@@ -797,6 +786,9 @@ class SphericalJointSimNode(Node):
 
     def destroy_node(self):
         self.stop_pacing()
+        package_log = logging.getLogger("spherical_joint_sim")
+        package_log.handlers, level, package_log.propagate = self._package_log
+        package_log.setLevel(level)
         return super().destroy_node()
 
     def close(self) -> None:
@@ -807,9 +799,7 @@ class SphericalJointSimNode(Node):
             self._close_recorder()
             if self.recording_error is None:
                 self.recorder = recorder          # closed; the shutdown report names it
-        for timer in (self.step_timer, self.diag_timer):
-            if timer is not None:
-                timer.cancel()
+        self.diag_timer.cancel()
         if not getattr(self, "_closed", False):
             self._closed = True
             self._log_summary()
