@@ -66,7 +66,7 @@ from ..core.samples import Samples, contact_onsets
 from ..integrators import IntegrationError
 from ..interface import topics as T
 from ..recording import cdr_payloads
-from ..recording.cdr import RECORD_HEADER, record_dtype
+from ..recording.cdr import payload_dtype, record_dtype
 from ..simulation import Simulation
 from ..simulation.runner import DivergenceError
 from . import parameters as P
@@ -105,8 +105,8 @@ def finite_rows(samples: Samples) -> np.ndarray:
 class PayloadBuffers:
     """``recording.cdr_payloads`` for the node's blocks, the same bytes (tested) into buffers kept
     per block length: the parts of a message that never change (CDR header, frame id, padding)
-    are written once, a block writes only stamps and values (~0.3 us a sample less than building
-    the MCAP records and cutting their headers off). A block of one sample (real time) goes to
+    are written once, a block writes only stamps and values (1.26 against 1.40 us a sample for
+    ``cdr_payloads`` in blocks of 50, fastest of 5 x 2000 calls each, interleaved). A block of one sample (real time) goes to
     ``cdr_payloads``, whose one-row path is cheaper still. The arrays returned are reused by the
     next block of the same length."""
 
@@ -121,12 +121,9 @@ class PayloadBuffers:
             self._buffers.clear()
         buffers = {}
         for topic in T.SAMPLE_TOPICS:
-            record, frame = record_dtype(self.frames[topic], values[topic].shape[1])
-            names = record.names[record.names.index("encapsulation"):]
-            dtype = np.dtype({"names": names, "formats": [record.fields[k][0] for k in names],
-                              "offsets": [record.fields[k][1] - RECORD_HEADER for k in names],
-                              "itemsize": record.itemsize - RECORD_HEADER})
-            buf = np.zeros(n, dtype=dtype)
+            n_values = values[topic].shape[1]
+            frame = record_dtype(self.frames[topic], n_values)[1]
+            buf = np.zeros(n, dtype=payload_dtype(self.frames[topic], n_values))
             buf["encapsulation"] = 0x0100        # bytes 00 01 00 00: CDR little endian
             buf["frame_len"] = len(frame)
             buf["frame"] = frame
