@@ -3,7 +3,7 @@
     python tools/bench_node.py --realtime false --seconds 10
     python tools/bench_node.py --realtime true --seconds 10
     python tools/bench_node.py --breakdown        # free run's cost per sample by part, in-process
-    python tools/bench_node.py --windows 0-10,25-35,290-300   # free run's cost per simulated second
+    python tools/bench_node.py --windows 0:10,25:35,290:300   # free run's cost per simulated second
                                                               # in windows of simulated time
 
 Starts ``python -m spherical_joint_sim.ros.node`` on config/truss_cell.yaml in a private ROS domain
@@ -168,15 +168,12 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
 
 
 def parse_windows(text: str) -> list[tuple[float, float]]:
-    """``0-10,25-35`` -> [(0, 10), (25, 35)] (seconds of simulated time, increasing)."""
-    windows = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        start, end = float(a), float(b)
-        if not 0 <= start < end or (windows and start < windows[-1][1]):
-            raise SystemExit(f"--windows: {part!r} is not an increasing range of simulated seconds")
-        windows.append((start, end))
-    return windows
+    """``0:10,25:35`` -> [(0, 10), (25, 35)]: the windows of ``spherical-joint-sim bench --windows``."""
+    from spherical_joint_sim.analysis.bench import parse_windows as bench_windows
+    try:
+        return bench_windows(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: list[str]) -> int:
@@ -248,7 +245,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--breakdown", action="store_true",
                         help="per-part cost of a free-run batch in this process (no node subprocess)")
-    parser.add_argument("--windows", type=parse_windows, default=None, metavar="A-B,C-D",
+    parser.add_argument("--windows", type=parse_windows, default=None, metavar="A:B,C:D",
                         help="instead: the free run's cost per simulated second in windows of simulated "
                              "time, e.g. 0-10,25-35,290-300")
     parser.add_argument("--subscriber", action="store_true", help="with --windows: subscribe to the sample topics")
