@@ -25,10 +25,13 @@ import math
 import numpy as np
 
 from ..core.jit import literally, njit, switch_on_literal
+from ..physics import friction
 from ..physics import truss_cell as tc
 from .base import C_EVALS, C_EVENTS, C_JAC, C_REJ, C_STATUS, C_STEPS
 from .events import DENSE_DOP853, DENSE_DOPRI5, HERMITE, NS, interpolate, locate, refine
 from .explicit_rk import dop853_dense_prepare, dop853_step, dopri5_dense_prepare, dopri5_step
+from .friction_events import (friction_mode_of, friction_switching, locate_friction, project_to_stick,
+                              slip_step_limit, watches_friction)
 from .rosenbrock import rodas4_step
 from .switched import contact_on, monitors_phi, rhs_mode, signs_of, switching
 
@@ -214,6 +217,12 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
         sl, sp = signs_of(t, y, p, data)
     watch = monitors_phi(p, data)
     tc.set_phase_reference(t, data)                   # the excitation's phase, cheap within the interval
+    watch_f = watches_friction(p)                     # exact Coulomb: stick and slip are events too
+    if watch_f and (not same or data[tc.D_FMODE] == friction.AUTO):
+        data[tc.D_FMODE] = friction_mode_of(t, y, p, data, sl, sp)
+    gf0 = 0.0
+    gf_ok = False                                     # gf0 is g of the held friction mode at (t, y)
+    fzero = 0
     rtol, atol, hmax = st[S_RTOL], st[S_ATOL], st[S_HMAX]
     expo = ERROR_EXPONENT[scheme]
     _start_derivative(t, y, p, data, sl, sp, f0, ytmp, cnt)
@@ -235,6 +244,11 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
         if t + 1.0001 * hs >= t_end:
             hs = t_end - t
             last = True
+        if watch_f and data[tc.D_FMODE] == friction.SLIP and contact_on(sl, sp, p):
+            lim = slip_step_limit(t, y, p, data, sl, sp)
+            if lim < hs:
+                hs = max(lim, hmin)
+                last = False
         err = _step(scheme, t, y, f0, hs, p, data, sl, sp, rtol, atol, W, piv, cnt)
         steps += 1
         if steps > MAX_STEPS:
@@ -254,6 +268,36 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
             which = -1                             # lambda < 0 after a clamped separation: no force
             sl = -1.0                              # on either side, so no restart is needed
             cnt[C_EVENTS] += 1
+        if watch_f and fzero < 4 and contact_on(sl, sp, p):
+            mode = data[tc.D_FMODE]
+            if not gf_ok:
+                gf0, _ = friction_switching(t, y, p, data, sl, sp, mode)
+            thf, _, gf1 = locate_friction(t, hs, y, f0, ynew, fnew, yint, p, data, sl, sp, mode, gf0, 1e-12)
+            if thf <= 1.0 and (which < 0 or thf < theta):   # a friction switch first: move there
+                he = thf * hs
+                if he > hmin:
+                    _step(scheme, t, y, f0, he, p, data, sl, sp, rtol, atol, W, piv, cnt)
+                    cnt[C_STEPS] += 1
+                    t = t_end if (last and thf >= 1.0) else t + he
+                    for i in range(n):
+                        y[i] = ynew[i]
+                    fzero = 0
+                else:
+                    fzero += 1
+                _, nxt = friction_switching(t, y, p, data, sl, sp, mode)
+                data[tc.D_FMODE] = nxt
+                if nxt == friction.STICK:
+                    project_to_stick(t, y, p, data, sl, sp)
+                cnt[C_EVENTS] += 1
+                gs[2, NS] = 0.0
+                gf_ok = False
+                _start_derivative(t, y, p, data, sl, sp, f0, ytmp, cnt)
+                cnt[C_JAC] = 0
+                continue
+            gf0 = gf1
+            gf_ok = which < 0
+        else:
+            gf_ok = False
         if which < 0:                              # accepted, no switch inside
             t_new = t_end if last else t + hs
             t = t_new
@@ -264,6 +308,7 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
             cnt[C_STEPS] += 1
             cnt[C_JAC] = 0
             zero_events = 0
+            fzero = 0
             if W[ROW_HLAM, 0] > 0.9 * STIFF_BOUND[scheme]:
                 stiff += 1
                 if stiff >= STIFF_STEPS:
@@ -313,6 +358,9 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
             sp = -sp
         cnt[C_EVENTS] += 1
         now_on = contact_on(sl, sp, p)
+        gf_ok = False
+        if watch_f and now_on and not was_on:
+            data[tc.D_FMODE] = friction_mode_of(t, y, p, data, sl, sp)
         if now_on != was_on:                       # first trial: the first step of the last visit
             if st[S_HMODE + int(now_on)] > 0.0:
                 h = st[S_HMODE + int(now_on)]

@@ -128,7 +128,7 @@ def rhs_mode(t, y, p, data, s_lam, s_phi, out):
         u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz
         kp, cp = tc.contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
         fn = raw_normal_force(p[tc.P_CONTACT], U - p[tc.P_DELTA], u_dot, kp, cp, p[tc.P_EXP], p[tc.P_ALPHA])
-        fx, fy, fz, tx, ty, tz = tc.joint_wrench(fn, data[tc.D_MU] * s_phi * fn, U, nx, ny, nz,
-                                                 j.dvx, j.dvy, j.dvz, y, p)
+        fx, fy, fz, tx, ty, tz = tc.joint_wrench(t, fn, data[tc.D_MU] * s_phi * fn, U, nx, ny, nz, j,
+                                                 y, p, data, data[tc.D_FMODE])
     tc.assemble(y, p, j.r1x, j.r1y, j.r1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz, j.v1x, j.v1y, j.v1z,
                 fx, fy, fz, tx, ty, tz, out)

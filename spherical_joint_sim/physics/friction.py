@@ -11,6 +11,13 @@ its torque about the ball centre is R2 n x F_f (eq. 13).
 * ``COULOMB``: F_f = -mu |F_c| v_t / sqrt(|v_t|^2 + v_reg^2), v_t the tangential part of the full slip
   velocity of the ball's contact point against the socket's (translation + rotation of both). Its
   power F_f . v_t <= 0: it never gains energy. Smooth (C-infinity) regularised Coulomb.
+* ``COULOMB`` with v_reg = 0: exact (set-valued) Coulomb friction with a stick state, |F_f| <= mu |F_c|,
+  static and kinetic coefficients equal (the paper's "no sticktion": no static excess). Three modes,
+  decided by the state (``truss_cell.exact_coulomb``) or held by the event-driven integrators:
+  ``SLIP`` (|v_t| >= STICK_SPEED): F_f = -mu |F_c| v_t / |v_t|; ``STICK`` (|v_t| < STICK_SPEED and the
+  force that keeps v_t constant is within the cone): that force; ``DEPART`` (|v_t| < STICK_SPEED, the
+  force outside the cone): mu |F_c| along it, so the slip starts along the drive. Entering STICK
+  removes the residual slip by a tangential impulse (it only takes kinetic energy out).
 """
 from __future__ import annotations
 
@@ -23,6 +30,14 @@ PAPER = 1
 COULOMB = 2
 
 LAW_CODES = {"none": NONE, "paper": PAPER, "coulomb": COULOMB}
+
+# modes of the exact Coulomb law; AUTO: decide from the state
+SLIP, STICK, DEPART, AUTO = 1.0, 0.0, -1.0, 2.0
+#: [m/s] v_s: below this slip speed the exact law sticks or departs. Leaving the slip law there costs
+#: a velocity error of at most ~v_s over the ~v_s / (mu |F_c| (1/m + R2^2/I)) the slip would still take
+#: to stop, a position error ~1e-11 m in the default scene (1e-8 clearances); much larger and the SLIP
+#: law's direction, stiff as |v_t| -> 0 (rate |drive| / |v_t|), no longer limits the step.
+STICK_SPEED = 3.0e-4
 
 
 @njit(inline="always")
@@ -43,17 +58,20 @@ def friction_force(law, mu_fn, radius, U, nx, ny, nz, dvx, dvy, dvz,
         k = mu_fn / scale
         return k * sx, k * sy, k * sz
     if law == COULOMB:
-        # slip of the ball's material point at r2 + R2 n against the socket's at the same place
-        bx, by, bz = cross(w2x, w2y, w2z, radius * nx, radius * ny, radius * nz)
-        arm = U + radius
-        sx, sy, sz = cross(w1x, w1y, w1z, arm * nx, arm * ny, arm * nz)
-        vx = dvx + bx - sx
-        vy = dvy + by - sy
-        vz = dvz + bz - sz
-        vn = vx * nx + vy * ny + vz * nz
-        vx -= vn * nx
-        vy -= vn * ny
-        vz -= vn * nz
+        vx, vy, vz = slip_velocity(radius, U, nx, ny, nz, dvx, dvy, dvz, w2x, w2y, w2z, w1x, w1y, w1z)
         k = -mu_fn / math.sqrt(vx * vx + vy * vy + vz * vz + v_reg * v_reg)
         return k * vx, k * vy, k * vz
     return 0.0, 0.0, 0.0
+
+
+@njit(inline="always")
+def slip_velocity(radius, U, nx, ny, nz, dvx, dvy, dvz, w2x, w2y, w2z, w1x, w1y, w1z):
+    """v_t: tangential slip of the ball's material point at r2 + R2 n against the socket's there."""
+    bx, by, bz = cross(w2x, w2y, w2z, radius * nx, radius * ny, radius * nz)
+    arm = U + radius
+    sx, sy, sz = cross(w1x, w1y, w1z, arm * nx, arm * ny, arm * nz)
+    vx = dvx + bx - sx
+    vy = dvy + by - sy
+    vz = dvz + bz - sz
+    vn = vx * nx + vy * ny + vz * nz
+    return vx - vn * nx, vy - vn * ny, vz - vn * nz

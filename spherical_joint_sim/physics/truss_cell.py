@@ -55,13 +55,15 @@ D_EXW = 9        # w
 D_EXT0 = 10      # t0
 D_PHT, D_PHS, D_PHC = 11, 12, 13   # phase reference t_r and sin, cos(w t_r) (``set_phase_reference``)
 D_MU = 14        # friction coefficient in effect (eq. 26: mu_c + D R(u), drawn per output interval)
-N_DATA = 15
+D_FMODE = 15     # exact Coulomb law: the friction mode the event-driven integrators hold (friction.SLIP ...)
+N_DATA = 16
 
 def new_data(mu: float) -> np.ndarray:
     """Per-run data at rest: no excitation, phase reference t_r = 0, friction coefficient ``mu``."""
     data = np.zeros(N_DATA)
     data[D_PHC] = 1.0
     data[D_MU] = mu
+    data[D_FMODE] = friction.AUTO
     return data
 
 
@@ -277,20 +279,24 @@ def contact_coefficient_rates(t, nx, ny, nz, ndx, ndy, ndz, kp, p):
 
 
 @njit(inline="always")
-def joint_wrench(fn, mu_fn, U, nx, ny, nz, dvx, dvy, dvz, y, p):
+def joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, data, mode):
     """The joint force law: force and torque on the ball from a normal force F_n along -n (eq. 1)
-    and a friction magnitude ``mu_fn`` (eq. 11) by the scene's friction law (eq. 8-12 or the
-    dissipative default), torque R2 n x F_f (eq. 13). The one place both ``rhs`` (state-decided
-    contact) and the event-driven integrators (mode-held contact) take the force from."""
+    and a friction magnitude ``mu_fn`` (eq. 11) by the scene's friction law (eq. 8-12, the
+    dissipative default, or exact Coulomb in friction mode ``mode``), torque R2 n x F_f (eq. 13).
+    The one place both ``rhs`` (state-decided contact) and the event-driven integrators (mode-held
+    contact) take the force from. j: ``Relative``."""
     fx = -fn * nx
     fy = -fn * ny
     fz = -fn * nz                                        # eq. 1
     tx = ty = tz = 0.0
     if (p[P_ROT] != 0.0) and mu_fn != 0.0:
-        w2x, w2y, w2z = _spins(y, p)
-        ffx, ffy, ffz = friction.friction_force(
-            p[P_FRICTION], mu_fn, p[P_R2], U, nx, ny, nz, dvx, dvy, dvz,
-            w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2], p[P_VREG])
+        if exact_coulomb(p):
+            ffx, ffy, ffz, _ = coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode)
+        else:
+            w2x, w2y, w2z = _spins(y, p)
+            ffx, ffy, ffz = friction.friction_force(
+                p[P_FRICTION], mu_fn, p[P_R2], U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
+                w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2], p[P_VREG])
         if int(p[P_ND]) == 2:
             ffz = 0.0
         fx += ffx
@@ -299,6 +305,98 @@ def joint_wrench(fn, mu_fn, U, nx, ny, nz, dvx, dvy, dvz, y, p):
         r = p[P_R2]
         tx, ty, tz = friction.cross(r * nx, r * ny, r * nz, ffx, ffy, ffz)   # eq. 13
     return fx, fy, fz, tx, ty, tz
+
+
+@njit(inline="always")
+def exact_coulomb(p):
+    """The Coulomb law without regularisation (v_reg = 0): stick, slip and depart modes."""
+    return p[P_FRICTION] == friction.COULOMB and p[P_VREG] == 0.0
+
+
+@njit(inline="always")
+def slip_inverse_mass(p):
+    """kappa: tangential slip acceleration per unit tangential force at the contact,
+    1/m + R2^2/I (+ 1/m1 for a dynamic socket): translation and spin of a sphere (eq. 13)."""
+    k = 1.0 / p[P_M] + p[P_R2] * p[P_R2] / p[P_I]
+    if p[P_DYN] != 0.0:
+        k += 1.0 / p[P_M1]
+    return k
+
+
+@njit(inline="always")
+def slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn):
+    """(v_t, F_s): the tangential slip v_t and the friction force F_s that keeps it constant.
+
+    dv_t/dt = g + kappa F_f for a tangential F_f, with g the slip acceleration without friction
+    (normal force, links, socket motion; from eq. 13, 19): F_s = -g / kappa. v_t = P_n s with
+    s = dv + w2 x R2 n - w1 x (U + R2) n, so dv_t/dt = P_n ds/dt - (s . n) dn/dt."""
+    r = p[P_R2]
+    w2x, w2y, w2z = _spins(y, p)
+    w1x, w1y, w1z = p[P_W1], p[P_W1 + 1], p[P_W1 + 2]
+    vtx, vty, vtz = friction.slip_velocity(r, U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
+                                           w2x, w2y, w2z, w1x, w1y, w1z)
+    nd = int(p[P_ND])
+    r2x, r2y, r2z = _load3(y, 0, nd)
+    v2x, v2y, v2z = _load3(y, nd, nd)
+    inv_m = 1.0 / p[P_M]
+    ax = (-fn * nx - p[P_KS] * r2x - p[P_CS] * v2x) * inv_m      # the ball without friction
+    ay = (-fn * ny - p[P_KS] * r2y - p[P_CS] * v2y) * inv_m
+    az = (-fn * nz - p[P_KS] * r2z - p[P_CS] * v2z) * inv_m
+    if p[P_DYN] != 0.0:
+        m1 = p[P_M1]
+        ax -= (fn * nx - p[P_K1] * (j.r1x - j.bx) - p[P_C1] * (j.v1x - j.bdx)) / m1
+        ay -= (fn * ny - p[P_K1] * (j.r1y - j.by) - p[P_C1] * (j.v1y - j.bdy)) / m1
+        az -= (fn * nz - p[P_K1] * (j.r1z - j.bz) - p[P_C1] * (j.v1z - j.bdz)) / m1
+    else:                                # the prescribed socket's acceleration, -w^2 a sin(w t)
+        sn, _ = harmonic(t, data)
+        k = data[D_EXW] * data[D_EXW] * sn
+        ax += k * data[D_EXA]
+        ay += k * data[D_EXA + 1]
+        az += k * data[D_EXA + 2]
+    if nd == 2:
+        az = 0.0
+    u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz
+    ndx = (j.dvx - u_dot * nx) / U
+    ndy = (j.dvy - u_dot * ny) / U
+    ndz = (j.dvz - u_dot * nz) / U
+    arm = U + r
+    bx, by, bz = friction.cross(w2x, w2y, w2z, r * ndx, r * ndy, r * ndz)
+    cx, cy, cz = friction.cross(w1x, w1y, w1z, u_dot * nx + arm * ndx, u_dot * ny + arm * ndy,
+                                u_dot * nz + arm * ndz)
+    sdx = ax + bx - cx
+    sdy = ay + by - cy
+    sdz = az + bz - cz                                        # ds/dt without friction
+    sdn = sdx * nx + sdy * ny + sdz * nz
+    s_n = u_dot                                               # s . n = dU/dt (w x n is tangential)
+    inv_k = -1.0 / slip_inverse_mass(p)
+    return (vtx, vty, vtz, inv_k * (sdx - sdn * nx - s_n * ndx), inv_k * (sdy - sdn * ny - s_n * ndy),
+            inv_k * (sdz - sdn * nz - s_n * ndz))
+
+
+@njit(inline="always")
+def coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode):
+    """(F_f, mode) of the exact Coulomb law in ``mode`` (friction.AUTO: the mode the state implies)."""
+    vtx, vty, vtz, fsx, fsy, fsz = slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
+    if mode == friction.AUTO:
+        if vtx * vtx + vty * vty + vtz * vtz >= friction.STICK_SPEED * friction.STICK_SPEED:
+            mode = friction.SLIP
+        elif fsx * fsx + fsy * fsy + fsz * fsz <= mu_fn * mu_fn:
+            mode = friction.STICK
+        else:
+            mode = friction.DEPART
+    if mode == friction.SLIP:
+        speed = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
+        if speed == 0.0:
+            return 0.0, 0.0, 0.0, mode
+        k = -mu_fn / speed
+        return k * vtx, k * vty, k * vtz, mode
+    if mode == friction.STICK:
+        return fsx, fsy, fsz, mode
+    size = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
+    if size == 0.0:
+        return 0.0, 0.0, 0.0, mode
+    k = mu_fn / size
+    return k * fsx, k * fsy, k * fsz, mode
 
 
 @njit
@@ -315,8 +413,8 @@ def joint_state(t, y, p, data):
         u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz         # eq. 2c
         kp, cp = contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
         fn = contact.normal_force(p[P_CONTACT], lam, u_dot, kp, cp, p[P_EXP], p[P_ALPHA])
-        fx, fy, fz, tx, ty, tz = joint_wrench(fn, data[D_MU] * abs(fn), U, nx, ny, nz,
-                                              j.dvx, j.dvy, j.dvz, y, p)
+        fx, fy, fz, tx, ty, tz = joint_wrench(t, fn, data[D_MU] * abs(fn), U, nx, ny, nz, j, y, p,
+                                              data, friction.AUTO)
     else:
         kp = 0.0
     return JointState(j.r1x, j.r1y, j.r1z, j.v1x, j.v1y, j.v1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz,
