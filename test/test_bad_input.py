@@ -58,6 +58,8 @@ FILE_CASES = [
      ["excitation.arma_ar", "at most 100"]),
     ("seed negative", _params("excitation:\n  seed: -1"), [], ["excitation.seed", "out of range"]),
     ("rate zero", _params("node:\n  rate: 0.0"), [], ["node.rate", "out of range"]),
+    ("exact coulomb, fixed step", _params("joint:\n  friction_regularization: 0.0\nsolver:\n  method: paper_euler"),
+     [], ["joint.friction_regularization", "paper_euler"]),
 ]
 
 #: (id, command-line words after the parameters file, words the message must contain)

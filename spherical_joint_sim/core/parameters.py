@@ -107,7 +107,8 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=10.0, runtime=True),
     _p("joint.friction_regularization", "float", 1.0e-3,
        "slip speed below which friction is regularised (coulomb: |v_t|; paper: R2 |dphi/dt x n|); "
-       "0: exact Coulomb with a stick state (coulomb), the printed law unregularised (paper)",
+       "0: the exact Coulomb law with a stick state (coulomb; an event-driven solver.method), the printed "
+       "law unregularised (paper)",
        "m/s", low=0.0, high=100.0, runtime=True),
     _p("ball.mass", "float", 0.05, "m, joint (ball) mass", "kg", low=0.0, high=1.0e6, low_open=True),
     _p("ball.inertia", "float", 1.0e-3,

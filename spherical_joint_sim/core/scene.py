@@ -37,6 +37,11 @@ def _check_scene(v: Mapping[str, Any]) -> None:
             if v[name][0] != 0.0 or v[name][1] != 0.0:
                 raise ParameterError(f"{name} = {v[name]!r}: a planar scene keeps only the spin about z, "
                                      "the x and y components must be 0")
+    if (v["model.friction"] == "coulomb" and v["joint.friction_regularization"] == 0.0
+            and v["solver.method"] == "paper_euler"):
+        raise ParameterError("joint.friction_regularization = 0 (the exact Coulomb law) needs a method that "
+                             "locates stick and slip as events: solver.method dop853, dopri5 or rodas4, "
+                             "not paper_euler")
     if v["excitation.source"] == "arma":
         check_arma_coefficients(v["excitation.arma_ar"], v["excitation.arma_ma"])
 

@@ -7,6 +7,8 @@ inside the step and the integration restarts there (``driver``), so no step stra
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..physics import truss_cell as tc
@@ -65,9 +67,21 @@ class EventDriven(Method):
             return ("the ball is at the socket centre with joint.clearance = 0, where the contact "
                     "direction d/|d| (eq. 3) and the damping of eq. 1 jump; use solver.method: dop853 "
                     "or a joint.clearance > 0")
-        return ("the contact is too stiff for this explicit method: use solver.method: rodas4 "
-                "or relax solver.rtol" if self.scheme != driver.RODAS4 else
-                "check joint.contact_stiffness / joint.contact_damping for extreme values")
+        if self.scheme == driver.RODAS4:
+            return "check joint.contact_stiffness / joint.contact_damping for extreme values"
+        if self._friction_is_stiffer(data):
+            return (f"the regularised friction is stiffer than the contact: joint.friction_regularization "
+                    f"= {self.model.p[tc.P_VREG]:g} m/s; use joint.friction_regularization: 0 (the exact "
+                    "Coulomb law, with a stick state) or solver.method: rodas4")
+        return "the contact is too stiff for this explicit method: use solver.method: rodas4 or relax solver.rtol"
+
+    def _friction_is_stiffer(self, data) -> bool:
+        """At the last state: the regularised friction relaxes the slip faster than the contact
+        spring oscillates (kappa mu |F_n| / v_reg > sqrt(Kp / m))."""
+        if data is None:
+            return False
+        p, t, y = self.model.p, self._st[driver.S_TLAST], self._W[driver.ROW_YLAST]
+        return tc.friction_relaxation_rate(t, y, p, data) > math.sqrt(p[tc.P_KP] / p[tc.P_M])
 
     def _advance_impl(self, t, y, t_end, data):
         status = driver.ENTRY[self.scheme][0](t, y, t_end, self.model.p, data,

@@ -30,8 +30,8 @@ from ..physics import truss_cell as tc
 from .base import C_EVALS, C_EVENTS, C_JAC, C_REJ, C_STATUS, C_STEPS
 from .events import DENSE_DOP853, DENSE_DOPRI5, HERMITE, NS, interpolate, locate, refine
 from .explicit_rk import dop853_dense_prepare, dop853_step, dopri5_dense_prepare, dopri5_step
-from .friction_events import (friction_mode_of, friction_switching, locate_friction, project_to_stick,
-                              slip_step_limit, watches_friction)
+from .friction_events import (friction_margin, friction_mode_after, locate_friction, project_to_stick,
+                              settle_friction_mode, slip_step_limit, watches_friction)
 from .rosenbrock import rodas4_step
 from .switched import contact_on, monitors_phi, rhs_mode, signs_of, switching
 
@@ -219,7 +219,7 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
     tc.set_phase_reference(t, data)                   # the excitation's phase, cheap within the interval
     watch_f = watches_friction(p)                     # exact Coulomb: stick and slip are events too
     if watch_f and (not same or data[tc.D_FMODE] == friction.AUTO):
-        data[tc.D_FMODE] = friction_mode_of(t, y, p, data, sl, sp)
+        settle_friction_mode(t, y, p, data, sl, sp)
     gf0 = 0.0
     gf_ok = False                                     # gf0 is g of the held friction mode at (t, y)
     fzero = 0
@@ -271,8 +271,8 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
         if watch_f and fzero < 4 and contact_on(sl, sp, p):
             mode = data[tc.D_FMODE]
             if not gf_ok:
-                gf0, _ = friction_switching(t, y, p, data, sl, sp, mode)
-            thf, _, gf1 = locate_friction(t, hs, y, f0, ynew, fnew, yint, p, data, sl, sp, mode, gf0, 1e-12)
+                gf0 = friction_margin(t, y, p, data, sl, sp, mode)
+            thf, gf1 = locate_friction(t, hs, y, f0, ynew, fnew, yint, p, data, sl, sp, mode, gf0, 1e-12)
             if thf <= 1.0 and (which < 0 or thf < theta):   # a friction switch first: move there
                 he = thf * hs
                 if he > hmin:
@@ -284,7 +284,7 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
                     fzero = 0
                 else:
                     fzero += 1
-                _, nxt = friction_switching(t, y, p, data, sl, sp, mode)
+                nxt = friction_mode_after(t, y, p, data, sl, sp, mode)
                 data[tc.D_FMODE] = nxt
                 if nxt == friction.STICK:
                     project_to_stick(t, y, p, data, sl, sp)
@@ -360,7 +360,7 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
         now_on = contact_on(sl, sp, p)
         gf_ok = False
         if watch_f and now_on and not was_on:
-            data[tc.D_FMODE] = friction_mode_of(t, y, p, data, sl, sp)
+            settle_friction_mode(t, y, p, data, sl, sp)
         if now_on != was_on:                       # first trial: the first step of the last visit
             if st[S_HMODE + int(now_on)] > 0.0:
                 h = st[S_HMODE + int(now_on)]

@@ -46,26 +46,54 @@ def _held_contact(t, y, p, data, sl, sp):
     return j, U, nx, ny, nz, fn, data[tc.D_MU] * sp * fn
 
 
+@njit(inline="always")
+def _slip_speed(t, y, p, data):
+    """|v_t| at (t, y): what the SLIP mode's margin needs (no normal or stick force)."""
+    j = tc.relative_motion(t, y, p, data)
+    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
+    w2x, w2y, w2z = tc.spins(y, p)
+    vx, vy, vz = friction.slip_velocity(p[tc.P_R2], U, j.dx / U, j.dy / U, j.dz / U, j.dvx, j.dvy, j.dvz,
+                                        w2x, w2y, w2z, p[tc.P_W1], p[tc.P_W1 + 1], p[tc.P_W1 + 2])
+    return math.sqrt(vx * vx + vy * vy + vz * vz)
+
+
 @njit
-def friction_switching(t, y, p, data, sl, sp, mode):
-    """(g, next mode): g >= 0 while ``mode`` holds; the mode that follows where g crosses zero."""
+def friction_margin(t, y, p, data, sl, sp, mode):
+    """g >= 0 while ``mode`` holds (``friction_mode_after`` names the mode that follows where g < 0).
+    SLIP: (|v_t| - v_s) / v_s; STICK: the cone's margin (mu F_n - |F_s|) / mu F_n; DEPART: the
+    smaller of (v_s - |v_t|) / v_s and the cone's excess (|F_s| - mu F_n) / mu F_n."""
+    vs = friction.STICK_SPEED
+    if mode == friction.SLIP:                          # the mode held most of the time: cheapest
+        return (_slip_speed(t, y, p, data) - vs) / vs
+    speed, force, mu_fn = _speed_force_cone(t, y, p, data, sl, sp)
+    if mu_fn <= 0.0:
+        return -1.0
+    if mode == friction.STICK:
+        return (mu_fn - force) / mu_fn
+    return min((vs - speed) / vs, (force - mu_fn) / mu_fn)
+
+
+@njit
+def friction_mode_after(t, y, p, data, sl, sp, mode):
+    """The mode that follows ``mode`` at (t, y), where its margin has fallen below zero."""
+    vs = friction.STICK_SPEED
+    speed, force, mu_fn = _speed_force_cone(t, y, p, data, sl, sp)
+    inside = force <= mu_fn and mu_fn > 0.0
+    if mode == friction.SLIP:
+        return friction.STICK if inside else friction.DEPART
+    if mode == friction.STICK:
+        return friction.DEPART
+    if mu_fn <= 0.0 or (vs - speed) / vs <= (force - mu_fn) / mu_fn:
+        return friction.SLIP
+    return friction.STICK
+
+
+@njit(inline="always")
+def _speed_force_cone(t, y, p, data, sl, sp):
+    """(|v_t|, |F_s|, mu F_n): slip speed, the force that keeps the slip constant, the cone."""
     j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
     vx, vy, vz, fx, fy, fz = tc.slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
-    vs = friction.STICK_SPEED
-    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-    force = math.sqrt(fx * fx + fy * fy + fz * fz)
-    inside = force <= mu_fn
-    if mode == friction.SLIP:
-        return (speed - vs) / vs, (friction.STICK if inside else friction.DEPART)
-    if mu_fn <= 0.0:
-        return -1.0, friction.DEPART if mode == friction.STICK else friction.SLIP
-    if mode == friction.STICK:
-        return (mu_fn - force) / mu_fn, friction.DEPART
-    g_speed = (vs - speed) / vs
-    g_cone = (force - mu_fn) / mu_fn
-    if g_speed <= g_cone:
-        return g_speed, friction.SLIP
-    return g_cone, friction.STICK
+    return math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(fx * fx + fy * fy + fz * fz), mu_fn
 
 
 @njit
@@ -86,13 +114,16 @@ def slip_step_limit(t, y, p, data, sl, sp):
 
 
 @njit
-def friction_mode_of(t, y, p, data, sl, sp):
-    """The mode the state implies (as ``truss_cell.coulomb_mode_force`` decides it)."""
-    if not contact_on(sl, sp, p):
-        return friction.SLIP
-    j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
-    _, _, _, mode = tc.coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, friction.AUTO)
-    return mode
+def settle_friction_mode(t, y, p, data, sl, sp):
+    """Hold the mode the state implies (as ``truss_cell.coulomb_mode_force`` decides it) from (t, y)
+    on; a STICK removes the residual slip (``project_to_stick``), as a stick event does."""
+    mode = friction.SLIP
+    if contact_on(sl, sp, p):
+        j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
+        _, _, _, mode = tc.coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, friction.AUTO)
+        if mode == friction.STICK:
+            project_to_stick(t, y, p, data, sl, sp)
+    data[tc.D_FMODE] = mode
 
 
 @njit
@@ -132,19 +163,18 @@ def project_to_stick(t, y, p, data, sl, sp):
 @njit
 def _g_at(theta, t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode):
     hermite(theta, h, y0, f0, y1, f1, yint, y0.shape[0])
-    return friction_switching(t0 + theta * h, yint, p, data, sl, sp, mode)
+    return friction_margin(t0 + theta * h, yint, p, data, sl, sp, mode)
 
 
 @njit
 def locate_friction(t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode, g0, tol):
-    """(theta, next mode, g at the step's end) of the first friction event in (0, 1], theta 2.0
-    when none. g0: g at the step's start (>= 0 unless the held mode is already violated)."""
-    g1, nxt = friction_switching(t0 + h, y1, p, data, sl, sp, mode)
+    """(theta, g at the step's end): theta of the first friction event in (0, 1], 2.0 when none.
+    g0: g at the step's start (>= 0 unless the held mode is already violated: theta 0)."""
+    g1 = friction_margin(t0 + h, y1, p, data, sl, sp, mode)
     if g1 >= 0.0:
-        return 2.0, mode, g1
+        return 2.0, g1
     if g0 < 0.0:                       # violated from the start: switch right there
-        _, nxt = friction_switching(t0, y0, p, data, sl, sp, mode)
-        return 0.0, nxt, g1
+        return 0.0, g1
     a, ga, b, gb = 0.0, g0, 1.0, g1
     side = 0
     for _ in range(60):                # Illinois on the interpolant of the whole state
@@ -153,9 +183,9 @@ def locate_friction(t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode, g0, tol)
         c = (a * gb - b * ga) / (gb - ga) if gb != ga else 0.5 * (a + b)
         if not (a < c < b):
             c = 0.5 * (a + b)
-        gc, nc = _g_at(c, t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode)
+        gc = _g_at(c, t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode)
         if gc < 0.0:
-            b, gb, nxt = c, gc, nc
+            b, gb = c, gc
             if side == -1:
                 ga *= 0.5
             side = -1
@@ -164,4 +194,4 @@ def locate_friction(t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode, g0, tol)
             if side == 1:
                 gb *= 0.5
             side = 1
-    return b, nxt, g1
+    return b, g1

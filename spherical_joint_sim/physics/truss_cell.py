@@ -182,7 +182,7 @@ def _load3(y, start, nd):
 
 
 @njit(inline="always")
-def _spins(y, p):
+def spins(y, p):
     """Ball spin w2: from the state, or the constant initial spin of a frictionless scene."""
     nd = int(p[P_ND])
     if (p[P_ROT] != 0.0) == 0:
@@ -293,7 +293,7 @@ def joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, data, mode):
         if exact_coulomb(p):
             ffx, ffy, ffz, _ = coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode)
         else:
-            w2x, w2y, w2z = _spins(y, p)
+            w2x, w2y, w2z = spins(y, p)
             ffx, ffy, ffz = friction.friction_force(
                 p[P_FRICTION], mu_fn, p[P_R2], U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
                 w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2], p[P_VREG])
@@ -331,7 +331,7 @@ def slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn):
     (normal force, links, socket motion; from eq. 13, 19): F_s = -g / kappa. v_t = P_n s with
     s = dv + w2 x R2 n - w1 x (U + R2) n, so dv_t/dt = P_n ds/dt - (s . n) dn/dt."""
     r = p[P_R2]
-    w2x, w2y, w2z = _spins(y, p)
+    w2x, w2y, w2z = spins(y, p)
     w1x, w1y, w1z = p[P_W1], p[P_W1 + 1], p[P_W1 + 2]
     vtx, vty, vtz = friction.slip_velocity(r, U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
                                            w2x, w2y, w2z, w1x, w1y, w1z)
@@ -375,24 +375,24 @@ def slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn):
 
 @njit(inline="always")
 def coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode):
-    """(F_f, mode) of the exact Coulomb law in ``mode`` (friction.AUTO: the mode the state implies)."""
-    vtx, vty, vtz, fsx, fsy, fsz = slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
-    if mode == friction.AUTO:
-        if vtx * vtx + vty * vty + vtz * vtz >= friction.STICK_SPEED * friction.STICK_SPEED:
-            mode = friction.SLIP
-        elif fsx * fsx + fsy * fsy + fsz * fsz <= mu_fn * mu_fn:
-            mode = friction.STICK
-        else:
-            mode = friction.DEPART
-    if mode == friction.SLIP:
+    """(F_f, mode) of the exact Coulomb law in ``mode`` (friction.AUTO: the mode the state implies).
+    SLIP needs only the slip v_t; STICK and DEPART also the force F_s that keeps it constant."""
+    if mode == friction.SLIP or mode == friction.AUTO:
+        w2x, w2y, w2z = spins(y, p)
+        vtx, vty, vtz = friction.slip_velocity(p[P_R2], U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
+                                               w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2])
         speed = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
-        if speed == 0.0:
-            return 0.0, 0.0, 0.0, mode
-        k = -mu_fn / speed
-        return k * vtx, k * vty, k * vtz, mode
+        if mode == friction.SLIP or speed >= friction.STICK_SPEED:
+            if speed == 0.0:
+                return 0.0, 0.0, 0.0, friction.SLIP
+            k = -mu_fn / speed
+            return k * vtx, k * vty, k * vtz, friction.SLIP
+    _, _, _, fsx, fsy, fsz = slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
+    size = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
+    if mode == friction.AUTO:
+        mode = friction.STICK if size <= mu_fn else friction.DEPART
     if mode == friction.STICK:
         return fsx, fsy, fsz, mode
-    size = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
     if size == 0.0:
         return 0.0, 0.0, 0.0, mode
     k = mu_fn / size
@@ -477,6 +477,21 @@ def gap(t, y, p, data):
 
 
 @njit
+def friction_relaxation_rate(t, y, p, data):
+    """kappa mu |F_n| / v_reg [1/s]: the rate at which the regularised Coulomb law relaxes a slip
+    below v_reg (its stiffness near v_t = 0); 0 without contact, friction or regularisation."""
+    if p[P_FRICTION] != friction.COULOMB or p[P_VREG] == 0.0 or p[P_ROT] == 0.0:
+        return 0.0
+    s = joint_state(t, y, p, data)
+    if s.lam < 0.0:
+        return 0.0
+    j = relative_motion(t, y, p, data)
+    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
+    fn = abs(s.fx * j.dx + s.fy * j.dy + s.fz * j.dz) / U
+    return slip_inverse_mass(p) * data[D_MU] * fn / p[P_VREG]
+
+
+@njit
 def energy(t, y, p, data):
     """Mechanical energy: kinetic + link springs + contact spring (potential of the clearance law)."""
     return _energy(y, p, joint_state(t, y, p, data))
@@ -494,7 +509,7 @@ def _energy(y, p, j):
         base = (j.bx, j.by, j.bz)
         for i in range(nd):
             e += 0.5 * p[P_M1] * y[k + nd + i] ** 2 + 0.5 * p[P_K1] * (y[k + i] - base[i]) ** 2
-    w2x, w2y, w2z = _spins(y, p)
+    w2x, w2y, w2z = spins(y, p)
     e += 0.5 * p[P_I] * (w2x * w2x + w2y * w2y + w2z * w2z)
     e += contact.contact_potential(p[P_CONTACT], j.lam, j.kp, p[P_EXP])   # Kp(n) when it varies
     return e
