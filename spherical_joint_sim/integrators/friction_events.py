@@ -1,0 +1,197 @@
+"""Stick and slip of the exact Coulomb law (``joint.friction_regularization: 0``) as events.
+
+The regularised law turns every slip reversal into a force swing of 2 mu |F_c| within ~v_reg /
+(kappa mu |F_c|) (12 us in the default scene); an order-8 method resolves it in ~15 steps and ~7
+rejections at the default tolerance, however wide v_reg makes it. The exact law has a true switch
+there instead, which the event-driven integrators locate and restart at, as they do contact onset.
+The friction mode (``friction.SLIP``, ``STICK``, ``DEPART``) is held over a step in the run's data
+(``truss_cell.D_FMODE``); each mode's force is smooth, extended beyond its own switching surface:
+
+* SLIP -> STICK or DEPART when |v_t| falls to STICK_SPEED (stick if the force that keeps the slip
+  constant is inside the cone |F| <= mu |F_c|); entering STICK removes the residual slip by an impulse;
+* STICK -> DEPART when that force leaves the cone (breakaway);
+* DEPART -> SLIP when |v_t| reaches STICK_SPEED, -> STICK when the force re-enters the cone.
+
+Each switching function g is signed so that the held mode has g >= 0. Events are looked for at the
+step's end (one more field evaluation per step) and rooted on the cubic Hermite interpolant of
+the whole state; a crossing and recrossing inside one step is not seen (the SLIP law's stiffness
+near |v_t| = 0 keeps steps short there).
+"""
+from __future__ import annotations
+
+import math
+
+from ..core.jit import njit
+from ..physics import friction
+from ..physics import truss_cell as tc
+from .events import hermite
+from .switched import contact_on, raw_normal_force
+
+
+@njit
+def watches_friction(p):
+    """Whether the scene's friction has stick and slip modes."""
+    return p[tc.P_ROT] != 0.0 and tc.exact_coulomb(p)
+
+
+@njit(inline="always")
+def _held_contact(t, y, p, data, sl, sp):
+    """(j, U, n, F_n, mu F_n) with the contact mode held, as ``switched.rhs_mode`` takes them."""
+    j = tc.relative_motion(t, y, p, data)
+    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
+    nx, ny, nz = j.dx / U, j.dy / U, j.dz / U
+    u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz
+    kp, cp = tc.contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
+    fn = raw_normal_force(p[tc.P_CONTACT], U - p[tc.P_DELTA], u_dot, kp, cp, p[tc.P_EXP], p[tc.P_ALPHA])
+    return j, U, nx, ny, nz, fn, data[tc.D_MU] * sp * fn
+
+
+@njit(inline="always")
+def _slip_speed(t, y, p, data):
+    """|v_t| at (t, y): what the SLIP mode's margin needs (no normal or stick force)."""
+    j = tc.relative_motion(t, y, p, data)
+    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
+    w2x, w2y, w2z = tc.spins(y, p)
+    vx, vy, vz = friction.slip_velocity(p[tc.P_R2], U, j.dx / U, j.dy / U, j.dz / U, j.dvx, j.dvy, j.dvz,
+                                        w2x, w2y, w2z, p[tc.P_W1], p[tc.P_W1 + 1], p[tc.P_W1 + 2])
+    return math.sqrt(vx * vx + vy * vy + vz * vz)
+
+
+@njit
+def friction_margin(t, y, p, data, sl, sp, mode):
+    """g >= 0 while ``mode`` holds (``friction_mode_after`` names the mode that follows where g < 0).
+    SLIP: (|v_t| - v_s) / v_s; STICK: the cone's margin (mu F_n - |F_s|) / mu F_n; DEPART: the
+    smaller of (v_s - |v_t|) / v_s and the cone's excess (|F_s| - mu F_n) / mu F_n."""
+    vs = friction.STICK_SPEED
+    if mode == friction.SLIP:                          # the mode held most of the time: cheapest
+        return (_slip_speed(t, y, p, data) - vs) / vs
+    speed, force, mu_fn = _speed_force_cone(t, y, p, data, sl, sp)
+    if mu_fn <= 0.0:
+        return -1.0
+    if mode == friction.STICK:
+        return (mu_fn - force) / mu_fn
+    return min((vs - speed) / vs, (force - mu_fn) / mu_fn)
+
+
+@njit
+def friction_mode_after(t, y, p, data, sl, sp, mode):
+    """The mode that follows ``mode`` at (t, y), where its margin has fallen below zero."""
+    vs = friction.STICK_SPEED
+    speed, force, mu_fn = _speed_force_cone(t, y, p, data, sl, sp)
+    inside = force <= mu_fn and mu_fn > 0.0
+    if mode == friction.SLIP:
+        return friction.STICK if inside else friction.DEPART
+    if mode == friction.STICK:
+        return friction.DEPART
+    if mu_fn <= 0.0 or (vs - speed) / vs <= (force - mu_fn) / mu_fn:
+        return friction.SLIP
+    return friction.STICK
+
+
+@njit(inline="always")
+def _speed_force_cone(t, y, p, data, sl, sp):
+    """(|v_t|, |F_s|, mu F_n): slip speed, the force that keeps the slip constant, the cone."""
+    j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
+    vx, vy, vz, fx, fy, fz = tc.slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
+    return math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(fx * fx + fy * fy + fz * fz), mu_fn
+
+
+@njit
+def slip_step_limit(t, y, p, data, sl, sp):
+    """Longest step in SLIP that ends at most half-way from |v_t| = STICK_SPEED to 0 by the slip's
+    present deceleration (inf when the slip grows). The SLIP law -mu F_n v_t / |v_t| is singular at
+    v_t = 0: a step that overshoots its switch by more reads that singularity and is rejected."""
+    j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
+    vx, vy, vz, fx, fy, fz = tc.slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if speed == 0.0:
+        return math.inf
+    # d|v_t|/dt = v_t/|v_t| . (g + kappa F_f) = -kappa (v_t/|v_t| . F_s + mu F_n) in SLIP
+    rate = -tc.slip_inverse_mass(p) * ((vx * fx + vy * fy + vz * fz) / speed + mu_fn)
+    if rate >= 0.0:
+        return math.inf
+    return (speed - 0.5 * friction.STICK_SPEED) / -rate
+
+
+@njit
+def settle_friction_mode(t, y, p, data, sl, sp):
+    """Hold the mode the state implies (as ``truss_cell.coulomb_mode_force`` decides it) from (t, y)
+    on; a STICK removes the residual slip (``project_to_stick``), as a stick event does."""
+    mode = friction.SLIP
+    if contact_on(sl, sp, p):
+        j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
+        _, _, _, mode = tc.coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, friction.AUTO)
+        if mode == friction.STICK:
+            project_to_stick(t, y, p, data, sl, sp)
+    data[tc.D_FMODE] = mode
+
+
+@njit
+def project_to_stick(t, y, p, data, sl, sp):
+    """Remove the slip v_t by a tangential impulse P = -v_t / kappa at the contact point: the ball
+    takes P (translation P/m, spin R2 n x P / I), a dynamic socket -P. Kinetic energy drops by
+    |v_t|^2 / (2 kappa)."""
+    j, U, nx, ny, nz, fn, _ = _held_contact(t, y, p, data, sl, sp)
+    vx, vy, vz, _, _, _ = tc.slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
+    k = -1.0 / tc.slip_inverse_mass(p)
+    px, py, pz = k * vx, k * vy, k * vz
+    nd = int(p[tc.P_ND])
+    inv_m = 1.0 / p[tc.P_M]
+    y[nd] += px * inv_m
+    y[nd + 1] += py * inv_m
+    if nd == 3:
+        y[5] += pz * inv_m
+    w = 2 * nd
+    if p[tc.P_DYN] != 0.0:
+        inv_m1 = 1.0 / p[tc.P_M1]
+        y[3 * nd] -= px * inv_m1
+        y[3 * nd + 1] -= py * inv_m1
+        if nd == 3:
+            y[3 * nd + 2] -= pz * inv_m1
+        w = 4 * nd
+    r = p[tc.P_R2]
+    tx, ty, tz = friction.cross(r * nx, r * ny, r * nz, px, py, pz)
+    inv_i = 1.0 / p[tc.P_I]
+    if nd == 2:
+        y[w] += tz * inv_i
+    else:
+        y[w] += tx * inv_i
+        y[w + 1] += ty * inv_i
+        y[w + 2] += tz * inv_i
+
+
+@njit
+def _g_at(theta, t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode):
+    hermite(theta, h, y0, f0, y1, f1, yint, y0.shape[0])
+    return friction_margin(t0 + theta * h, yint, p, data, sl, sp, mode)
+
+
+@njit
+def locate_friction(t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode, g0, tol):
+    """(theta, g at the step's end): theta of the first friction event in (0, 1], 2.0 when none.
+    g0: g at the step's start (>= 0 unless the held mode is already violated: theta 0)."""
+    g1 = friction_margin(t0 + h, y1, p, data, sl, sp, mode)
+    if g1 >= 0.0:
+        return 2.0, g1
+    if g0 < 0.0:                       # violated from the start: switch right there
+        return 0.0, g1
+    a, ga, b, gb = 0.0, g0, 1.0, g1
+    side = 0
+    for _ in range(60):                # Illinois on the interpolant of the whole state
+        if b - a <= tol:
+            break
+        c = (a * gb - b * ga) / (gb - ga) if gb != ga else 0.5 * (a + b)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        gc = _g_at(c, t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode)
+        if gc < 0.0:
+            b, gb = c, gc
+            if side == -1:
+                ga *= 0.5
+            side = -1
+        else:
+            a, ga = c, gc
+            if side == 1:
+                gb *= 0.5
+            side = 1
+    return b, g1
