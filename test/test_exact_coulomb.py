@@ -1,8 +1,10 @@
-"""The exact Coulomb law (``joint.friction_regularization: 0``): stick, slip and depart as events.
+"""The Coulomb law with a stick state (``joint.friction_regularization`` below the band speed v_s;
+0: exact Coulomb): stick, slip and depart as events.
 
 Checked against a closed form (a block-like ball on a rotating socket wall: the belt-driven
 stick-slip oscillator), as the limit of the regularised law, for energy and the friction cone, and on
-the default scene's permanent-contact phase, where a small regularisation stops the default method."""
+the default scene's permanent-contact phase, where a small regularisation used to stop the default
+method."""
 from __future__ import annotations
 
 import math
@@ -103,15 +105,46 @@ def test_regularised_law_misses_the_stick_the_exact_law_finds(belt):
 
 
 def test_regularised_law_converges_to_the_exact_law():
-    """Default scene: as v_reg falls 1e-3 -> 1e-4 m/s, the motion approaches the exact law's."""
+    """Default scene, 20 ms: as v_reg falls, the motion approaches the exact law's, through the
+    regularised creep (1e-3, 3.01e-4 m/s) and then the stick band (2.99e-4 m/s and below: the
+    regularised law outside |v_t| < v_s, a stick inside), with no jump at the band's edge larger
+    than the creep's own effect."""
     base = Scene.default()
-    exact = Simulation(base.with_values(EXACT)).step(20).ball_position
-    off = {}
-    for v_reg in (1e-3, 1e-4):
-        x = Simulation(base.with_values({"joint.friction_regularization": v_reg})).step(20).ball_position
-        off[v_reg] = np.max(np.abs(x - exact))
+
+    def motion(v_reg):
+        return Simulation(base.with_values({"joint.friction_regularization": v_reg})).step(20).ball_position
+
+    exact = motion(0.0)
+    x = {v: motion(v) for v in (1e-3, 3.01e-4, 2.99e-4, 1e-4, 1e-5)}
+    off = {v: np.max(np.abs(x[v] - exact)) for v in x}
     assert off[1e-4] < 0.3 * off[1e-3]
-    assert off[1e-4] < 2e-6                              # of motions of ~2 mm
+    assert off[1e-5] < 0.1 * off[1e-4]
+    assert off[1e-5] < 1e-8                              # of motions of ~2 mm
+    assert np.max(np.abs(x[3.01e-4] - x[2.99e-4])) < 0.5 * off[1e-3]
+
+
+def pressed_ball(v_reg, inertia, n):
+    """The ball pressed into a still wall (the socket held 0.2 mm past contact), spinning at 20 rad/s
+    about z, mu = 0.5: ``n`` samples."""
+    scene = Scene.default().with_values({
+        "joint.friction_regularization": v_reg, "excitation.source": "topic",
+        "socket.angular_velocity": [0.0, 0.0, 0.0], "ball.initial_angular_velocity": [0.0, 0.0, 20.0],
+        "ball.inertia": inertia, "joint.friction_coefficient": 0.5})
+    sim = Simulation(scene)
+    sim.set_input([1.2e-3, 0.0, 0.0])
+    return scene, sim.step(n)
+
+
+def test_stiff_regularised_friction_is_named_and_the_stick_band_runs():
+    """A ball with almost no rotational inertia pressed into a still wall: kappa = 1/m + R2^2/I is
+    huge, the regularised law at v_reg = 1e-3 m/s stops dop853 and the message says what to do; below
+    the band speed the same scene runs."""
+    with pytest.raises(IntegrationError, match=r"regularised friction is stiffer than the contact: "
+                                               r"joint.friction_regularization = 0.001 m/s; use .* below 0.0003"):
+        pressed_ball(1e-3, 1e-7, 50)
+    for v_reg in (1e-4, 0.0):
+        _, s = pressed_ball(v_reg, 1e-7, 50)
+        assert np.all(np.isfinite(s.ball_position)) and np.diff(s.energy).max() <= 1e-9 * s.energy[0]
 
 
 @pytest.mark.parametrize("socket", ["prescribed", "dynamic"])
@@ -142,13 +175,7 @@ def slip_on_a_still_wall(samples, radius):
 def test_exact_law_sticks_where_the_regularised_law_creeps(v_reg, late_slip):
     """The ball pressed into a still wall, spinning: friction stops the slip, and then the exact law
     holds it at zero (the ball may still roll) while the regularised one leaves it creeping below v_reg."""
-    scene = Scene.default().with_values({
-        "joint.friction_regularization": v_reg, "excitation.source": "topic",
-        "socket.angular_velocity": [0.0, 0.0, 0.0], "ball.initial_angular_velocity": [0.0, 0.0, 20.0],
-        "ball.inertia": 1e-5, "joint.friction_coefficient": 0.5})
-    sim = Simulation(scene)
-    sim.set_input([1.2e-3, 0.0, 0.0])
-    s = sim.step(200)
+    scene, s = pressed_ball(v_reg, 1e-5, 200)
     late = s.t > 0.1
     assert np.all(s.penetration[late] > 0.0)
     slip = slip_on_a_still_wall(s, scene["joint.ball_radius"])
@@ -176,11 +203,11 @@ def continue_from(state, n, **values):
     return sim, s, sim.method.counters - before
 
 
-@pytest.mark.slow
 def test_exact_law_runs_the_permanent_contact_phase(permanent_contact):
     """From the 30 s state: the exact law sticks (events), keeps the friction inside its cone, and
-    takes no more steps than the regularised law (its step is set by accuracy); v_reg = 1e-6 stops
-    the default method there and the message names the way out."""
+    takes no more steps than the regularised law (its step is set by accuracy); v_reg = 1e-6, which
+    made the default method stop as stiff before the stick band, runs, within 1 % of the regularised
+    law's distance from the exact one."""
     _, reg, c_reg = continue_from(permanent_contact, 50)
     _, ex, c_ex = continue_from(permanent_contact, 50, **EXACT)
     assert c_ex[3] > 20                                  # stick, depart, slip events in 50 ms
@@ -188,6 +215,7 @@ def test_exact_law_runs_the_permanent_contact_phase(permanent_contact):
     ft, fn = tangential_and_normal(ex)
     assert np.all(ft <= Scene.default()["joint.friction_coefficient"] * fn * (1 + 1e-9))
     assert np.max(np.abs(ex.ball_position - reg.ball_position)) < 1e-4
-    with pytest.raises(IntegrationError, match=r"regularised friction is stiffer .* "
-                                               r"joint.friction_regularization: 0"):
-        continue_from(permanent_contact, 50, **{"joint.friction_regularization": 1e-6})
+    _, sharp, c_sharp = continue_from(permanent_contact, 50, **{"joint.friction_regularization": 1e-6})
+    sharp_off = np.max(np.abs(sharp.ball_position - ex.ball_position))
+    assert sharp_off < 1e-7 and sharp_off < 0.01 * np.max(np.abs(reg.ball_position - ex.ball_position))
+    assert c_sharp[0] <= 1.3 * c_reg[0]

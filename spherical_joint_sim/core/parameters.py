@@ -56,6 +56,10 @@ FRICTION_LAWS = ("none", "paper", "coulomb")
 #: The integration methods a scene may name (the registry ``integrators.METHODS`` holds exactly these;
 #: a test keeps them equal). Named here so that validating a scene needs no integrator code.
 SOLVER_METHODS = ("dop853", "dopri5", "rodas4", "paper_euler")
+#: [m/s] v_s, the stick band of the Coulomb law: with joint.friction_regularization below it the slip
+#: sticks or departs where |v_t| < v_s (``physics.friction``). Named here so that validating a scene
+#: and describing the parameter need no physics code.
+STICK_SPEED = 3.0e-4
 
 
 #: Largest ARMA order the generator accepts: its exact stationary start solves a Lyapunov equation
@@ -107,8 +111,8 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=10.0, runtime=True),
     _p("joint.friction_regularization", "float", 1.0e-3,
        "slip speed below which friction is regularised (coulomb: |v_t|; paper: R2 |dphi/dt x n|); "
-       "0: the exact Coulomb law with a stick state (coulomb; an event-driven solver.method), the printed "
-       "law unregularised (paper)",
+       f"below {STICK_SPEED:g} (coulomb): a stick state where |v_t| < {STICK_SPEED:g} instead of the creep, "
+       "0 the exact Coulomb law (an event-driven solver.method); paper: 0 is the printed law unregularised",
        "m/s", low=0.0, high=100.0, runtime=True),
     _p("ball.mass", "float", 0.05, "m, joint (ball) mass", "kg", low=0.0, high=1.0e6, low_open=True),
     _p("ball.inertia", "float", 1.0e-3,

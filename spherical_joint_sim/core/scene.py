@@ -16,7 +16,8 @@ import yaml
 
 from .. import NODE_NAME
 from .arma import check_arma_coefficients
-from .parameters import PARAMETERS, ParameterError, coerce, flatten, nest, ros_parameters_from_file
+from .parameters import (PARAMETERS, STICK_SPEED, ParameterError, coerce, flatten, nest,
+                         ros_parameters_from_file)
 
 
 def _check_unit(name: str, vec: list[float]) -> None:
@@ -37,11 +38,12 @@ def _check_scene(v: Mapping[str, Any]) -> None:
             if v[name][0] != 0.0 or v[name][1] != 0.0:
                 raise ParameterError(f"{name} = {v[name]!r}: a planar scene keeps only the spin about z, "
                                      "the x and y components must be 0")
-    if (v["model.friction"] == "coulomb" and v["joint.friction_regularization"] == 0.0
+    if (v["model.friction"] == "coulomb" and v["joint.friction_regularization"] < STICK_SPEED
             and v["solver.method"] == "paper_euler"):
-        raise ParameterError("joint.friction_regularization = 0 (the exact Coulomb law) needs a method that "
-                             "locates stick and slip as events: solver.method dop853, dopri5 or rodas4, "
-                             "not paper_euler")
+        raise ParameterError(f"joint.friction_regularization = {v['joint.friction_regularization']!r} "
+                             f"(below {STICK_SPEED:g} m/s: the Coulomb law with a stick state) needs "
+                             "a method that locates stick and slip as events: solver.method dop853, dopri5 "
+                             "or rodas4, not paper_euler")
     if v["excitation.source"] == "arma":
         check_arma_coefficients(v["excitation.arma_ar"], v["excitation.arma_ma"])
 

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from ..physics import friction
 from ..physics import truss_cell as tc
 from . import driver
 from .base import C_EVENTS, IntegrationError, Method, register
@@ -71,8 +72,9 @@ class EventDriven(Method):
             return "check joint.contact_stiffness / joint.contact_damping for extreme values"
         if self._friction_is_stiffer(data):
             return (f"the regularised friction is stiffer than the contact: joint.friction_regularization "
-                    f"= {self.model.p[tc.P_VREG]:g} m/s; use joint.friction_regularization: 0 (the exact "
-                    "Coulomb law, with a stick state) or solver.method: rodas4")
+                    f"= {self.model.p[tc.P_VREG]:g} m/s; use one below {friction.STICK_SPEED:g} m/s (a stick "
+                    "state instead of the creep through the regularisation; 0: the exact Coulomb law) or "
+                    "solver.method: rodas4")
         return "the contact is too stiff for this explicit method: use solver.method: rodas4 or relax solver.rtol"
 
     def _friction_is_stiffer(self, data) -> bool:

@@ -31,7 +31,7 @@ from .base import C_EVALS, C_EVENTS, C_JAC, C_REJ, C_STATUS, C_STEPS
 from .events import DENSE_DOP853, DENSE_DOPRI5, HERMITE, NS, interpolate, locate, refine
 from .explicit_rk import dop853_dense_prepare, dop853_step, dopri5_dense_prepare, dopri5_step
 from .friction_events import (friction_margin, friction_mode_after, locate_friction, project_to_stick,
-                              settle_friction_mode, slip_step_limit, watches_friction)
+                              settle_friction_mode, watches_friction)
 from .rosenbrock import rodas4_step
 from .switched import contact_on, monitors_phi, rhs_mode, signs_of, switching
 
@@ -244,11 +244,6 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
         if t + 1.0001 * hs >= t_end:
             hs = t_end - t
             last = True
-        if watch_f and data[tc.D_FMODE] == friction.SLIP and contact_on(sl, sp, p):
-            lim = slip_step_limit(t, y, p, data, sl, sp)
-            if lim < hs:
-                hs = max(lim, hmin)
-                last = False
         err = _step(scheme, t, y, f0, hs, p, data, sl, sp, rtol, atol, W, piv, cnt)
         steps += 1
         if steps > MAX_STEPS:

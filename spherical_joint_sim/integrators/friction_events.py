@@ -1,21 +1,21 @@
-"""Stick and slip of the exact Coulomb law (``joint.friction_regularization: 0``) as events.
+"""Stick and slip of the Coulomb law with a stick state (``joint.friction_regularization`` below
+v_s = ``friction.STICK_SPEED``; 0: exact) as events.
 
 The regularised law turns every slip reversal into a force swing of 2 mu |F_c| within ~v_reg /
-(kappa mu |F_c|) (12 us in the default scene); an order-8 method resolves it in ~15 steps and ~7
-rejections at the default tolerance, however wide v_reg makes it. The exact law has a true switch
-there instead, which the event-driven integrators locate and restart at, as they do contact onset.
-The friction mode (``friction.SLIP``, ``STICK``, ``DEPART``) is held over a step in the run's data
-(``truss_cell.D_FMODE``); each mode's force is smooth, extended beyond its own switching surface:
+(kappa mu |F_c|) (12 us at the default v_reg); at a small v_reg that is too fast for an explicit
+method. A law with a stick state has a true switch there instead, which the event-driven integrators
+locate and restart at, as they do contact onset. The friction mode (``friction.SLIP``, ``STICK``,
+``DEPART``) is held over a step in the run's data (``truss_cell.D_FMODE``); each mode's force is
+smooth, extended beyond its own switching surface:
 
-* SLIP -> STICK or DEPART when |v_t| falls to STICK_SPEED (stick if the force that keeps the slip
+* SLIP -> STICK or DEPART when |v_t| falls to v_s (stick if the force that keeps the slip
   constant is inside the cone |F| <= mu |F_c|); entering STICK removes the residual slip by an impulse;
 * STICK -> DEPART when that force leaves the cone (breakaway);
-* DEPART -> SLIP when |v_t| reaches STICK_SPEED, -> STICK when the force re-enters the cone.
+* DEPART -> SLIP when |v_t| reaches v_s, -> STICK when the force re-enters the cone.
 
 Each switching function g is signed so that the held mode has g >= 0. Events are looked for at the
-step's end (one more field evaluation per step) and rooted on the cubic Hermite interpolant of
-the whole state; a crossing and recrossing inside one step is not seen (the SLIP law's stiffness
-near |v_t| = 0 keeps steps short there).
+step's end (one more slip evaluation per step) and rooted on the cubic Hermite interpolant of the
+whole state; a crossing and recrossing inside one step is not seen.
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from .switched import contact_on, raw_normal_force
 @njit
 def watches_friction(p):
     """Whether the scene's friction has stick and slip modes."""
-    return p[tc.P_ROT] != 0.0 and tc.exact_coulomb(p)
+    return p[tc.P_ROT] != 0.0 and tc.has_stick_state(p)
 
 
 @njit(inline="always")
@@ -94,23 +94,6 @@ def _speed_force_cone(t, y, p, data, sl, sp):
     j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
     vx, vy, vz, fx, fy, fz = tc.slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
     return math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(fx * fx + fy * fy + fz * fz), mu_fn
-
-
-@njit
-def slip_step_limit(t, y, p, data, sl, sp):
-    """Longest step in SLIP that ends at most half-way from |v_t| = STICK_SPEED to 0 by the slip's
-    present deceleration (inf when the slip grows). The SLIP law -mu F_n v_t / |v_t| is singular at
-    v_t = 0: a step that overshoots its switch by more reads that singularity and is rejected."""
-    j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
-    vx, vy, vz, fx, fy, fz = tc.slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
-    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if speed == 0.0:
-        return math.inf
-    # d|v_t|/dt = v_t/|v_t| . (g + kappa F_f) = -kappa (v_t/|v_t| . F_s + mu F_n) in SLIP
-    rate = -tc.slip_inverse_mass(p) * ((vx * fx + vy * fy + vz * fz) / speed + mu_fn)
-    if rate >= 0.0:
-        return math.inf
-    return (speed - 0.5 * friction.STICK_SPEED) / -rate
 
 
 @njit

@@ -11,18 +11,20 @@ its torque about the ball centre is R2 n x F_f (eq. 13).
 * ``COULOMB``: F_f = -mu |F_c| v_t / sqrt(|v_t|^2 + v_reg^2), v_t the tangential part of the full slip
   velocity of the ball's contact point against the socket's (translation + rotation of both). Its
   power F_f . v_t <= 0: it never gains energy. Smooth (C-infinity) regularised Coulomb.
-* ``COULOMB`` with v_reg = 0: exact (set-valued) Coulomb friction with a stick state, |F_f| <= mu |F_c|,
-  static and kinetic coefficients equal (the paper's "no sticktion": no static excess). Three modes,
-  decided by the state (``truss_cell.exact_coulomb``) or held by the event-driven integrators:
-  ``SLIP`` (|v_t| >= STICK_SPEED): F_f = -mu |F_c| v_t / |v_t|; ``STICK`` (|v_t| < STICK_SPEED and the
-  force that keeps v_t constant is within the cone): that force; ``DEPART`` (|v_t| < STICK_SPEED, the
-  force outside the cone): mu |F_c| along it, so the slip starts along the drive. Entering STICK
-  removes the residual slip by a tangential impulse (it only takes kinetic energy out).
+* ``COULOMB`` with v_reg below v_s = STICK_SPEED (0: exact, set-valued Coulomb friction): a stick
+  state, |F_f| <= mu |F_c|, static and kinetic coefficients equal (the paper's "no sticktion": no
+  static excess). Three modes, decided by the state (``truss_cell.coulomb_mode_force``) or held by the
+  event-driven integrators: ``SLIP`` (|v_t| >= v_s): the regularised law above (-mu |F_c| v_t / |v_t|
+  at v_reg = 0); ``STICK`` (|v_t| < v_s and the force that keeps v_t constant is within the cone):
+  that force; ``DEPART`` (|v_t| < v_s, the force outside the cone): mu |F_c| along it, so the slip
+  starts along the drive. Entering STICK removes the residual slip by a tangential impulse (it only
+  takes kinetic energy out). Where the regularised law would creep at |v_t| <= v_reg, this one sticks.
 """
 from __future__ import annotations
 
 import math
 
+from ..core import parameters
 from ..core.jit import njit
 
 NONE = 0
@@ -33,11 +35,11 @@ LAW_CODES = {"none": NONE, "paper": PAPER, "coulomb": COULOMB}
 
 # modes of the exact Coulomb law; AUTO: decide from the state
 SLIP, STICK, DEPART, AUTO = 1.0, 0.0, -1.0, 2.0
-#: [m/s] v_s: below this slip speed the exact law sticks or departs. Leaving the slip law there costs
-#: a velocity error of at most ~v_s over the ~v_s / (mu |F_c| (1/m + R2^2/I)) the slip would still take
-#: to stop, a position error ~1e-11 m in the default scene (1e-8 clearances); much larger and the SLIP
-#: law's direction, stiff as |v_t| -> 0 (rate |drive| / |v_t|), no longer limits the step.
-STICK_SPEED = 3.0e-4
+#: [m/s] v_s: below this slip speed a law with a stick state (v_reg < v_s) sticks or departs. Leaving
+#: the slip law there costs a velocity error of at most ~v_s over the ~v_s / (mu |F_c| (1/m + R2^2/I))
+#: the slip would still take to stop, a position error ~1e-11 m in the default scene; much smaller and
+#: the slip law's direction, stiff as |v_t| -> 0 (rate |drive| / |v_t|), limits the step.
+STICK_SPEED = parameters.STICK_SPEED
 
 
 @njit(inline="always")

@@ -290,7 +290,7 @@ def joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, data, mode):
     fz = -fn * nz                                        # eq. 1
     tx = ty = tz = 0.0
     if (p[P_ROT] != 0.0) and mu_fn != 0.0:
-        if exact_coulomb(p):
+        if has_stick_state(p):
             ffx, ffy, ffz, _ = coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode)
         else:
             w2x, w2y, w2z = spins(y, p)
@@ -308,9 +308,10 @@ def joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, data, mode):
 
 
 @njit(inline="always")
-def exact_coulomb(p):
-    """The Coulomb law without regularisation (v_reg = 0): stick, slip and depart modes."""
-    return p[P_FRICTION] == friction.COULOMB and p[P_VREG] == 0.0
+def has_stick_state(p):
+    """The Coulomb law with v_reg below the stick band v_s (``friction.STICK_SPEED``; 0: exact):
+    stick, slip and depart modes instead of the creep through the regularisation."""
+    return p[P_FRICTION] == friction.COULOMB and p[P_VREG] < friction.STICK_SPEED
 
 
 @njit(inline="always")
@@ -375,17 +376,19 @@ def slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn):
 
 @njit(inline="always")
 def coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode):
-    """(F_f, mode) of the exact Coulomb law in ``mode`` (friction.AUTO: the mode the state implies).
-    SLIP needs only the slip v_t; STICK and DEPART also the force F_s that keeps it constant."""
+    """(F_f, mode) of the Coulomb law with a stick state in ``mode`` (friction.AUTO: the mode the state
+    implies). SLIP is the regularised law itself (exact at v_reg = 0) and needs only the slip v_t;
+    STICK and DEPART also the force F_s that keeps it constant."""
     if mode == friction.SLIP or mode == friction.AUTO:
         w2x, w2y, w2z = spins(y, p)
         vtx, vty, vtz = friction.slip_velocity(p[P_R2], U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
                                                w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2])
         speed = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
         if mode == friction.SLIP or speed >= friction.STICK_SPEED:
-            if speed == 0.0:
+            scale = math.sqrt(speed * speed + p[P_VREG] * p[P_VREG])    # the regularised law's
+            if scale == 0.0:
                 return 0.0, 0.0, 0.0, friction.SLIP
-            k = -mu_fn / speed
+            k = -mu_fn / scale
             return k * vtx, k * vty, k * vtz, friction.SLIP
     _, _, _, fsx, fsy, fsz = slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
     size = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
