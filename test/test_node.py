@@ -383,11 +383,13 @@ def test_reset_sigterm_and_recording(start_node, probe, default_params_file, tmp
     assert result.success and "run-1.mcap" in result.message
     mark = len(probe.got[T.BALL_POSE])
     probe.spin_until(lambda: len(probe.got[T.BALL_POSE]) > mark + 200, 20, "samples after the reset", node)
-    stamps = probe.array(T.BALL_POSE)[0][mark:]
+    all_stamps = probe.array(T.BALL_POSE)[0]
+    stamps = all_stamps[mark:]
     restart = int(np.argmax(np.diff(stamps) < 0)) + 1 if np.any(np.diff(stamps) < 0) else 0
-    # stamps jump back (the probe may miss the first samples after the reset when it lags: a free
-    # run outpaces it and the sample QoS keeps the last 100; the recording below starts at t = 0)
-    assert restart > 0 or stamps[0] < 50_000_000, "no restart from t = 0 after the reset"
+    # stamps jump back, within what arrived after the reset or against the last one before it (the
+    # probe may miss the first samples after the reset when it lags: a free run outpaces it and the
+    # sample QoS keeps the last 100; the recording below starts at t = 0)
+    assert restart > 0 or stamps[0] < all_stamps[mark - 1], "no restart from t = 0 after the reset"
     scene = scene_of(default_params_file, node__realtime=False)
     dt_ns = int(T.stamp_ns(scene.sample_interval))
     samples = simulate(scene, stamps.max() * 1e-9)
@@ -603,8 +605,11 @@ def test_pacing_thread_holds_an_absolute_schedule():
     assert np.all(deadlines - nows <= period)
     steps = np.diff(deadlines) // period      # 1 when on time (a loaded machine may add some)
     assert steps[9] >= 5, steps              # after the slow 10th tick: the deadline after it
-    np.testing.assert_array_equal(due[1:], steps)     # the missed periods are caught up...
-    assert pacer.overruns == int((steps - 1).sum())   # ...and counted
+    # the missed periods are caught up (at most max_catch_up at once: a loaded machine may stretch
+    # the slow tick past it, the rest are lost periods) and counted
+    np.testing.assert_array_equal(due[1:], np.minimum(steps, pacer.max_catch_up))
+    assert pacer.overruns == int((steps - 1).sum())
+    assert pacer.lost_periods == int(np.maximum(steps - pacer.max_catch_up, 0).sum())
     assert pacer.intervals.values().size == 29
 
 

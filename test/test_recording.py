@@ -994,3 +994,45 @@ def test_frames_of_a_namespaced_cell_are_recorded_and_read_back(tmp_path):
                     "/excitation": "cell1/world"}
     run = R.read_run(path)
     np.testing.assert_allclose(run.ball_position, samples.ball_position)
+
+
+def _stamped_variants(payload: bytes) -> dict[str, bytes]:
+    """A sample message and ways to damage it (or not: big endian, trailing bytes)."""
+    frame_len = int.from_bytes(payload[12:16], "little")
+    values_at = len(payload) - (len(payload) - 16 - frame_len) // 8 * 8
+    big = bytearray(b"\x00\x00\x00\x00")
+    big += payload[4:8][::-1] + payload[8:12][::-1] + payload[12:16][::-1] + payload[16:values_at]
+    for i in range(values_at, len(payload), 8):
+        big += payload[i:i + 8][::-1]
+    not_utf8 = bytearray(payload)
+    not_utf8[16] = 0xFF
+    no_nul = bytearray(payload)
+    no_nul[15 + frame_len] = ord("x")
+    long_frame = bytearray(payload)
+    long_frame[12:16] = (frame_len + 40).to_bytes(4, "little")
+    return {"as written": payload, "big endian": bytes(big), "trailing bytes": payload + b"\0" * 8,
+            "one float short": payload[:-8], "one byte short": payload[:-1], "frame id not UTF-8": bytes(not_utf8),
+            "frame id not terminated": bytes(no_nul), "frame length past the floats": bytes(long_frame),
+            "a String": b"\x00\x01\x00\x00\x06\x00\x00\x00hello\x00", "empty": b"",
+            "bad encapsulation": b"\x07" + payload[1:]}
+
+
+def test_stamped_layout_check_agrees_with_rclpy_deserializer():
+    """replay checks the sample types' layout instead of deserializing each message: the check
+    accepts exactly what rclpy's deserializer reads back as the same message type."""
+    from rclpy.serialization import deserialize_message
+    from spherical_joint_sim.recording.cdr import STAMPED_VALUES, stamped_payload_ok
+    from spherical_joint_sim.ros.qos import message_class
+    payloads = R.cdr_payloads(synthetic_samples(2, seed=3))
+    for topic in T.SAMPLE_TOPICS:
+        type_name = T.TOPICS[topic].type
+        decoded = set()
+        for name, data in _stamped_variants(bytes(payloads[topic][1])).items():
+            try:
+                deserialize_message(data, message_class(type_name))
+                decoded.add(name)
+            except Exception:
+                pass
+            assert stamped_payload_ok(data, STAMPED_VALUES[type_name]) == (name in decoded), (topic, name)
+        assert decoded == {"as written", "big endian", "trailing bytes", "frame id not UTF-8",
+                           "frame id not terminated"}, topic

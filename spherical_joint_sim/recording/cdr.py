@@ -20,8 +20,8 @@ from mcap.opcode import Opcode
 
 from ..interface import topics as T
 
-__all__ = ["cdr_payloads", "message_records", "payload_dtype", "record_dtype", "RECORD_HEADER",
-           "MESSAGE_HEAD", "FRAME_LEN_OFFSET"]
+__all__ = ["cdr_payloads", "message_records", "payload_dtype", "record_dtype", "stamped_payload_ok",
+           "RECORD_HEADER", "MESSAGE_HEAD", "FRAME_LEN_OFFSET", "STAMPED_VALUES"]
 
 #: Bytes of an MCAP Message record before its payload: opcode, length, channel, sequence,
 #: log time, publish time.
@@ -30,6 +30,23 @@ RECORD_HEADER = 1 + 8 + 2 + 4 + 8 + 8
 MESSAGE_HEAD = RECORD_HEADER - 9
 #: Offset of the frame id's length (uint32) in a ``*Stamped`` record: CDR header, sec, nanosec.
 FRAME_LEN_OFFSET = RECORD_HEADER + 4 + 4 + 4
+
+
+#: The float64s after the header of each fixed-layout ``*Stamped`` type.
+STAMPED_VALUES = {T.WRENCH_STAMPED: 6, T.POSE_STAMPED: 7, T.VECTOR3_STAMPED: 3}
+
+
+def stamped_payload_ok(data, n_values: int) -> bool:
+    """Whether a CDR payload (either byte order) is a ``*Stamped`` message with ``n_values``
+    float64s: the 4-byte CDR header, sec, nanosec, the frame id (its length; rclpy reads any bytes in it, NUL or not), the padding that
+    aligns the float64s to 8, and at least the float64s (a deserializer ignores trailing bytes). What
+    deserializing it would check, at ~1/20 of the cost; the float64s may hold any bits."""
+    if len(data) < 17 or data[0] != 0 or data[1] > 1:
+        return False
+    n = int.from_bytes(data[12:16], "little" if data[1] else "big")
+    if n < 1 or 16 + n > len(data):
+        return False
+    return len(data) >= 16 + n + (-(12 + n) % 8) + 8 * n_values
 
 
 @functools.lru_cache(maxsize=64)

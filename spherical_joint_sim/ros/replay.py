@@ -36,6 +36,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..interface import topics as T
 from ..recording import ChannelInfo, iter_messages, read_channels
+from ..recording.cdr import STAMPED_VALUES, stamped_payload_ok
 from .qos import message_class, rclpy_qos
 
 #: [s] waited after every awaited publisher has a subscriber (``Replay.wait_for_subscribers``)
@@ -59,6 +60,7 @@ class Replay(Node):
             raise ValueError(f"{path}: no recorded topic matches {topics}")
         self.publishers_by_channel = {}
         self.classes_by_channel = {}
+        self.stamped_values_by_channel = {}   # float64s of a fixed-layout *Stamped type, else None
         for cid, info in self.channels.items():
             if info.message_encoding != "cdr":
                 raise ValueError(f"{path}: topic {info.topic} is {info.message_encoding!r}, "
@@ -67,6 +69,7 @@ class Replay(Node):
             default = interface.qos if interface else T.QosSpec(depth=10)
             qos = rclpy_qos(info.qos[0] if info.qos else default, default.depth)
             self.classes_by_channel[cid] = message_class(info.type)
+            self.stamped_values_by_channel[cid] = STAMPED_VALUES.get(info.type)
             self.publishers_by_channel[cid] = self.create_publisher(
                 self.classes_by_channel[cid], info.topic, qos)
         self.clock_publisher = None
@@ -132,17 +135,25 @@ class Replay(Node):
 
     def _decodes(self, message) -> bool:
         """Whether a payload is a message of its channel's type (never publish bytes a subscriber
-        cannot read: a recording may hold anything under any type name)."""
-        try:
-            deserialize_message(message.data, self.classes_by_channel[message.channel.id])
-            return True
-        except Exception:                     # rclpy raises whatever the C deserializer reports
+        cannot read: a recording may hold anything under any type name). The sample types' fixed
+        layout is checked directly (~1 us against ~17 us for deserializing, which would cap
+        ``--rate`` near 20 on a 1 kHz recording); other types are deserialized."""
+        n_values = self.stamped_values_by_channel[message.channel.id]
+        if n_values is not None:
+            ok = stamped_payload_ok(message.data, n_values)
+        else:
+            try:
+                deserialize_message(message.data, self.classes_by_channel[message.channel.id])
+                ok = True
+            except Exception:                 # rclpy raises whatever the C deserializer reports
+                ok = False
+        if not ok:
             topic = message.channel.topic
             if topic not in self.refused:
                 self.get_logger().error(f"{self.path}: a message on {topic} does not decode as "
                                         f"{message.channel.type}; such messages are not published")
             self.refused[topic] = self.refused.get(topic, 0) + 1
-            return False
+        return ok
 
     def report(self) -> str:
         """What was played, refused and lost (the final log line)."""
