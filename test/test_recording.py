@@ -166,24 +166,12 @@ def test_embedded_definitions_match_installed_msg_files():
         assert hashes[type_name] == TYPE_HASHES[type_name]
 
 
-#: The topic_type_hash values rosbag2 Jazzy writes (from the installed type descriptions); the
-#: package gets them from rosbags at run time.
-ROSBAG2_TYPE_HASHES = {
-    "geometry_msgs/msg/WrenchStamped":
-        "RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77",
-    "geometry_msgs/msg/PoseStamped":
-        "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
-    "geometry_msgs/msg/Vector3Stamped":
-        "RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a",
-    "rosgraph_msgs/msg/Clock":
-        "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564",
-}
-
-
-def test_type_hashes_from_rosbags_are_rosbag2s():
-    assert type_hashes() == ROSBAG2_TYPE_HASHES
-    assert set(ROSBAG2_TYPE_HASHES) == set(DEFINITIONS) >= {T.TOPICS[b].type
-                                                           for b in T.RECORDED_TOPICS}
+def test_recorded_type_hashes_are_rosbags():
+    """The kept RIHS01 hashes are what rosbags computes from its Jazzy store (rosbag2's values)."""
+    from spherical_joint_sim.interface.msgdefs import RECORDED_TYPE_HASHES, jazzy_typestore
+    assert {name: jazzy_typestore().hash_rihs01(name) for name in DEFINITIONS} == RECORDED_TYPE_HASHES
+    assert type_hashes() == RECORDED_TYPE_HASHES
+    assert set(RECORDED_TYPE_HASHES) == set(DEFINITIONS) >= {T.TOPICS[b].type for b in T.RECORDED_TOPICS}
 
 
 def test_embedded_definitions_define_the_jazzy_types():

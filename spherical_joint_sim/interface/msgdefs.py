@@ -7,9 +7,9 @@ embedded so that recording needs no ROS share directory; ``test/test_recording.p
 full texts with those built from the installed files and checks that they define the same fields
 as rosbags' Jazzy typestore.
 
-The ``RIHS01_`` type description hashes (rosbag2's ``topic_type_hash``) come from rosbags
-(``get_typestore(Stores.ROS2_JAZZY).hash_rihs01``, computed once per process); a test pins them to
-the values rosbag2 writes. The texts are not taken from rosbags' ``generate_msgdef``: it writes a
+The ``RIHS01_`` type description hashes (rosbag2's ``topic_type_hash``) of these types are kept
+as values (``RECORDED_TYPE_HASHES``; a test holds them to rosbags'
+``get_typestore(Stores.ROS2_JAZZY).hash_rihs01``); other types' come from rosbags. The texts are not taken from rosbags' ``generate_msgdef``: it writes a
 different, equivalent text (comments and blank lines dropped, every type name fully qualified,
 ``float64 w 1``'s default value dropped, dependencies in order of first use rather than sorted),
 which every reader here accepts (rosbags, mcap_ros2, our reader: they parse the fields) but which
@@ -184,6 +184,21 @@ DEFINITIONS: dict[str, str] = {name: full_text(name, _embedded) for name in (
 )}
 
 
+#: The ``RIHS01_`` hashes of ``DEFINITIONS``' types, as rosbag2 Jazzy writes them. Kept as values so
+#: that recording builds no typestore (~0.2 s a process); a test holds them to rosbags' ``hash_rihs01``
+#: (and, where ROS is installed, to the type description files).
+RECORDED_TYPE_HASHES: dict[str, str] = {
+    "geometry_msgs/msg/WrenchStamped":
+        "RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77",
+    "geometry_msgs/msg/PoseStamped":
+        "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    "geometry_msgs/msg/Vector3Stamped":
+        "RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a",
+    "rosgraph_msgs/msg/Clock":
+        "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564",
+}
+
+
 @functools.cache
 def jazzy_typestore():
     """rosbags' Jazzy typestore, built once per process (~0.2 s: only when it is asked for)."""
@@ -193,7 +208,10 @@ def jazzy_typestore():
 
 @functools.cache
 def type_hash(type_name: str) -> str:
-    """The ``RIHS01_`` type description hash of a Jazzy message type (rosbags computes it)."""
+    """The ``RIHS01_`` type description hash of a Jazzy message type (``RECORDED_TYPE_HASHES``, else
+    rosbags computes it)."""
+    if type_name in RECORDED_TYPE_HASHES:
+        return RECORDED_TYPE_HASHES[type_name]
     try:
         return jazzy_typestore().hash_rihs01(type_name)
     except KeyError:
