@@ -83,8 +83,9 @@ def tangential_and_normal(samples):
     return np.linalg.norm(ft, axis=1), np.abs(fn)
 
 
-def test_belt_stick_slip_follows_the_closed_form(belt):
-    sim, s = belt.run(**EXACT)
+@pytest.mark.parametrize("method", ["dop853", "dopri5", "rodas4"])
+def test_belt_stick_slip_follows_the_closed_form(belt, method):
+    sim, s = belt.run(**EXACT, **{"solver.method": method})
     u = -s.ball_position[:, 1]
     err = np.max(np.abs(u - belt.u(s.t)))
     assert err < 1e-3 * belt.ub, f"max |u - closed form| = {err / belt.ub:.3g} u_b"
