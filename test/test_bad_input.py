@@ -60,6 +60,8 @@ FILE_CASES = [
     ("rate zero", _params("node:\n  rate: 0.0"), [], ["node.rate", "out of range"]),
     ("exact coulomb, fixed step", _params("joint:\n  friction_regularization: 0.0\nsolver:\n  method: paper_euler"),
      [], ["joint.friction_regularization", "paper_euler"]),
+    ("printed law unregularised", _params("model:\n  friction: paper\njoint:\n  friction_regularization: 0.0"),
+     [], ["joint.friction_regularization", "paper"]),
 ]
 
 #: (id, command-line words after the parameters file, words the message must contain)

@@ -15,6 +15,7 @@ import pytest
 from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.integrators import IntegrationError
 from spherical_joint_sim.physics import friction
+from spherical_joint_sim.physics import truss_cell as tc
 from spherical_joint_sim.simulation import Simulation
 
 EXACT = {"joint.friction_regularization": 0.0}
@@ -220,3 +221,57 @@ def test_exact_law_runs_the_permanent_contact_phase(permanent_contact):
     sharp_off = np.max(np.abs(sharp.ball_position - ex.ball_position))
     assert sharp_off < 1e-7 and sharp_off < 0.01 * np.max(np.abs(reg.ball_position - ex.ball_position))
     assert c_sharp[0] <= 1.3 * c_reg[0]
+
+
+def test_a_stick_does_not_outlive_a_jump_of_the_socket_velocity():
+    """ARMA excitation: the prescribed socket is piecewise linear, its velocity jumps at every sample
+    and with it the slip of a stuck contact. The mode is re-derived there: the stick law gains no more
+    energy than the regularised law (a held stick kept the jumped slip: peak 1.1 J against 0.12 J)."""
+    def peak(v_reg):
+        sim = Simulation(Scene.default().with_values({"joint.friction_regularization": v_reg,
+                                                      "excitation.source": "arma",
+                                                      "joint.friction_coefficient": 1.0}))
+        return sim.step(2000).energy.max()
+    assert peak(0.0) < 1.5 * peak(1e-3)
+
+
+@pytest.mark.parametrize("v_reg", [1e-3, 1e-4, 0.0])
+def test_friction_never_gains_energy_at_a_reversal_through_the_band(v_reg):
+    """Undamped ball on its link, sliding along a still wall and sampled every microsecond: at the
+    reversal the link pulls harder than mu F_n, so the slip passes through the band into DEPART, whose
+    force must not push the slip it meets (E rose by 2.2e-7 E0 per sample before the projection)."""
+    scene = Scene.default().with_values({
+        "joint.friction_regularization": v_reg, "excitation.source": "topic", "model.dimension": "planar",
+        "excitation.direction": [1.0, 0.0, 0.0], "socket.angular_velocity": [0.0, 0.0, 0.0],
+        "ball.inertia": 1e3, "ball.link_damping": 0.0, "joint.contact_damping": 0.0,
+        "joint.friction_coefficient": 0.1, "ball.initial_velocity": [0.0, 0.05, 0.0],
+        "ball.initial_position": [2e-4, 0.0, 0.0], "node.rate": 1e6})
+    sim = Simulation(scene)
+    sim.set_input([1.204e-3, 0.0, 0.0])
+    s = sim.step(4000)
+    assert np.all(s.penetration > 0.0)
+    assert np.diff(s.energy).max() <= 1e-9 * s.energy[0]
+    if v_reg < friction.STICK_SPEED:
+        assert sim.method.events >= 2                     # it went through the band
+
+
+def test_zero_clearance_with_the_stick_state_stays_finite():
+    """joint.clearance 0: the ball starts at the socket centre, where there is no contact direction."""
+    s = Simulation(Scene.default().with_values({"joint.clearance": 0.0, **EXACT})).step(20)
+    assert np.all(np.isfinite(s.ball_position)) and np.all(np.isfinite(s.force))
+
+
+def test_no_friction_events_without_friction():
+    """mu = 0 (what joint.friction_variation's clip at 0 gives) in a contact with |v_t| < v_s: there
+    is nothing to stick with, so no zero-length SLIP <-> DEPART events (there were 4 a step)."""
+    scene = Scene.default().with_values({
+        **EXACT, "excitation.source": "topic", "socket.angular_velocity": [0.0, 0.0, 0.0],
+        "joint.friction_coefficient": 0.01})
+    sim = Simulation(scene)
+    sim.set_input([1.2e-3, 0.0, 0.0])
+    sim.step(300)
+    before = sim.method.counters.copy()
+    sim.source.write_interval(sim.k, sim.dt, sim.data)
+    sim.data[tc.D_MU] = 0.0
+    sim.method.advance(sim.t, sim.y, sim.t + sim.dt, sim.data)
+    assert (sim.method.counters - before)[3] == 0

@@ -998,7 +998,8 @@ def _stamped_variants(payload: bytes) -> dict[str, bytes]:
     no_nul[15 + frame_len] = ord("x")
     long_frame = bytearray(payload)
     long_frame[12:16] = (frame_len + 40).to_bytes(4, "little")
-    return {"as written": payload, "big endian": bytes(big), "trailing bytes": payload + b"\0" * 8,
+    empty_frame = payload[:12] + (0).to_bytes(4, "little") + b"\0" * 4 + payload[values_at:]
+    return {"as written": payload, "empty frame id": empty_frame, "big endian": bytes(big), "trailing bytes": payload + b"\0" * 8,
             "one float short": payload[:-8], "one byte short": payload[:-1], "frame id not UTF-8": bytes(not_utf8),
             "frame id not terminated": bytes(no_nul), "frame length past the floats": bytes(long_frame),
             "a String": b"\x00\x01\x00\x00\x06\x00\x00\x00hello\x00", "empty": b"",
@@ -1022,5 +1023,5 @@ def test_stamped_layout_check_agrees_with_rclpy_deserializer():
             except Exception:
                 pass
             assert stamped_payload_ok(data, STAMPED_VALUES[type_name]) == (name in decoded), (topic, name)
-        assert decoded == {"as written", "big endian", "trailing bytes", "frame id not UTF-8",
-                           "frame id not terminated"}, topic
+        assert decoded == {"as written", "empty frame id", "big endian", "trailing bytes",
+                           "frame id not UTF-8", "frame id not terminated"}, topic

@@ -112,7 +112,7 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
     _p("joint.friction_regularization", "float", 1.0e-3,
        "slip speed below which friction is regularised (coulomb: |v_t|; paper: R2 |dphi/dt x n|); "
        f"below {STICK_SPEED:g} (coulomb): a stick state where |v_t| < {STICK_SPEED:g} instead of the creep, "
-       "0 the exact Coulomb law (an event-driven solver.method); paper: 0 is the printed law unregularised",
+       "0 the exact Coulomb law (an event-driven solver.method); paper: > 0",
        "m/s", low=0.0, high=100.0, runtime=True),
     _p("ball.mass", "float", 0.05, "m, joint (ball) mass", "kg", low=0.0, high=1.0e6, low_open=True),
     _p("ball.inertia", "float", 1.0e-3,

@@ -38,6 +38,10 @@ def _check_scene(v: Mapping[str, Any]) -> None:
             if v[name][0] != 0.0 or v[name][1] != 0.0:
                 raise ParameterError(f"{name} = {v[name]!r}: a planar scene keeps only the spin about z, "
                                      "the x and y components must be 0")
+    if v["model.friction"] == "paper" and v["joint.friction_regularization"] == 0.0:
+        raise ParameterError("joint.friction_regularization = 0.0: the printed friction law (model.friction: "
+                             "paper) needs a regularisation > 0 (its direction is 0/0 at zero relative spin "
+                             "and nothing locates its switch); the stick state is the coulomb law's")
     if (v["model.friction"] == "coulomb" and v["joint.friction_regularization"] < STICK_SPEED
             and v["solver.method"] == "paper_euler"):
         raise ParameterError(f"joint.friction_regularization = {v['joint.friction_regularization']!r} "

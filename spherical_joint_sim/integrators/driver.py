@@ -30,7 +30,7 @@ from ..physics import truss_cell as tc
 from .base import C_EVALS, C_EVENTS, C_JAC, C_REJ, C_STATUS, C_STEPS
 from .events import DENSE_DOP853, DENSE_DOPRI5, HERMITE, NS, interpolate, locate, refine
 from .explicit_rk import dop853_dense_prepare, dop853_step, dopri5_dense_prepare, dopri5_step
-from .friction_events import (friction_margin, friction_mode_after, locate_friction, project_to_stick,
+from .friction_events import (enter_friction_mode, friction_margin, friction_mode_after, locate_friction,
                               settle_friction_mode, watches_friction)
 from .rosenbrock import rodas4_step
 from .switched import contact_on, monitors_phi, rhs_mode, signs_of, switching
@@ -218,8 +218,8 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
     watch = monitors_phi(p, data)
     tc.set_phase_reference(t, data)                   # the excitation's phase, cheap within the interval
     watch_f = watches_friction(p)                     # exact Coulomb: stick and slip are events too
-    if watch_f and (not same or data[tc.D_FMODE] == friction.AUTO):
-        settle_friction_mode(t, y, p, data, sl, sp)
+    if watch_f:                                       # a sampled source's velocity jumps between
+        settle_friction_mode(t, y, p, data, sl, sp)   # intervals: the slip may have jumped too
     gf0 = 0.0
     gf_ok = False                                     # gf0 is g of the held friction mode at (t, y)
     fzero = 0
@@ -279,10 +279,7 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
                     fzero = 0
                 else:
                     fzero += 1
-                nxt = friction_mode_after(t, y, p, data, sl, sp, mode)
-                data[tc.D_FMODE] = nxt
-                if nxt == friction.STICK:
-                    project_to_stick(t, y, p, data, sl, sp)
+                enter_friction_mode(t, y, p, data, sl, sp, friction_mode_after(t, y, p, data, sl, sp, mode))
                 cnt[C_EVENTS] += 1
                 gs[2, NS] = 0.0
                 gf_ok = False

@@ -9,9 +9,14 @@ locate and restart at, as they do contact onset. The friction mode (``friction.S
 smooth, extended beyond its own switching surface:
 
 * SLIP -> STICK or DEPART when |v_t| falls to v_s (stick if the force that keeps the slip
-  constant is inside the cone |F| <= mu |F_c|); entering STICK removes the residual slip by an impulse;
+  constant is inside the cone |F| <= mu |F_c|, else a reversal through the band);
 * STICK -> DEPART when that force leaves the cone (breakaway);
 * DEPART -> SLIP when |v_t| reaches v_s, -> STICK when the force re-enters the cone.
+
+Entering STICK, or DEPART from another mode, removes the residual slip by an impulse
+(``enter_friction_mode``). The mode is re-derived from the state at the start of every call
+(``settle_friction_mode``): between output intervals a sampled excitation's velocity jumps, and the
+friction coefficient or the parameters may change. Without friction (mu F_n <= 0) nothing sticks.
 
 Each switching function g is signed so that the held mode has g >= 0. Events are looked for at the
 step's end (one more slip evaluation per step) and rooted on the cubic Hermite interpolant of the
@@ -25,7 +30,7 @@ from ..core.jit import njit
 from ..physics import friction
 from ..physics import truss_cell as tc
 from .events import hermite
-from .switched import contact_on, raw_normal_force
+from .switched import contact_on, held_contact
 
 
 @njit
@@ -35,22 +40,20 @@ def watches_friction(p):
 
 
 @njit(inline="always")
-def _held_contact(t, y, p, data, sl, sp):
-    """(j, U, n, F_n, mu F_n) with the contact mode held, as ``switched.rhs_mode`` takes them."""
+def _held_contact(t, y, p, data, sp):
+    """(j, U, n, F_n, mu F_n) with the contact mode held (``switched.held_contact``; U = 0: none)."""
     j = tc.relative_motion(t, y, p, data)
-    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
-    nx, ny, nz = j.dx / U, j.dy / U, j.dz / U
-    u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz
-    kp, cp = tc.contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
-    fn = raw_normal_force(p[tc.P_CONTACT], U - p[tc.P_DELTA], u_dot, kp, cp, p[tc.P_EXP], p[tc.P_ALPHA])
-    return j, U, nx, ny, nz, fn, data[tc.D_MU] * sp * fn
+    U, nx, ny, nz, fn, mu_fn = held_contact(t, j, p, data, sp)
+    return j, U, nx, ny, nz, fn, mu_fn
 
 
 @njit(inline="always")
 def _slip_speed(t, y, p, data):
-    """|v_t| at (t, y): what the SLIP mode's margin needs (no normal or stick force)."""
+    """|v_t| at (t, y): what the SLIP mode's margin needs (no normal or stick force); inf at U = 0."""
     j = tc.relative_motion(t, y, p, data)
     U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
+    if U == 0.0:
+        return math.inf
     w2x, w2y, w2z = tc.spins(y, p)
     vx, vy, vz = friction.slip_velocity(p[tc.P_R2], U, j.dx / U, j.dy / U, j.dz / U, j.dvx, j.dvy, j.dvz,
                                         w2x, w2y, w2z, p[tc.P_W1], p[tc.P_W1 + 1], p[tc.P_W1 + 2])
@@ -60,12 +63,16 @@ def _slip_speed(t, y, p, data):
 @njit
 def friction_margin(t, y, p, data, sl, sp, mode):
     """g >= 0 while ``mode`` holds (``friction_mode_after`` names the mode that follows where g < 0).
-    SLIP: (|v_t| - v_s) / v_s; STICK: the cone's margin (mu F_n - |F_s|) / mu F_n; DEPART: the
-    smaller of (v_s - |v_t|) / v_s and the cone's excess (|F_s| - mu F_n) / mu F_n."""
+    SLIP: (|v_t| - v_s) / v_s, or 1 while there is no friction to stick with (mu F_n <= 0); STICK:
+    the cone's margin (mu F_n - |F_s|) / mu F_n; DEPART: the smaller of (v_s - |v_t|) / v_s and the
+    cone's excess (|F_s| - mu F_n) / mu F_n; STICK and DEPART: -1 without friction."""
     vs = friction.STICK_SPEED
     if mode == friction.SLIP:                          # the mode held most of the time: cheapest
-        return (_slip_speed(t, y, p, data) - vs) / vs
-    speed, force, mu_fn = _speed_force_cone(t, y, p, data, sl, sp)
+        g = (_slip_speed(t, y, p, data) - vs) / vs
+        if g >= 0.0:
+            return g
+        return g if _speed_force_cone(t, y, p, data, sp)[2] > 0.0 else 1.0
+    speed, force, mu_fn = _speed_force_cone(t, y, p, data, sp)
     if mu_fn <= 0.0:
         return -1.0
     if mode == friction.STICK:
@@ -77,36 +84,50 @@ def friction_margin(t, y, p, data, sl, sp, mode):
 def friction_mode_after(t, y, p, data, sl, sp, mode):
     """The mode that follows ``mode`` at (t, y), where its margin has fallen below zero."""
     vs = friction.STICK_SPEED
-    speed, force, mu_fn = _speed_force_cone(t, y, p, data, sl, sp)
-    inside = force <= mu_fn and mu_fn > 0.0
+    speed, force, mu_fn = _speed_force_cone(t, y, p, data, sp)
+    if mu_fn <= 0.0:
+        return friction.SLIP                           # no friction: nothing sticks
+    inside = force <= mu_fn
     if mode == friction.SLIP:
         return friction.STICK if inside else friction.DEPART
     if mode == friction.STICK:
         return friction.DEPART
-    if mu_fn <= 0.0 or (vs - speed) / vs <= (force - mu_fn) / mu_fn:
+    if (vs - speed) / vs <= (force - mu_fn) / mu_fn:
         return friction.SLIP
     return friction.STICK
 
 
 @njit(inline="always")
-def _speed_force_cone(t, y, p, data, sl, sp):
-    """(|v_t|, |F_s|, mu F_n): slip speed, the force that keeps the slip constant, the cone."""
-    j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
+def _speed_force_cone(t, y, p, data, sp):
+    """(|v_t|, |F_s|, mu F_n): slip speed, the force that keeps the slip constant, the cone
+    (inf, 0, 0 at U = 0: no contact direction, no friction)."""
+    j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sp)
+    if U == 0.0:
+        return math.inf, 0.0, 0.0
     vx, vy, vz, fx, fy, fz = tc.slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
     return math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(fx * fx + fy * fy + fz * fz), mu_fn
 
 
 @njit
+def enter_friction_mode(t, y, p, data, sl, sp, mode):
+    """Hold ``mode`` from (t, y) on. Entering STICK, or DEPART from another mode, first removes the
+    residual slip (``project_to_stick``): a slip still moving inside the band must not meet a force
+    that no longer opposes it (DEPART's force points along the drive), and a stick holds v_t = 0."""
+    if mode == friction.STICK or (mode == friction.DEPART and data[tc.D_FMODE] != friction.DEPART):
+        project_to_stick(t, y, p, data, sl, sp)
+    data[tc.D_FMODE] = mode
+
+
+@njit
 def settle_friction_mode(t, y, p, data, sl, sp):
     """Hold the mode the state implies (as ``truss_cell.coulomb_mode_force`` decides it) from (t, y)
-    on; a STICK removes the residual slip (``project_to_stick``), as a stick event does."""
+    on, entering it as an event would (``enter_friction_mode``)."""
     mode = friction.SLIP
     if contact_on(sl, sp, p):
-        j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sl, sp)
-        _, _, _, mode = tc.coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, friction.AUTO)
-        if mode == friction.STICK:
-            project_to_stick(t, y, p, data, sl, sp)
-    data[tc.D_FMODE] = mode
+        j, U, nx, ny, nz, fn, mu_fn = _held_contact(t, y, p, data, sp)
+        if U > 0.0 and mu_fn > 0.0:                    # (no friction: nothing sticks)
+            _, _, _, mode = tc.coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, friction.AUTO)
+    enter_friction_mode(t, y, p, data, sl, sp, mode)
 
 
 @njit
@@ -114,7 +135,9 @@ def project_to_stick(t, y, p, data, sl, sp):
     """Remove the slip v_t by a tangential impulse P = -v_t / kappa at the contact point: the ball
     takes P (translation P/m, spin R2 n x P / I), a dynamic socket -P. Kinetic energy drops by
     |v_t|^2 / (2 kappa)."""
-    j, U, nx, ny, nz, fn, _ = _held_contact(t, y, p, data, sl, sp)
+    j, U, nx, ny, nz, fn, _ = _held_contact(t, y, p, data, sp)
+    if U == 0.0:
+        return
     vx, vy, vz, _, _, _ = tc.slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
     k = -1.0 / tc.slip_inverse_mass(p)
     px, py, pz = k * vx, k * vy, k * vz
@@ -154,8 +177,8 @@ def locate_friction(t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode, g0, tol)
     """(theta, g at the step's end): theta of the first friction event in (0, 1], 2.0 when none.
     g0: g at the step's start (>= 0 unless the held mode is already violated: theta 0)."""
     g1 = friction_margin(t0 + h, y1, p, data, sl, sp, mode)
-    if g1 >= 0.0:
-        return 2.0, g1
+    if g1 >= 0.0:                      # (a start just short of the last switch's surface, where the
+        return 2.0, g1                 # step to it landed, is not a new event)
     if g0 < 0.0:                       # violated from the start: switch right there
         return 0.0, g1
     a, ga, b, gb = 0.0, g0, 1.0, g1

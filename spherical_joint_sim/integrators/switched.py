@@ -114,21 +114,32 @@ def signs_of(t, y, p, data):
     return (1.0 if lam >= 0.0 else -1.0), (1.0 if phi >= 0.0 else -1.0)
 
 
+@njit(inline="always")
+def held_contact(t, j, p, data, s_phi):
+    """(U, n, F_n, mu s_phi F_n) of a held contact at the relative motion j (eq. 1-3, 11): the raw
+    normal law, its sign held; all zero when U = 0 (no contact direction)."""
+    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
+    if U == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    inv_u = 1.0 / U
+    nx = j.dx * inv_u
+    ny = j.dy * inv_u
+    nz = j.dz * inv_u
+    u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz
+    kp, cp = tc.contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
+    fn = raw_normal_force(p[tc.P_CONTACT], U - p[tc.P_DELTA], u_dot, kp, cp, p[tc.P_EXP], p[tc.P_ALPHA])
+    return U, nx, ny, nz, fn, data[tc.D_MU] * s_phi * fn
+
+
 @njit
 def rhs_mode(t, y, p, data, s_lam, s_phi, out):
     """dy/dt of eq. 19/23 (reduced state, as ``truss_cell.rhs``) with the contact mode held."""
     j = tc.relative_motion(t, y, p, data)
     fx = fy = fz = tx = ty = tz = 0.0
-    U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
-    if contact_on(s_lam, s_phi, p) and U > 0.0:
-        inv_u = 1.0 / U
-        nx = j.dx * inv_u
-        ny = j.dy * inv_u
-        nz = j.dz * inv_u
-        u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz
-        kp, cp = tc.contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
-        fn = raw_normal_force(p[tc.P_CONTACT], U - p[tc.P_DELTA], u_dot, kp, cp, p[tc.P_EXP], p[tc.P_ALPHA])
-        fx, fy, fz, tx, ty, tz = tc.joint_wrench(t, fn, data[tc.D_MU] * s_phi * fn, U, nx, ny, nz, j,
-                                                 y, p, data, data[tc.D_FMODE])
+    if contact_on(s_lam, s_phi, p):
+        U, nx, ny, nz, fn, mu_fn = held_contact(t, j, p, data, s_phi)
+        if U > 0.0:
+            fx, fy, fz, tx, ty, tz = tc.joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, data,
+                                                     data[tc.D_FMODE])
     tc.assemble(y, p, j.r1x, j.r1y, j.r1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz, j.v1x, j.v1y, j.v1z,
                 fx, fy, fz, tx, ty, tz, out)

@@ -482,9 +482,9 @@ def gap(t, y, p, data):
 @njit
 def friction_relaxation_rate(t, y, p, data):
     """kappa mu |F_n| / v_reg [1/s]: the rate at which the regularised Coulomb law relaxes a slip
-    below v_reg (its stiffness near v_t = 0); 0 without contact, friction or regularisation."""
-    if p[P_FRICTION] != friction.COULOMB or p[P_VREG] == 0.0 or p[P_ROT] == 0.0:
-        return 0.0
+    below v_reg (its stiffness near v_t = 0); 0 without contact or friction, or with a stick state."""
+    if p[P_FRICTION] != friction.COULOMB or has_stick_state(p) or p[P_ROT] == 0.0:
+        return 0.0                         # (with a stick state the slip law is not used below v_s)
     s = joint_state(t, y, p, data)
     if s.lam < 0.0:
         return 0.0

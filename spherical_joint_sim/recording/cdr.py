@@ -44,7 +44,7 @@ def stamped_payload_ok(data, n_values: int) -> bool:
     if len(data) < 17 or data[0] != 0 or data[1] > 1:
         return False
     n = int.from_bytes(data[12:16], "little" if data[1] else "big")
-    if n < 1 or 16 + n > len(data):
+    if 16 + n > len(data):
         return False
     return len(data) >= 16 + n + (-(12 + n) % 8) + 8 * n_values
 
