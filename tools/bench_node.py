@@ -7,17 +7,22 @@
                                                               # in windows of simulated time
 
 Starts ``python -m spherical_joint_sim.ros.node`` on config/truss_cell.yaml in a private ROS domain
-(loopback only), subscribes to wrench, ball_pose, socket_pose and /diagnostics from this process,
-and prints the node's own diagnostics (real-time factor, overruns, tick-interval jitter p99) and what
-the subscriber saw (messages per second, inter-arrival p99).
+(loopback only), subscribes to /diagnostics (or /clock) from this process, and prints the node's own
+diagnostics (real-time factor, overruns, tick-interval jitter p99). The subscriber to wrench,
+ball_pose and socket_pose is a third process, ``tools/bench_subscriber.py``'s (what a user would
+write: rclpy's EventsExecutor, raw callbacks counting each message by its header stamp, unless
+``--sub-executor`` / ``--sub-messages`` say otherwise): it reports, per topic, how many of the messages
+the node published it received (the stamps are a sequence: none skipped), so whether it kept up.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -40,26 +45,91 @@ def private_ros() -> None:
     sys.path.insert(0, str(ROOT))
 
 
-def start_node(realtime: str, extra: list[str], fifo: int | None = None) -> subprocess.Popen:
-    """The node on config/truss_cell.yaml in a subprocess (under ``chrt -f fifo`` if given)."""
+def on_cpu(cpu: int | None):
+    """A ``preexec_fn`` that keeps a child (all its threads) on one CPU; None: no pinning."""
+    return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
+
+
+def child_env(profile: str | None = None) -> dict:
+    """A child's environment: this checkout importable; a Fast DDS XML profile if given."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    if profile:
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(profile).resolve())
+    return env
+
+
+def start_node(realtime: str, extra: list[str], fifo: int | None = None, cpu: int | None = None,
+               profile: str | None = None) -> subprocess.Popen:
+    """The node on config/truss_cell.yaml in a subprocess (under ``chrt -f fifo`` if given, on
+    ``cpu`` alone if given, with a Fast DDS profile if given)."""
     cmd = (["chrt", "-f", str(fifo)] if fifo else []) + [
         sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file",
         str(CONFIG), "-p", f"node.realtime:={realtime}"]
     for e in extra:
         cmd += ["-p", e]
-    return subprocess.Popen(cmd, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    return subprocess.Popen(cmd, env=child_env(profile), preexec_fn=on_cpu(cpu))
 
 
-def subscribe_samples(probe, on_wrench=lambda m: None) -> None:
-    """Subscriptions to wrench, ball_pose and socket_pose with the interface's QoS."""
-    from geometry_msgs.msg import PoseStamped, WrenchStamped
+def node_rate(extra: list[str]) -> float:
+    """node.rate [Hz] of the run: a ``-p node.rate:=X`` given, else config/truss_cell.yaml's."""
+    for e in extra:
+        name, _, value = e.partition(":=")
+        if name == "node.rate":
+            return float(value)
+    import yaml
+    return float(yaml.safe_load(CONFIG.read_text())["spherical_joint_sim"]["ros__parameters"]["node"]["rate"])
 
-    from spherical_joint_sim.interface import topics as T
-    from spherical_joint_sim.ros.qos import rclpy_qos
-    qos = rclpy_qos(T.SAMPLE_QOS)
-    probe.create_subscription(WrenchStamped, T.WRENCH, on_wrench, qos)
-    probe.create_subscription(PoseStamped, T.BALL_POSE, lambda m: None, qos)
-    probe.create_subscription(PoseStamped, T.SOCKET_POSE, lambda m: None, qos)
+
+class Subscriber:
+    """The subscriber to the sample topics in a process of its own (``bench_subscriber.py --role
+    node-subscriber``): started before the node, ``ready`` once it sees the node's three
+    publishers; ``finish`` stops it and returns its report (per topic received and published)."""
+
+    def __init__(self, args, rate: float, windows: list[tuple[float, float]] | None = None):
+        cmd = [sys.executable, str(ROOT / "tools" / "bench_subscriber.py"), "--role", "node-subscriber",
+               "--executor", args.sub_executor, "--depth", str(args.sub_depth),
+               "--step-ns", str(int(round(1e9 / rate)))]
+        cmd += [] if args.sub_messages else ["--raw"]
+        cmd += ["--windows", ",".join(f"{a!r}:{b!r}" for a, b in windows)] if windows else []
+        self.kind = (f"{args.sub_executor} executor, {'message' if args.sub_messages else 'raw'} "
+                     f"callbacks, keep last {args.sub_depth or 'all'}{', on CPU 1' if args.pin else ''}"
+                     f"{', Fast DDS profile ' + Path(args.fastdds_profile).name if args.fastdds_profile else ''}")
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=child_env(args.fastdds_profile),
+                                     preexec_fn=on_cpu(1 if args.pin else None))
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def ready(self) -> bool:
+        return "ready\n" in self.lines
+
+    def warmed_up(self) -> None:
+        """Count from here on (the report's ``since_first``, CPU and wall time)."""
+        self.proc.send_signal(signal.SIGUSR1)
+
+    def finish(self, timeout: float = 30) -> dict | None:
+        """SIGTERM (it reports and exits); None if it died or said nothing."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        self._reader.join(timeout=5)
+        reports = [line for line in self.lines if line.startswith("{")]
+        return json.loads(reports[-1]) if reports else None
+
+
+def print_kept_up(counts: dict[str, list[int]], indent: str = "    ") -> bool:
+    """Per topic received / published; whether every message was received."""
+    for topic, (received, published) in counts.items():
+        print(f"{indent}{topic:12s} received {received:7d} of {published:7d} published, missed "
+              f"{published - received} ({100 * (published - received) / max(published, 1):.2f} %)")
+    return all(r == p for r, p in counts.values())
 
 
 def spin_while(probe, condition) -> None:
@@ -68,13 +138,21 @@ def spin_while(probe, condition) -> None:
         rclpy.spin_once(probe, timeout_sec=0.05)
 
 
-def stop(node: subprocess.Popen, probe, timeout: float) -> None:
-    """SIGINT to the node (it closes cleanly), then the probe and rclpy down."""
+def stop(node: subprocess.Popen, probe, timeout: float, subscriber: Subscriber | None = None) -> dict | None:
+    """SIGINT to the node (it closes cleanly), then the probe and rclpy down; the subscriber's report
+    after 0.5 s more to take what is still queued (None without a subscriber)."""
     import rclpy
     node.send_signal(signal.SIGINT)
-    node.wait(timeout=timeout)
-    probe.destroy_node()
-    rclpy.try_shutdown()
+    try:
+        node.wait(timeout=timeout)
+    finally:
+        probe.destroy_node()
+        rclpy.try_shutdown()
+        report = None
+        if subscriber is not None:
+            time.sleep(0.5)
+            report = subscriber.finish()
+    return report
 
 
 def breakdown(rounds: int = 7, reps: int = 20) -> int:
@@ -176,13 +254,14 @@ def parse_windows(text: str) -> list[tuple[float, float]]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: list[str]) -> int:
+def windows_bench(windows: list[tuple[float, float]], args) -> int:
     """Free run of the node until the last window's end; the node process's CPU time and the wall
     time per simulated second in each window of simulated time. The node's /clock (once per batch,
     every 50 ms of simulated time) marks where it is: each message is timestamped on arrival with
     the node's CPU time (/proc, 10 ms ticks) and the wall clock. The free run starts before this
     process has discovered the node, so the run is restarted (``~/reset``) once /clock arrives:
-    the windows are measured from that t = 0 (same state and numbers as a fresh start)."""
+    the windows are measured from that t = 0 (same state and numbers as a fresh start), once the
+    subscriber (if any) sees the node's publishers; it counts what it received per window."""
     private_ros()
     import rclpy
     from rosgraph_msgs.msg import Clock
@@ -191,10 +270,12 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
     from spherical_joint_sim.interface import topics as T
     from spherical_joint_sim.ros.qos import rclpy_qos as qos_profile
 
-    node = start_node("false", extra)
+    extra = args.p
+    subscriber = Subscriber(args, node_rate(extra), windows) if args.subscriber else None
+    node = start_node("false", extra, cpu=0 if args.pin else None, profile=args.fastdds_profile)
     rclpy.init()
     probe = rclpy.create_node("bench_probe")
-    marks = []                               # (simulated s, node CPU s, wall s)
+    marks = []                               # (simulated s, node CPU s, wall s, subscriber CPU s)
     restarted = [False]                      # a /clock mark after the reset has been seen
 
     def on_clock(m):
@@ -204,31 +285,32 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
                 return                       # still the run before the reset
             restarted[0] = True
             marks.clear()
-        marks.append((t, cpu_seconds(node.pid), time.perf_counter()))
+        marks.append((t, cpu_seconds(node.pid), time.perf_counter(),
+                      cpu_seconds(subscriber.proc.pid) if subscriber else 0.0))
 
     reset_sent = False
     probe.create_subscription(Clock, T.CLOCK, on_clock, qos_profile(T.TOPICS[T.CLOCK].qos))
     reset = probe.create_client(Trigger, "/spherical_joint_sim/reset")
-    if subscriber:
-        subscribe_samples(probe)
     end = windows[-1][1]
+    report = None
     try:
-        spin_while(probe, lambda: (not marks or not reset.service_is_ready()) and node.poll() is None)
+        spin_while(probe, lambda: (not marks or not reset.service_is_ready()
+                                   or (subscriber and not subscriber.ready())) and node.poll() is None)
         future = reset.call_async(Trigger.Request())
         reset_sent = True
         spin_while(probe, lambda: not (future.done() and restarted[0]) and node.poll() is None)
         spin_while(probe, lambda: (not marks or marks[-1][0] < end) and node.poll() is None)
     finally:
-        stop(node, probe, timeout=30)
+        report = stop(node, probe, timeout=30, subscriber=subscriber)
     if not marks or marks[-1][0] < end:
         print(f"the node stopped at {marks[-1][0] if marks else 0:.3g} s of simulated time", file=sys.stderr)
         return 1
-    sim, cpu, wall = (np.array(c) for c in zip(*marks))
-    print(f"node free run, {'one subscriber' if subscriber else 'no subscriber'} on the sample topics, "
-          f"{len(marks)} /clock marks (first at {sim[0]:.3g} s simulated)")
+    sim, cpu, wall, sub_cpu = (np.array(c) for c in zip(*marks))
+    print(f"node free run, {'one subscriber (' + subscriber.kind + ')' if subscriber else 'no subscriber'} "
+          f"on the sample topics, {len(marks)} /clock marks (first at {sim[0]:.3g} s simulated)")
     print(f"  {'window [s simulated]':22s} {'CPU ms / sim s':>15s} {'wall ms / sim s':>16s} {'RTF':>7s}")
     first = None
-    for a, b in windows:
+    for i, (a, b) in enumerate(windows):
         a = max(a, sim[0])                   # /clock before discovery is not seen
         c = np.interp([a, b], sim, cpu)
         w = np.interp([a, b], sim, wall)
@@ -236,6 +318,15 @@ def windows_bench(windows: list[tuple[float, float]], subscriber: bool, extra: l
         first = first or cost
         print(f"  {f'{a:.3g}-{b:.3g}':22s} {cost:15.2f} {wall_cost:16.2f} {1e3 / wall_cost:7.3g}"
               f"   ({cost / first:.2f}x the first window)")
+        if report is not None:
+            kept = print_kept_up(report["windows"][i])
+            s = np.interp([a, b], sim, sub_cpu)
+            print(f"    subscriber {'kept up' if kept else 'did NOT keep up'} at RTF {1e3 / wall_cost:.3g}; its "
+                  f"process's CPU {1e3 * (s[1] - s[0]) / (b - a):.2f} ms / sim s, "
+                  f"{100 * (s[1] - s[0]) / (w[1] - w[0]):.0f} % of one core")
+    if subscriber is not None and report is None:
+        print("the subscriber gave no report", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -248,7 +339,20 @@ def main() -> int:
     parser.add_argument("--windows", type=parse_windows, default=None, metavar="A:B,C:D",
                         help="instead: the free run's cost per simulated second in windows of simulated "
                              "time, e.g. 0-10,25-35,290-300")
-    parser.add_argument("--subscriber", action="store_true", help="with --windows: subscribe to the sample topics")
+    parser.add_argument("--subscriber", action="store_true",
+                        help="with --windows: a subscriber to the sample topics (without --windows there is one "
+                             "unless --no-subscriber)")
+    parser.add_argument("--sub-executor", default="events", choices=("events", "single", "spin_once", "multi"),
+                        help="how the subscriber spins (default events: rclpy.experimental.EventsExecutor)")
+    parser.add_argument("--sub-messages", action="store_true",
+                        help="the subscriber's callbacks take messages (default: raw=True, the serialized bytes)")
+    parser.add_argument("--sub-depth", type=int, default=1000,
+                        help="the subscriber's keep-last depth (default 1000; the node's is 100; 0: keep all)")
+    parser.add_argument("--fastdds-profile", metavar="XML",
+                        help="Fast DDS XML profile for the node and the subscriber (FASTRTPS_DEFAULT_PROFILES_FILE), "
+                             "e.g. config/fastdds_large_shm.xml")
+    parser.add_argument("--pin", action="store_true",
+                        help="the node on CPU 0 alone, the subscriber on CPU 1 alone (this process unpinned)")
     parser.add_argument("--realtime", choices=("true", "false"), help="pace to the wall clock or free run "
                         "(required without --windows / --breakdown)")
     parser.add_argument("--seconds", type=float, default=10.0, help="measured wall time")
@@ -259,7 +363,7 @@ def main() -> int:
     parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="extra parameter")
     args = parser.parse_args()
     if args.windows is not None:
-        return windows_bench(args.windows, args.subscriber, args.p)
+        return windows_bench(args.windows, args)
     if args.realtime is None:
         parser.error("--realtime true|false is required (or --windows, or --breakdown)")
 
@@ -269,24 +373,25 @@ def main() -> int:
 
     from spherical_joint_sim.interface import topics as T
 
-    node = start_node(args.realtime, args.p, args.fifo)
+    subscriber = None if args.no_subscriber else Subscriber(args, node_rate(args.p))
+    node = start_node(args.realtime, args.p, args.fifo, cpu=0 if args.pin else None, profile=args.fastdds_profile)
     rclpy.init()
     probe = rclpy.create_node("bench_probe")
-    arrivals, diags = [], []
-    if not args.no_subscriber:
-        subscribe_samples(probe, lambda m: arrivals.append(time.perf_counter()))
+    diags = []
     probe.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: diags.append(
         {"cpu": cpu_seconds(node.pid), "t": time.perf_counter(), **{kv.key: kv.value for kv in m.status[0].values}}), 10)
     try:
         spin_while(probe, lambda: not diags and node.poll() is None)
         end_warmup = time.perf_counter() + args.warmup
-        spin_while(probe, lambda: time.perf_counter() < end_warmup)
-        arrivals.clear()
+        spin_while(probe, lambda: time.perf_counter() < end_warmup
+                   or (subscriber and not subscriber.ready() and subscriber.proc.poll() is None))
+        if subscriber is not None:
+            subscriber.warmed_up()
         diags.clear()
         end = time.perf_counter() + args.seconds
         spin_while(probe, lambda: time.perf_counter() < end)
     finally:
-        stop(node, probe, timeout=15)
+        report = stop(node, probe, timeout=15, subscriber=subscriber)
     rtf = [float(d["real_time_factor"]) for d in diags]
     print(f"node: realtime={args.realtime}, {len(diags)} diagnostics windows")
     print(f"  real-time factor per ~1 s window: median {np.median(rtf):.3g}, min {min(rtf):.3g}, max {max(rtf):.3g}")
@@ -299,10 +404,15 @@ def main() -> int:
     print(f"  overruns during the measurement: {int(diags[-1]['overruns']) - int(diags[0]['overruns'])}")
     if args.realtime == "true":
         print(f"  tick-interval jitter p99 (node, last 10 s): {diags[-1]['period_jitter_p99_ms']} ms")
-    if arrivals:
-        gaps = np.diff(arrivals) * 1e3
-        print(f"subscriber: {len(arrivals) / args.seconds:.0f} wrench msg/s, inter-arrival "
-              f"p50 {np.percentile(gaps, 50):.3f} ms, p99 {np.percentile(gaps, 99):.3f} ms, max {gaps.max():.3f} ms")
+    if subscriber is not None:
+        if report is None:
+            print("the subscriber gave no report", file=sys.stderr)
+            return 1
+        print(f"subscriber ({subscriber.kind}), after the warm-up, from each topic's first stamp "
+              f"received to its last:")
+        kept = print_kept_up(report["since_first"], indent="  ")
+        print(f"  {'kept up' if kept else 'did NOT keep up'}; subscriber process CPU "
+              f"{100 * report['cpu_s'] / report['wall_s']:.0f} % of one core (all its threads)")
     return 0
 
 
