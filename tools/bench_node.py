@@ -88,11 +88,12 @@ class Subscriber:
     def __init__(self, args, rate: float, windows: list[tuple[float, float]] | None = None):
         cmd = [sys.executable, str(ROOT / "tools" / "bench_subscriber.py"), "--role", "node-subscriber",
                "--executor", args.sub_executor, "--depth", str(args.sub_depth),
-               "--step-ns", str(int(round(1e9 / rate)))]
+               "--step-ns", str(int(round(1e9 / rate))), "--reliability", args.sub_reliability]
         cmd += [] if args.sub_messages else ["--raw"]
         cmd += ["--windows", ",".join(f"{a!r}:{b!r}" for a, b in windows)] if windows else []
         self.kind = (f"{args.sub_executor} executor, {'message' if args.sub_messages else 'raw'} "
-                     f"callbacks, keep last {args.sub_depth or 'all'}{', on CPU 1' if args.pin else ''}"
+                     f"callbacks, keep last {args.sub_depth or 'all'}, {args.sub_reliability}"
+                     f"{', on CPU 1' if args.pin else ''}"
                      f"{', Fast DDS profile ' + Path(args.fastdds_profile).name if args.fastdds_profile else ''}")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=child_env(args.fastdds_profile),
                                      preexec_fn=on_cpu(1 if args.pin else None))
@@ -351,6 +352,9 @@ def main() -> int:
     parser.add_argument("--fastdds-profile", metavar="XML",
                         help="Fast DDS XML profile for the node and the subscriber (FASTRTPS_DEFAULT_PROFILES_FILE), "
                              "e.g. config/fastdds_large_shm.xml")
+    parser.add_argument("--sub-reliability", choices=("reliable", "best_effort"), default="reliable",
+                        help="the subscriber's reliability (best_effort takes a best-effort node too: "
+                             "-p node.qos_reliability:=best_effort)")
     parser.add_argument("--pin", action="store_true",
                         help="the node on CPU 0 alone, the subscriber on CPU 1 alone (this process unpinned)")
     parser.add_argument("--realtime", choices=("true", "false"), help="pace to the wall clock or free run "

@@ -100,7 +100,7 @@ class StampCounter:
 
 
 def subscriber_node(topics: dict, executor: str, raw: bool, depth: int, end_ns: int, step_ns: int,
-                    from_ns: int = 0):
+                    from_ns: int = 0, reliability: str = "reliable"):
     """A subscriber as a user would write it: one node, one subscription per topic with the sample
     topics' QoS (keep-last ``depth``), each callback counting its message by header stamp.
     ``topics``: name -> message class. Returns (node, executor or None for a ``spin_once`` loop,
@@ -111,7 +111,7 @@ def subscriber_node(topics: dict, executor: str, raw: bool, depth: int, end_ns: 
 
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
-    qos = sample_qos(depth)
+    qos = sample_qos(depth, reliability)
     node = rclpy.create_node("bench_subscriber")
     counters = {name: StampCounter(end_ns, step_ns, from_ns) for name in topics}
     group = ReentrantCallbackGroup() if executor == "multi" else None
@@ -150,11 +150,12 @@ def spin_until(node, ex, until) -> None:
             ex.spin_once(timeout_sec=0.1)
 
 
-def sample_qos(depth: int):
-    """The node's sample-topic QoS with another keep-last depth (0: keep all)."""
+def sample_qos(depth: int, reliability: str = "reliable"):
+    """The node's sample-topic QoS with another keep-last depth (0: keep all) and reliability."""
     from spherical_joint_sim.ros.qos import rclpy_qos
     history = "keep_all" if depth == 0 else "keep_last"
-    return rclpy_qos(T.QosSpec(**{**T.SAMPLE_QOS.__dict__, "history": history, "depth": depth}))
+    return rclpy_qos(T.with_reliability(T.QosSpec(**{**T.SAMPLE_QOS.__dict__, "history": history, "depth": depth}),
+                                        reliability))
 
 
 def run_publisher(rate: float, count: int, depth: int) -> int:
@@ -231,7 +232,7 @@ def measure(rate: float, executor: str, raw: bool, depth: int, pub_depth: int, s
 
 
 def node_subscriber(windows: list[tuple[float, float]], executor: str, raw: bool, depth: int,
-                    step_ns: int) -> int:
+                    step_ns: int, reliability: str = "reliable") -> int:
     """The subscriber child of ``bench_node.py``: wrench, ball_pose and socket_pose counted by
     stamp; prints ``ready`` once each topic has a publisher, and on SIGTERM/SIGINT one JSON line:
     per topic, received and published from its first stamp received (after the last SIGUSR1, the
@@ -247,7 +248,8 @@ def node_subscriber(windows: list[tuple[float, float]], executor: str, raw: bool
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     types = {T.WRENCH: WrenchStamped, T.BALL_POSE: PoseStamped, T.SOCKET_POSE: PoseStamped}
     end = int(round(windows[-1][1] * 1e9)) if windows else 0
-    node, ex, counters = subscriber_node(types, executor, raw, depth, end + BIN_NS, step_ns)
+    node, ex, counters = subscriber_node(types, executor, raw, depth, end + BIN_NS, step_ns,
+                                         reliability=reliability)
     spin_until(node, ex, lambda: stop or all(node.count_publishers(t) for t in types))
     start = [time.perf_counter(), time.process_time()]
 
@@ -290,6 +292,8 @@ def main() -> int:
     parser.add_argument("--role", choices=("bench", "publisher", "node-subscriber"), default="bench",
                         help=argparse.SUPPRESS)
     parser.add_argument("--count", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--reliability", choices=("reliable", "best_effort"), default="reliable",
+                        help=argparse.SUPPRESS)
     parser.add_argument("--windows", help=argparse.SUPPRESS)
     parser.add_argument("--step-ns", type=int, default=STAMP_STEP_NS, help=argparse.SUPPRESS)
     parser.add_argument("--fastdds-profile", metavar="XML",
@@ -304,7 +308,7 @@ def main() -> int:
     if args.role == "node-subscriber":
         from spherical_joint_sim.analysis.bench import parse_windows
         windows = parse_windows(args.windows) if args.windows else []
-        return node_subscriber(windows, args.executor, args.raw, args.depth, args.step_ns)
+        return node_subscriber(windows, args.executor, args.raw, args.depth, args.step_ns, args.reliability)
     rates = [float(r) for r in args.rate.split(",")]
     executors = args.executor.split(",")
     for e in executors:
