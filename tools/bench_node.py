@@ -339,7 +339,7 @@ def main() -> int:
                         help="per-part cost of a free-run batch in this process (no node subprocess)")
     parser.add_argument("--windows", type=parse_windows, default=None, metavar="A:B,C:D",
                         help="instead: the free run's cost per simulated second in windows of simulated "
-                             "time, e.g. 0-10,25-35,290-300")
+                             "time, e.g. 0:10,25:35,290:300")
     parser.add_argument("--subscriber", action="store_true",
                         help="with --windows: a subscriber to the sample topics (without --windows there is one "
                              "unless --no-subscriber)")
