@@ -707,6 +707,32 @@ def test_windowed_read_skips_chunks(recorded, monkeypatch):
     assert n_all > 6 and 1 <= len(read) <= 3
 
 
+def test_read_run_decodes_only_the_topics_asked_for(recorded):
+    """``topics``: the other series are None, the ones asked for as in a full read, windows too."""
+    path, _ = recorded
+    full = R.read_run(path, start=0.5, end=1.2)
+    part = R.read_run(path, start=0.5, end=1.2, topics=(T.EXCITATION,))
+    assert part.socket_position is None and part.force is None and part.torque is None
+    for name in ("t", "ball_position", "excitation", "stamp"):
+        np.testing.assert_array_equal(getattr(part, name), getattr(full, name))
+    assert part.topics == full.topics
+
+
+def test_summary_parsed_once_for_pieces_and_again_when_the_file_changes(tmp_path, monkeypatch):
+    """Reading a file in windows parses its summary once; a file written anew is parsed anew."""
+    from spherical_joint_sim.recording import reader
+    parsed = []
+    original = reader._parse_summary
+    monkeypatch.setattr(reader, "_parse_summary", lambda f, size: parsed.append(size) or original(f, size))
+    path = tmp_path / "run.mcap"
+    for n in (1000, 1500):
+        with R.McapRecorder(path, PARAMS) as rec:
+            rec.write(synthetic_samples(n))
+        assert [len(R.read_run(path, start=a, end=a + 0.25)) for a in (0.0, 0.25)] == [251, 251]
+        assert len(R.read_run(path)) == n
+    assert len(parsed) == 2
+
+
 def test_windowed_read_of_a_held_input(tmp_path):
     """A sparse input held from before the window: the window still equals the full read's
     slice (the chunk with the last input before the window is read too)."""

@@ -183,6 +183,68 @@ def _tiled(data, offsets: dict[int, np.ndarray]) -> bool:
     return bool(starts[0] == 0 and ends[-1] == size and np.array_equal(ends[:-1], starts[1:]))
 
 
+_SUMMARIES: dict[tuple, tuple | None] = {}     # (device, inode, size, mtime) -> _parse_summary's
+_SUMMARIES_KEPT = 2
+
+
+def _summary(f, size: int) -> tuple[list, list[ChunkIndex] | None] | None:
+    """``_parse_summary`` of the open file, from ``_SUMMARIES`` when the same file (same device,
+    inode, size and modification time) was parsed lately."""
+    st = os.fstat(f.fileno())
+    key = (st.st_dev, st.st_ino, size, st.st_mtime_ns)
+    if key not in _SUMMARIES:
+        while len(_SUMMARIES) >= _SUMMARIES_KEPT:
+            _SUMMARIES.pop(next(iter(_SUMMARIES)))
+        _SUMMARIES[key] = _parse_summary(f, size)
+    return _SUMMARIES[key]
+
+
+def _parse_summary(f, size: int) -> tuple[list, list[ChunkIndex] | None] | None:
+    """(the records a scan takes: schemas, channels, statistics, metadata; the chunk indexes in file
+    order) of the summary; None when the file has no valid summary, no chunk indexes when it does not
+    index every message and metadata record (then the file is scanned linearly)."""
+    if size < 2 * len(MAGIC) + _FOOTER.size:
+        return None
+    f.seek(size - len(MAGIC) - _FOOTER.size)
+    tail = f.read(_FOOTER.size + len(MAGIC))
+    if tail[-len(MAGIC):] != MAGIC:
+        return None
+    opcode, length, start, offsets_start, crc = _FOOTER.unpack_from(tail)
+    footer = size - len(MAGIC) - _FOOTER.size
+    if opcode != Opcode.FOOTER or length != 20 or not 0 < start <= footer:
+        return None
+    f.seek(start)
+    summary = f.read(footer - start)
+    if crc and zlib.crc32(tail[:_FOOTER.size - 4], zlib.crc32(summary)) != crc:
+        return None
+    end = (offsets_start if start <= offsets_start <= footer else footer) - start
+    chunks, metadata, records = [], [], []
+    try:
+        parsed = [(op, _parse(op, summary[a:b])) for op, a, b in _records(summary, 0, end)]
+    except _PARSE_ERRORS:
+        return None
+    for opcode, record in parsed:
+        if isinstance(record, ChunkIndex):
+            chunks.append(record)
+        elif isinstance(record, MetadataIndex):
+            metadata.append(record)
+        elif record is not None:
+            records.append(record)
+    for index in metadata:
+        f.seek(index.offset)
+        data = f.read(index.length)
+        try:
+            (opcode, body, end), = _records(data)
+            if opcode == Opcode.METADATA:
+                records.append(_parse(opcode, data[body:end]))
+        except (*_PARSE_ERRORS, TypeError):
+            pass                                # a damaged metadata record: skipped
+    stats = next((r for r in reversed(records) if isinstance(r, Statistics)), None)
+    if stats is None or (stats.message_count and not chunks) or (stats.metadata_count and not metadata):
+        return records, None                    # not all indexed: scan linearly
+    return records, sorted(chunks, key=lambda c: c.chunk_start_offset)
+
+
 class Scan:
     """One recording, read chunk by chunk (see the module docstring).
 
@@ -264,48 +326,15 @@ class Scan:
 
     def _read_summary(self, f, size: int) -> list[ChunkIndex] | None:
         """Schemas, channels, statistics and metadata from the summary; the chunk indexes.
-        None when the file has no (valid) summary."""
-        if size < 2 * len(MAGIC) + _FOOTER.size:
+        None when the file has no (valid) summary. The parsed summary of the last files read is
+        kept (``_summary``): a long window read in time pieces parses it once."""
+        got = _summary(f, size)
+        if got is None:
             return None
-        f.seek(size - len(MAGIC) - _FOOTER.size)
-        tail = f.read(_FOOTER.size + len(MAGIC))
-        if tail[-len(MAGIC):] != MAGIC:
-            return None
-        opcode, length, start, offsets_start, crc = _FOOTER.unpack_from(tail)
-        footer = size - len(MAGIC) - _FOOTER.size
-        if opcode != Opcode.FOOTER or length != 20 or not 0 < start <= footer:
-            return None
-        f.seek(start)
-        summary = f.read(footer - start)
-        if crc and zlib.crc32(tail[:_FOOTER.size - 4], zlib.crc32(summary)) != crc:
-            return None
-        end = (offsets_start if start <= offsets_start <= footer else footer) - start
-        chunks, metadata = [], []
-        try:
-            parsed = [(op, _parse(op, summary[a:b])) for op, a, b in _records(summary, 0, end)]
-        except _PARSE_ERRORS:
-            return None
-        for opcode, record in parsed:
-            if isinstance(record, ChunkIndex):
-                chunks.append(record)
-            elif isinstance(record, MetadataIndex):
-                metadata.append(record)
-            elif record is not None:
-                self._take(record)
-        for index in metadata:
-            f.seek(index.offset)
-            data = f.read(index.length)
-            try:
-                (opcode, body, end), = _records(data)
-                if opcode == Opcode.METADATA:
-                    self._take(_parse(opcode, data[body:end]))
-            except (*_PARSE_ERRORS, TypeError):
-                pass                                # a damaged metadata record: skipped
-        stats = self.statistics
-        if stats is None or (stats.message_count and not chunks) or (stats.metadata_count
-                                                                      and not metadata):
-            return None                             # not all indexed: scan linearly
-        return sorted(chunks, key=lambda c: c.chunk_start_offset)
+        records, chunks = got
+        for record in records:
+            self._take(record)                      # bad QoS text: a clear error, every time
+        return chunks
 
     def _indexed_chunk(self, f, index: ChunkIndex, before: bool) -> ChunkData | None:
         """One chunk read through its chunk index; None (and ``lost``) when it is damaged."""

@@ -326,14 +326,18 @@ def _log_times(data: bytes, offsets: np.ndarray) -> np.ndarray:
     return raw[offsets[:, None] + np.arange(15, 23)].copy().view("<u8").ravel()
 
 
-def read_run(path, start: float | None = None, end: float | None = None) -> RecordedRun:
+def read_run(path, start: float | None = None, end: float | None = None, *,
+             topics: tuple[str, ...] | None = None) -> RecordedRun:
     """Read a recording of this package (or any recording of the node's topics) into arrays.
 
     ``start``/``end`` [s, on the scale of ``RecordedRun.t``, both included] read only the samples
     of that window: chunks outside it are not read when the file has its summary (the chunk
     index), and not decoded when it has none. The result equals the same slice of a full read.
+    ``topics``: the basenames to decode (default all four; ``ball_pose`` always is), the others'
+    series are None (e.g. no ``wrench``: no force or torque, and no time spent on them).
     """
     start, end = _window(path, start, end)
+    wanted = set(_EXPECTED) if topics is None else {T.BALL_POSE, *topics} & set(_EXPECTED)
     scan = Scan(path)
     lo_ns = None if start is None else math.floor(start * 1e9) - 2
     hi_ns = None if end is None else math.ceil(end * 1e9) + 2
@@ -346,12 +350,12 @@ def read_run(path, start: float | None = None, end: float | None = None) -> Reco
         return base in _EXPECTED and base not in T.SAMPLE_TOPICS
 
     for chunk in scan.chunks(lo_ns, hi_ns, held):
-        _take_chunk(scan, chunk, series, counts, start, end, windowed)
+        _take_chunk(scan, chunk, series, counts, start, end, windowed, wanted)
     by_id = scan.channels
     topic_counts = {info.topic: counts.get(cid, 0) for cid, info in by_id.items()}
     candidates: dict[str, list[ChannelInfo]] = {}
     for info in by_id.values():
-        if T.basename(info.topic) in _EXPECTED:
+        if T.basename(info.topic) in wanted:
             candidates.setdefault(T.basename(info.topic), []).append(info)
     found: dict[str, ChannelInfo] = {}
     for base, infos in candidates.items():
@@ -405,27 +409,28 @@ def read_run(path, start: float | None = None, end: float | None = None) -> Reco
 
 
 def _take_chunk(scan: Scan, chunk: ChunkData, series: dict[int, _Series], counts: dict[int, int],
-                start, end, windowed: bool) -> None:
-    """Decode a chunk's messages of the sample topics into ``series``; count every topic."""
+                start, end, windowed: bool, wanted: set[str]) -> None:
+    """Decode a chunk's messages of the ``wanted`` sample topics into ``series``; count every topic."""
+    inside = not windowed or ((start is None or chunk.start_time / 1e9 >= start)
+                              and (end is None or chunk.end_time / 1e9 <= end))
     for cid, offsets in chunk.messages.items():
         info = scan.channels[cid]
         base = T.basename(info.topic)
         is_held = base in _EXPECTED and base not in T.SAMPLE_TOPICS
         if chunk.before_window and not is_held:
             continue
-        if base in _EXPECTED:
+        if base in wanted:
             s = series.get(cid)
             if s is None:
                 s = series[cid] = _Series(scan, info, _EXPECTED[base], _role(base),
                                           _capacity(scan, cid, windowed))
             # the base topic is cut to the window; the others are matched to it by stamp
-            lo = start if base == T.BALL_POSE else None
-            hi = end if base == T.BALL_POSE or is_held else None
+            lo = start if base == T.BALL_POSE and not inside else None
+            hi = end if (base == T.BALL_POSE or is_held) and not inside else None
             s.add(chunk.data, offsets, lo, hi)
         if not chunk.before_window:             # (its messages all precede the window)
             counts[cid] = counts.get(cid, 0) + (
-                int(_in_window(_log_times(chunk.data, offsets), start, end).sum()) if windowed
-                else len(offsets))
+                len(offsets) if inside else int(_in_window(_log_times(chunk.data, offsets), start, end).sum()))
 
 
 def _to_world_in_place(wrench: np.ndarray, socket_orientation: np.ndarray,
