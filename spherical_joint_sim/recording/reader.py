@@ -16,6 +16,7 @@ sample topics vectorised from the chunks.
 """
 from __future__ import annotations
 
+import functools
 import os
 import struct
 import zlib
@@ -37,7 +38,7 @@ from .mcapfile import MAGIC
 from .qos import qos_from_yaml
 
 __all__ = ["ChannelInfo", "RawMessage", "ChunkData", "LostChunk", "Scan", "iter_messages",
-           "read_channels"]
+           "read_channels", "read_summary"]
 
 _HEAD = struct.Struct("<BQ")                    # opcode, record length
 _CHUNK_HEAD = struct.Struct("<QQQI")            # start, end, uncompressed size, uncompressed crc
@@ -183,6 +184,13 @@ def _tiled(data, offsets: dict[int, np.ndarray]) -> bool:
     return bool(starts[0] == 0 and ends[-1] == size and np.array_equal(ends[:-1], starts[1:]))
 
 
+@functools.lru_cache(maxsize=256)
+def _offered_qos(text: str) -> tuple[T.QosSpec, ...]:
+    """``qos_from_yaml`` of a channel's offered_qos_profiles, parsed once per text (a file read in
+    windows takes its channels again for each)."""
+    return tuple(qos_from_yaml(text))
+
+
 _SUMMARIES: dict[tuple, tuple | None] = {}     # (device, inode, size, mtime) -> _parse_summary's
 _SUMMARIES_KEPT = 2
 
@@ -265,7 +273,7 @@ class Scan:
     def _channel(self, channel: Channel) -> None:
         schema = self.schemas.get(channel.schema_id)
         try:
-            qos = tuple(qos_from_yaml(channel.metadata.get("offered_qos_profiles", "")))
+            qos = _offered_qos(channel.metadata.get("offered_qos_profiles", ""))
         except (ValueError, KeyError, TypeError, yaml.YAMLError) as exc:
             raise ValueError(f"{self.path}: topic {channel.topic}: bad offered_qos_profiles: "
                              f"{exc}") from None
@@ -562,10 +570,20 @@ def iter_messages(path, topics=None, *, lost: list | None = None) -> Iterator[Ra
 def read_channels(path) -> dict[int, ChannelInfo]:
     """The channels of a recording (from the summary, or from the data section of a cut-off
     file)."""
+    got = read_summary(path)
+    if got is not None:
+        return got[1]
     scan = Scan(path)
-    with scan._open() as f:
-        if f.read(len(MAGIC)) == MAGIC and scan._read_summary(f, os.fstat(f.fileno()).st_size):
-            return scan.channels
     for _ in scan.chunks():
         pass
     return scan.channels
+
+
+def read_summary(path) -> tuple[Statistics, dict[int, ChannelInfo]] | None:
+    """The statistics and channels of a recording's summary (parsed once for the last files read);
+    None when it has no valid summary that indexes every message."""
+    scan = Scan(path)
+    with scan._open() as f:
+        if f.read(len(MAGIC)) != MAGIC or not scan._read_summary(f, os.fstat(f.fileno()).st_size):
+            return None
+    return scan.statistics, scan.channels
