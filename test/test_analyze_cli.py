@@ -160,9 +160,9 @@ def test_long_run_read_in_pieces_equals_one_read(synthetic_recording, monkeypatc
     whole = read_run(synthetic_recording, start=start, end=end)
     calls = []
 
-    def spy(path, start=None, end=None):
+    def spy(path, start=None, end=None, **options):
         calls.append((start, end))
-        return read_run(path, start=start, end=end)
+        return read_run(path, start=start, end=end, **options)
 
     monkeypatch.setattr(runs, "PIECE_SAMPLES", 4000)
     monkeypatch.setattr("spherical_joint_sim.recording.read_run", spy)

@@ -188,8 +188,9 @@ def test_all_axes_share_one_decimation(force_driven):
     y, rng = force_driven
     slow = signal.sosfiltfilt(signal.butter(6, 20.0, fs=1 / DT, output="sos"), y)   # a narrower band
     out = np.column_stack([y, slow]) + 1e-3 * y.std() * rng.standard_normal((y.size, 2))
+    from spherical_joint_sim.analysis.identification import motion_band
     model = ModalModel(out, None, DT, axis="all")
-    factors = {model._decimation(c - c.mean())[0] for c in out.T}
+    factors = {model._decimation(c.size, motion_band(c - c.mean(), DT, model.band_db))[0] for c in out.T}
     assert len(factors) == 2                         # the axes alone would be decimated differently
     res = model.fit()
     assert {c.decimation for c in res.channels} == {min(factors)} == {res.decimation}

@@ -10,14 +10,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
 from ..core.samples import CSV_HEADER
+from ..interface import topics as T
 
 TIME_TOLERANCE = 1e-9        # [s]: the stamps' resolution (integer nanoseconds)
 
-__all__ = ["Run", "load_run", "read_csv", "window", "clearance_of"]
+__all__ = ["Run", "RunPieces", "load_run", "read_csv", "window", "clearance_of"]
 
 
 @dataclass(frozen=True)
@@ -63,23 +65,24 @@ def read_csv(path) -> Run:
                       "(it is the excitation for a prescribed socket)"])
 
 
-PIECE_SAMPLES = 100_000      # a long recording is read in time pieces of about this many ball_pose samples
-                             # (1e6 samples, the command line's imports loaded: 299 MB peak RSS, one read
-                             # 433 MB, about the same time; 50 000: 271 MB)
+PIECE_SAMPLES = 50_000       # a long recording is read in time pieces of about this many ball_pose samples
+                             # (analyze of 1e6 samples: 129 MB peak RSS, 100 000: 152 MB, 25 000: 126 MB
+                             # and 10 % more time)
 
 
 def _span(path) -> tuple[float, float, int] | None:
     """(first, last log time [s], ball_pose messages) from the summary; None without a usable one."""
-    from mcap.reader import make_reader
+    from ..recording.reader import read_summary
     try:
-        with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
-        stats = summary.statistics
-        count = sum(stats.channel_message_counts.get(c.id, 0) for c in summary.channels.values()
-                    if c.topic.rsplit("/", 1)[-1] == "ball_pose")
-        return stats.message_start_time / 1e9, stats.message_end_time / 1e9, int(count)
-    except Exception:                         # no summary (a cut-off file) or a foreign one: one read
+        got = read_summary(path)
+    except Exception:                         # a foreign or damaged file: one read (it says what is wrong)
         return None
+    if got is None:                           # no summary (a cut-off file): one read
+        return None
+    stats, channels = got
+    count = sum(stats.channel_message_counts.get(c, 0) for c, info in channels.items()
+                if T.basename(info.topic) == T.BALL_POSE)
+    return stats.message_start_time / 1e9, stats.message_end_time / 1e9, int(count)
 
 
 def _pieces(path, start, end) -> tuple[list[tuple[float | None, float | None]], int | None]:
@@ -101,12 +104,16 @@ def _pieces(path, start, end) -> tuple[list[tuple[float | None, float | None]], 
             for i in range(n)], count
 
 
+_TOPICS = {"ball_position": T.BALL_POSE, "socket_position": T.SOCKET_POSE, "excitation": T.EXCITATION,
+           "force": T.WRENCH}        # the topic each series comes from
+
+
 def _read_whole(path, start, end, names) -> tuple[dict, dict | None, bool]:
-    """One read_run, its series copied one at a time with the reader's run already dropped: its
-    positions are column views of (N, 7) pose arrays (force of an (N, 6) wrench) that a view would
-    keep alive, and a copy of each at once would double them."""
+    """One read_run of the topics of ``names``, its series copied one at a time with the reader's run
+    already dropped: its positions are column views of (N, 7) pose arrays (force of an (N, 6) wrench)
+    that a view would keep alive, and a copy of each at once would double them."""
     from ..recording import read_run
-    rec = read_run(path, start=start, end=end)
+    rec = read_run(path, start=start, end=end, topics=tuple(_TOPICS[n] for n in names if n in _TOPICS))
     views = {name: getattr(rec, name, None) for name in names}
     params, truncated = rec.parameters, bool(getattr(rec, "truncated", False))
     del rec
@@ -118,37 +125,51 @@ def _read_whole(path, start, end, names) -> tuple[dict, dict | None, bool]:
     return own, params, truncated
 
 
+class _Uneven(ValueError):
+    """Pieces that cannot be put together in order: log times out of order across them, or a series
+    present in some pieces only."""
+
+
+def _own_pieces(path, pieces, names) -> Iterator[tuple[dict, dict | None, bool]]:
+    """(series, parameters, truncated) of each time piece, read by ``_read_whole``; a piece's window
+    includes both its ends, so a sample on a cut is taken with the piece before it only."""
+    last, present = -np.inf, None
+    for lo, hi in pieces:
+        own, params, truncated = _read_whole(path, lo, hi, names)
+        t = own["t"]
+        if np.any(np.diff(t) < 0) or (t.size and t[0] < last):
+            raise _Uneven(f"{path}: log times out of order across the pieces of a read")
+        if present is None:
+            present = {name: own[name] is not None for name in names}
+        if any((own[name] is not None) != present[name] for name in names):
+            raise _Uneven(f"{path}: a series in some pieces of the read only")
+        k = int(np.searchsorted(t, last, side="right"))     # the sample on the cut came with the piece before
+        last = float(t[-1]) if t.size else last
+        yield {name: None if v is None else v[k:] for name, v in own.items()}, params, truncated
+
+
 def _read_pieces(path, pieces, capacity, names) -> tuple[dict, dict | None, bool] | None:
     """The pieces' samples in arrays allocated once for ``capacity`` samples (pages never written are
-    not resident); None when the log times are out of order (pieces would reorder them) or a series
-    is missing from some pieces: the caller then reads the window in one piece."""
-    from ..recording import read_run
-    own, params, truncated, n, last = None, None, False, 0, -np.inf
-    for lo, hi in pieces:
-        rec = read_run(path, start=lo, end=hi)
-        t = np.asarray(rec.t, dtype=float)
-        if np.any(np.diff(t) < 0) or (t.size and t[0] < last):
-            return None
-        keep = t > last                                    # the sample on the cut came with the piece before
-        m = int(keep.sum())
-        if own is None:
-            params = rec.parameters
-            own = {name: None if getattr(rec, name, None) is None
-                   else np.empty((capacity,) + np.shape(getattr(rec, name))[1:]) for name in names}
-        if n + m > capacity:                               # more samples than the summary counted
-            capacity = 2 * (n + m)
-            own = {k: None if v is None else np.concatenate([v[:n], np.empty((capacity - n,) + v.shape[1:])])
-                   for k, v in own.items()}
-        for name in names:
-            a = getattr(rec, name, None)
-            if (a is None) != (own[name] is None):          # a series in some pieces only: one read
-                return None
-            if a is not None:
-                own[name][n:n + m] = np.asarray(a)[keep]
-        truncated = truncated or bool(getattr(rec, "truncated", False))
-        n += m
-        last = float(t[-1]) if t.size else last
-        del rec
+    not resident); None when the pieces are uneven (``_Uneven``): the caller then reads the window in
+    one piece."""
+    own, params, truncated, n = None, None, False, 0
+    try:
+        for got, p, cut in _own_pieces(path, pieces, names):
+            m = len(got["t"])
+            if own is None:
+                params = p
+                own = {k: None if v is None else np.empty((capacity,) + v.shape[1:]) for k, v in got.items()}
+            if n + m > capacity:                           # more samples than the summary counted
+                capacity = 2 * (n + m)
+                own = {k: None if v is None else np.concatenate([v[:n], np.empty((capacity - n,) + v.shape[1:])])
+                       for k, v in own.items()}
+            for k, v in got.items():
+                if v is not None:
+                    own[k][n:n + m] = v
+            truncated = truncated or cut
+            n += m
+    except _Uneven:
+        return None
     return {k: None if v is None else v[:n] for k, v in own.items()}, params, truncated
 
 
@@ -201,6 +222,71 @@ def load_run(path, start: float | None = None, end: float | None = None, *, forc
         run = read_csv(path)
         return window(run, start, end)
     return _read_mcap(path, start, end, force)
+
+
+class RunPieces:
+    """A run read in time pieces, again on each iteration: each piece a :class:`Run` of arrays of its
+    own, about ``PIECE_SAMPLES`` samples, in time order (a sample on a cut between pieces is in the
+    first of them only), so that whoever iterates holds one piece at a time whatever the run's length.
+    A run that comes in one piece (a CSV, an MCAP without a summary: nothing tells where to cut it, or
+    a short one) is read once and kept. ``parameters``, ``truncated`` and ``notes`` are set by the
+    first iteration. No force series (the analysis needs none).
+
+    ``socket_as_input``: where the file has no excitation series (a CSV), the socket position stands in
+    for it (it is the excitation for a prescribed socket)."""
+
+    NAMES = ("t", "ball_position", "socket_position", "excitation")
+
+    def __init__(self, path, start: float | None = None, end: float | None = None, *,
+                 socket_as_input: bool = False):
+        self.path = Path(path)
+        if start is not None and end is not None and not end > start:
+            raise ValueError(f"--end {end:g} must be later than --start {start:g}")
+        self.start, self.end = start, end
+        self.socket_as_input = socket_as_input
+        self.parameters, self.truncated, self.notes = None, False, []
+        self._names = self.NAMES
+        self._windows = self._whole = None
+        self._excitation = None                      # does the file have an excitation series?
+
+    def only(self, names) -> "RunPieces":
+        """The same pieces with only the series ``names`` (the others None), so that fewer topics are
+        decoded: the passes of an analysis after its first. ``excitation`` brings the socket position
+        along where it stands in for a missing excitation."""
+        from copy import copy
+        narrow = copy(self)
+        wanted = set(names) | ({"socket_position"} if "excitation" in names and self.socket_as_input
+                               and not self._excitation else set())
+        narrow._names = tuple(n for n in self.NAMES if n in wanted)
+        return narrow
+
+    def __iter__(self) -> Iterator[Run]:
+        if self._whole is not None:
+            yield self._whole
+            return
+        if self.path.suffix.lower() == ".csv":
+            self._whole = self._input(window(read_csv(self.path), self.start, self.end))
+            self.notes = self._whole.notes
+            yield self._whole
+            return
+        from ..core.parameters import flatten
+        if self._windows is None:
+            self._windows = _pieces(self.path, self.start, self.end)[0]
+        for own, params, truncated in _own_pieces(self.path, self._windows, self._names):
+            self.parameters = flatten(dict(params)) if params else None
+            self.truncated = self.truncated or truncated
+            if "excitation" in self._names:
+                self._excitation = own["excitation"] is not None
+            piece = self._input(Run(own["t"], own["ball_position"], own.get("socket_position"),
+                                    own.get("excitation"), None, self.parameters, "mcap", truncated))
+            if len(self._windows) == 1:
+                self._whole = piece
+            yield piece
+
+    def _input(self, run: Run) -> Run:
+        if self.socket_as_input and run.excitation is None:
+            return replace(run, excitation=run.socket_position)
+        return run
 
 
 def clearance_of(run: Run, parameters: dict | None = None) -> float | None:

@@ -74,45 +74,40 @@ def run(args: argparse.Namespace) -> int:
             params = load_parameters(args.params)
         except (ParameterError, OSError) as exc:
             return _fail(f"--params {args.params}: {exc}", 2)
-    from ..analysis.identification import identify_record, why_no_modes
-    from ..analysis.runs import clearance_of, load_run
+    from ..analysis.identification import RecordSurvey, why_no_modes
+    from ..analysis.runs import RunPieces
 
     from ..recording import NotMcapError
+    source = RunPieces(path, args.start, args.end, socket_as_input=True)
+    contacts = _Contacts(params)
     try:
-        rec = load_run(path, args.start, args.end, force=False)     # force: not analysed
+        survey = RecordSurvey(source, watch=contacts)      # the first read: pieces, never the whole run
     except NotMcapError as exc:                    # not a recording at all: the user's mistake
         return _fail(f"{path}: cannot read the recording: {exc}", 2)
     except Exception as exc:                       # a damaged or foreign file: say which and why
         return _fail(f"{path}: cannot read the recording: {exc}")
-    if rec.ball_position is None or len(rec.t) == 0:
+    if survey.n == 0:
         if args.start is not None or args.end is not None:
             return _fail(f"{path}: no samples in the window --start {args.start} --end {args.end}")
         return _fail(f"{path}: no ball_pose messages")
-    if len(rec.t) < 64:
-        return _fail(f"{path}: too few samples: {len(rec.t)} ball_pose messages, need at least 64")
-    params = params or rec.parameters
-    record = rec if rec.excitation is not None else _with_socket_as_input(rec)
+    if survey.n < 64:
+        return _fail(f"{path}: too few samples: {survey.n} ball_pose messages, need at least 64")
+    params = params or source.parameters
     try:
-        res = identify_record(record, use_input=False if args.output_only else None,
+        res = survey.identify(use_input=False if args.output_only else None,
                               structure=args.structure, axis=args.axis, max_order=args.max_order,
                               criterion=args.criterion, decimate=decimate, max_frequency=args.max_frequency)
     except ValueError as exc:
         return _fail(f"{path}: {exc}")
     for c in res.channels:
-        c.preprocessing[:0] = list(rec.notes)
-        if rec.truncated:
+        c.preprocessing[:0] = list(source.notes)
+        if source.truncated:
             c.preprocessing.insert(0, "recording is truncated (no summary section); read up to the damage")
-    duration = float(rec.t[-1] - rec.t[0]) if len(rec.t) > 1 else 0.0
+    duration = survey.t_last - survey.t_first
     reasons = []
     if not res.modes:
-        contacts = fraction = None
-        clearance = clearance_of(rec, params)
-        if clearance is not None and rec.socket_position is not None:
-            from ..core.samples import contact_onsets
-            pen = _penetration(rec.ball_position, rec.socket_position, clearance)
-            contacts, fraction = int(contact_onsets(pen).size), float(np.mean(pen >= 0.0))
-        reasons = why_no_modes(res, duration=duration, contacts=contacts, contact_fraction=fraction,
-                               parameters=params)
+        reasons = why_no_modes(res, duration=duration, contacts=contacts.onsets,
+                               contact_fraction=contacts.fraction, parameters=params)
     if args.plot:
         plot_spectrum(res, args.plot, reasons)
     if args.json:
@@ -132,19 +127,40 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Contacts:
+    """Contacts of a run, counted piece by piece as the first read goes (``RecordSurvey``'s watch):
+    ``onsets`` and ``fraction`` (of the samples in contact), None without a clearance (from ``params``
+    or the recording's) or a socket position."""
+
+    def __init__(self, params: dict | None):
+        self.params = params
+        self.onsets = None
+        self._clearance, self._before, self._inside, self._samples = False, False, 0, 0
+
+    @property
+    def fraction(self) -> float | None:
+        return None if self.onsets is None else self._inside / self._samples
+
+    def __call__(self, piece) -> None:
+        from ..analysis.runs import clearance_of
+        from ..core.samples import contact_onsets
+        if self._clearance is False:
+            self._clearance = clearance_of(piece, self.params)
+        if self._clearance is None or piece.socket_position is None or not len(piece.t):
+            return
+        pen = _penetration(piece.ball_position, piece.socket_position, self._clearance)
+        self.onsets = (self.onsets or 0) + int(contact_onsets(pen, self._before).size)
+        self._inside += int(np.count_nonzero(pen >= 0.0))
+        self._samples += pen.size
+        self._before = bool(pen[-1] >= 0.0)
+
+
 def _penetration(ball, socket, clearance, block: int = 65536) -> np.ndarray:
     """|r2 - r1| - clearance [m], in blocks (no (N, 3) temporaries on a long run)."""
     pen = np.empty(len(ball))
     for a in range(0, len(ball), block):
         pen[a:a + block] = np.linalg.norm(ball[a:a + block] - socket[a:a + block], axis=1) - clearance
     return pen
-
-
-def _with_socket_as_input(rec):
-    """A CSV has no excitation column: the socket position is the input (the excitation itself for a
-    prescribed socket)."""
-    from dataclasses import replace
-    return replace(rec, excitation=rec.socket_position)
 
 
 def _int(text: str) -> int | None:
