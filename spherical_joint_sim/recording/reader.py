@@ -16,6 +16,7 @@ sample topics vectorised from the chunks.
 """
 from __future__ import annotations
 
+import functools
 import os
 import struct
 import zlib
@@ -37,7 +38,7 @@ from .mcapfile import MAGIC
 from .qos import qos_from_yaml
 
 __all__ = ["ChannelInfo", "RawMessage", "ChunkData", "LostChunk", "Scan", "iter_messages",
-           "read_channels"]
+           "read_channels", "read_summary"]
 
 _HEAD = struct.Struct("<BQ")                    # opcode, record length
 _CHUNK_HEAD = struct.Struct("<QQQI")            # start, end, uncompressed size, uncompressed crc
@@ -183,6 +184,75 @@ def _tiled(data, offsets: dict[int, np.ndarray]) -> bool:
     return bool(starts[0] == 0 and ends[-1] == size and np.array_equal(ends[:-1], starts[1:]))
 
 
+@functools.lru_cache(maxsize=256)
+def _offered_qos(text: str) -> tuple[T.QosSpec, ...]:
+    """``qos_from_yaml`` of a channel's offered_qos_profiles, parsed once per text (a file read in
+    windows takes its channels again for each)."""
+    return tuple(qos_from_yaml(text))
+
+
+_SUMMARIES: dict[tuple, tuple | None] = {}     # (device, inode, size, mtime) -> _parse_summary's
+_SUMMARIES_KEPT = 2
+
+
+def _summary(f, size: int) -> tuple[list, list[ChunkIndex] | None] | None:
+    """``_parse_summary`` of the open file, from ``_SUMMARIES`` when the same file (same device,
+    inode, size and modification time) was parsed lately."""
+    st = os.fstat(f.fileno())
+    key = (st.st_dev, st.st_ino, size, st.st_mtime_ns)
+    if key not in _SUMMARIES:
+        while len(_SUMMARIES) >= _SUMMARIES_KEPT:
+            _SUMMARIES.pop(next(iter(_SUMMARIES)))
+        _SUMMARIES[key] = _parse_summary(f, size)
+    return _SUMMARIES[key]
+
+
+def _parse_summary(f, size: int) -> tuple[list, list[ChunkIndex] | None] | None:
+    """(the records a scan takes: schemas, channels, statistics, metadata; the chunk indexes in file
+    order) of the summary; None when the file has no valid summary, no chunk indexes when it does not
+    index every message and metadata record (then the file is scanned linearly)."""
+    if size < 2 * len(MAGIC) + _FOOTER.size:
+        return None
+    f.seek(size - len(MAGIC) - _FOOTER.size)
+    tail = f.read(_FOOTER.size + len(MAGIC))
+    if tail[-len(MAGIC):] != MAGIC:
+        return None
+    opcode, length, start, offsets_start, crc = _FOOTER.unpack_from(tail)
+    footer = size - len(MAGIC) - _FOOTER.size
+    if opcode != Opcode.FOOTER or length != 20 or not 0 < start <= footer:
+        return None
+    f.seek(start)
+    summary = f.read(footer - start)
+    if crc and zlib.crc32(tail[:_FOOTER.size - 4], zlib.crc32(summary)) != crc:
+        return None
+    end = (offsets_start if start <= offsets_start <= footer else footer) - start
+    chunks, metadata, records = [], [], []
+    try:
+        parsed = [(op, _parse(op, summary[a:b])) for op, a, b in _records(summary, 0, end)]
+    except _PARSE_ERRORS:
+        return None
+    for opcode, record in parsed:
+        if isinstance(record, ChunkIndex):
+            chunks.append(record)
+        elif isinstance(record, MetadataIndex):
+            metadata.append(record)
+        elif record is not None:
+            records.append(record)
+    for index in metadata:
+        f.seek(index.offset)
+        data = f.read(index.length)
+        try:
+            (opcode, body, end), = _records(data)
+            if opcode == Opcode.METADATA:
+                records.append(_parse(opcode, data[body:end]))
+        except (*_PARSE_ERRORS, TypeError):
+            pass                                # a damaged metadata record: skipped
+    stats = next((r for r in reversed(records) if isinstance(r, Statistics)), None)
+    if stats is None or (stats.message_count and not chunks) or (stats.metadata_count and not metadata):
+        return records, None                    # not all indexed: scan linearly
+    return records, sorted(chunks, key=lambda c: c.chunk_start_offset)
+
+
 class Scan:
     """One recording, read chunk by chunk (see the module docstring).
 
@@ -203,7 +273,7 @@ class Scan:
     def _channel(self, channel: Channel) -> None:
         schema = self.schemas.get(channel.schema_id)
         try:
-            qos = tuple(qos_from_yaml(channel.metadata.get("offered_qos_profiles", "")))
+            qos = _offered_qos(channel.metadata.get("offered_qos_profiles", ""))
         except (ValueError, KeyError, TypeError, yaml.YAMLError) as exc:
             raise ValueError(f"{self.path}: topic {channel.topic}: bad offered_qos_profiles: "
                              f"{exc}") from None
@@ -264,48 +334,15 @@ class Scan:
 
     def _read_summary(self, f, size: int) -> list[ChunkIndex] | None:
         """Schemas, channels, statistics and metadata from the summary; the chunk indexes.
-        None when the file has no (valid) summary."""
-        if size < 2 * len(MAGIC) + _FOOTER.size:
+        None when the file has no (valid) summary. The parsed summary of the last files read is
+        kept (``_summary``): a long window read in time pieces parses it once."""
+        got = _summary(f, size)
+        if got is None:
             return None
-        f.seek(size - len(MAGIC) - _FOOTER.size)
-        tail = f.read(_FOOTER.size + len(MAGIC))
-        if tail[-len(MAGIC):] != MAGIC:
-            return None
-        opcode, length, start, offsets_start, crc = _FOOTER.unpack_from(tail)
-        footer = size - len(MAGIC) - _FOOTER.size
-        if opcode != Opcode.FOOTER or length != 20 or not 0 < start <= footer:
-            return None
-        f.seek(start)
-        summary = f.read(footer - start)
-        if crc and zlib.crc32(tail[:_FOOTER.size - 4], zlib.crc32(summary)) != crc:
-            return None
-        end = (offsets_start if start <= offsets_start <= footer else footer) - start
-        chunks, metadata = [], []
-        try:
-            parsed = [(op, _parse(op, summary[a:b])) for op, a, b in _records(summary, 0, end)]
-        except _PARSE_ERRORS:
-            return None
-        for opcode, record in parsed:
-            if isinstance(record, ChunkIndex):
-                chunks.append(record)
-            elif isinstance(record, MetadataIndex):
-                metadata.append(record)
-            elif record is not None:
-                self._take(record)
-        for index in metadata:
-            f.seek(index.offset)
-            data = f.read(index.length)
-            try:
-                (opcode, body, end), = _records(data)
-                if opcode == Opcode.METADATA:
-                    self._take(_parse(opcode, data[body:end]))
-            except (*_PARSE_ERRORS, TypeError):
-                pass                                # a damaged metadata record: skipped
-        stats = self.statistics
-        if stats is None or (stats.message_count and not chunks) or (stats.metadata_count
-                                                                      and not metadata):
-            return None                             # not all indexed: scan linearly
-        return sorted(chunks, key=lambda c: c.chunk_start_offset)
+        records, chunks = got
+        for record in records:
+            self._take(record)                      # bad QoS text: a clear error, every time
+        return chunks
 
     def _indexed_chunk(self, f, index: ChunkIndex, before: bool) -> ChunkData | None:
         """One chunk read through its chunk index; None (and ``lost``) when it is damaged."""
@@ -533,10 +570,20 @@ def iter_messages(path, topics=None, *, lost: list | None = None) -> Iterator[Ra
 def read_channels(path) -> dict[int, ChannelInfo]:
     """The channels of a recording (from the summary, or from the data section of a cut-off
     file)."""
+    got = read_summary(path)
+    if got is not None:
+        return got[1]
     scan = Scan(path)
-    with scan._open() as f:
-        if f.read(len(MAGIC)) == MAGIC and scan._read_summary(f, os.fstat(f.fileno()).st_size):
-            return scan.channels
     for _ in scan.chunks():
         pass
     return scan.channels
+
+
+def read_summary(path) -> tuple[Statistics, dict[int, ChannelInfo]] | None:
+    """The statistics and channels of a recording's summary (parsed once for the last files read);
+    None when it has no valid summary that indexes every message."""
+    scan = Scan(path)
+    with scan._open() as f:
+        if f.read(len(MAGIC)) != MAGIC or not scan._read_summary(f, os.fstat(f.fileno()).st_size):
+            return None
+    return scan.statistics, scan.channels
