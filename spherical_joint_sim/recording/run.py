@@ -18,7 +18,6 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 from ..interface import topics as T
 from ..interface.msgdefs import DEFINITIONS, jazzy_typestore
@@ -78,6 +77,7 @@ class RecordedRun:
 
 @functools.lru_cache(maxsize=32)
 def _schema_store(type_name: str, schema: bytes):
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg   # only for foreign schemas
     store = get_typestore(Stores.EMPTY)
     store.register(get_types_from_msg(schema.decode(), type_name))
     return store
