@@ -245,7 +245,7 @@ def lagged_regressors(y, u, e, na, nb, nc, start):
 def test_order_scan_equals_lstsq_at_every_order(structure, monkeypatch):
     """Each order's coefficients and residual variance from the one factorisation equal numpy's lstsq
     on that order's own regressor matrix (blocks smaller than the record, so several are stacked)."""
-    from spherical_joint_sim.analysis import identification as ident
+    from spherical_joint_sim.analysis.identification import least_squares as ident
     monkeypatch.setattr(ident, "ROW_BLOCK", 1000)
     rng = np.random.default_rng(5)
     n, start, top = 12_345, 30, 9
