@@ -18,8 +18,9 @@ the ball's spin stays at its initial value and its orientation is known in close
 The excitation (socket displacement, or base displacement for a dynamic socket) is
 ``c + v (t - t0) + a sin(w t)`` with vectors c, v, a: harmonic (a = A dir) and piecewise linear
 sampled sources (ARMA, topic) share one kernel. These and the friction coefficient in effect are
-per-run data (``data``, the ``D_*`` fields), written by the excitation source and the run loop; the
-scene's constants are the model's ``p`` (``P_*``), never written during a run (MuJoCo's mjData / mjModel).
+per-run data (``data``, the ``D_*`` fields), written by the excitation source and the run loop (and
+``D_FMODE`` by the event-driven integrators); the scene's constants are the model's ``p`` (``P_*``),
+never written during a run (MuJoCo's mjData / mjModel).
 """
 from __future__ import annotations
 
@@ -47,7 +48,8 @@ P_KVAR, P_KORDER, P_KCOS0, P_KSIN0 = 26, 27, 28, 29   # eps, k, cos theta0, sin 
 P_ZETA, P_MC = 30, 31                                 # zeta (0: Cp = P_CP), contact mass m_c
 N_PARAMS = 32
 
-# ---- per-run data (float64; written by the excitation source and the run loop, read by the kernels)
+# ---- per-run data (float64; written by the excitation source and the run loop, read by the kernels;
+# D_FMODE alone is the event-driven integrators' own, kept here because the force law reads it)
 D_EXC = 0        # 3: c     excitation c + v (t - t0) + a sin(w t)
 D_EXV = 3        # 3: v
 D_EXA = 6        # 3: a
@@ -55,7 +57,7 @@ D_EXW = 9        # w
 D_EXT0 = 10      # t0
 D_PHT, D_PHS, D_PHC = 11, 12, 13   # phase reference t_r and sin, cos(w t_r) (``set_phase_reference``)
 D_MU = 14        # friction coefficient in effect (eq. 26: mu_c + D R(u), drawn per output interval)
-D_FMODE = 15     # exact Coulomb law: the friction mode the event-driven integrators hold (friction.SLIP ...)
+D_FMODE = 15     # stick state: the friction mode the event-driven integrators hold (friction.SLIP ...)
 N_DATA = 16
 
 def new_data(mu: float) -> np.ndarray:
