@@ -325,19 +325,69 @@ def assert_same_doc(a, b, rtol=1e-9):
 def test_analyze_reads_a_recording_in_pieces_as_in_one(recording, monkeypatch, capsys, options):
     """``analyze`` reads a recording piece by piece, once for the survey and again for each pass: in
     pieces of 1733 samples it prints what it prints reading the recording in one piece."""
-    import json
-    from spherical_joint_sim.analysis import runs
-    from spherical_joint_sim.cli import main
     from spherical_joint_sim.recording import read_run
     reads = []
     monkeypatch.setattr("spherical_joint_sim.recording.read_run",
                         lambda *args, **kw: reads.append(kw.get("start")) or read_run(*args, **kw))
+    whole, pieces = analyze_whole_and_in_pieces(recording, options, monkeypatch, capsys,
+                                                lambda: reads.clear())
+    assert len(reads) > 3 * 20                                  # three reads of 20 pieces and more
+    assert whole["modes"] and not whole["why_no_modes"]
+    assert_same_doc(pieces, whole)
+
+
+def analyze_whole_and_in_pieces(path, options, monkeypatch, capsys, before_each):
+    """``analyze``'s JSON with PIECE_SAMPLES 1e9 and 1733 (``before_each()`` runs before each)."""
+    import json
+    from spherical_joint_sim.analysis import runs
+    from spherical_joint_sim.cli import main
     docs = []
     for piece in (10 ** 9, 1733):
         monkeypatch.setattr(runs, "PIECE_SAMPLES", piece)
-        reads.clear()
-        assert main(["analyze", str(recording), *options]) == 0
+        before_each()
+        assert main(["analyze", str(path), *options]) == 0
         docs.append(json.loads(capsys.readouterr().out))
-    assert len(reads) > 3 * 20                                  # three reads of 20 pieces and more
-    assert docs[0]["modes"] and not docs[0]["why_no_modes"]
-    assert_same_doc(docs[1], docs[0])
+    return docs
+
+
+@pytest.fixture(scope="module")
+def csv_run(tmp_path_factory):
+    """40 000 rows of the 2-DOF response along (0.6, 0.8, 0) as ``simulate`` writes a CSV (the socket
+    position is the input: a CSV has no excitation column)."""
+    from spherical_joint_sim.cli.simulate import CsvWriter
+    from spherical_joint_sim.recording.synthetic import synthetic_samples
+    from dataclasses import replace
+    y, u = two_dof_response(40_000, seed=9)
+    direction = np.array([0.6, 0.8, 0.0])
+    path = tmp_path_factory.mktemp("csv") / "run.csv"
+    writer = CsvWriter(path)
+    for a in range(0, y.size, 5000):
+        b = a + 5000
+        writer.write(replace(synthetic_samples(b - a, start=a, dt=1.0 / 2000.0),
+                             ball_position=0.01 + np.outer(y[a:b], direction),
+                             socket_position=np.outer(u[a:b], direction)))
+    writer.close()
+    return path
+
+
+@pytest.mark.parametrize("options", [["--json"], ["--json", "--start", "1.2345", "--end", "17.5"]])
+def test_analyze_reads_a_csv_in_blocks_as_in_one(csv_run, monkeypatch, capsys, options):
+    """A CSV is read in blocks of PIECE_SAMPLES rows, once per pass: in blocks of 1733 rows analyze
+    prints what it prints reading the file whole."""
+    from spherical_joint_sim.analysis import runs
+    blocks = []
+    real = runs.csv_blocks
+    monkeypatch.setattr(runs, "csv_blocks", lambda path, rows, **kw: blocks.append(rows) or real(path, rows, **kw))
+    whole, pieces = analyze_whole_and_in_pieces(csv_run, options, monkeypatch, capsys, lambda: blocks.clear())
+    assert blocks and set(blocks) == {1733}
+    assert whole["modes"] and not whole["why_no_modes"]
+    assert_same_doc(pieces, whole)
+
+
+def test_csv_blocks_are_the_whole_csv(csv_run):
+    from spherical_joint_sim.analysis.runs import csv_blocks, read_csv
+    whole = read_csv(csv_run)
+    parts = list(csv_blocks(csv_run, 1733, force=True))
+    assert len(parts) == -(-40_000 // 1733) and whole.t.size == 40_000
+    for name in ("t", "ball_position", "socket_position", "force"):
+        np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name))

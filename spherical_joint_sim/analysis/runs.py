@@ -40,29 +40,52 @@ class Run:
         return int(self.t.size)
 
 
+CSV_NOTE = ("CSV: no excitation column; the socket position stands in for the input "
+            "(it is the excitation for a prescribed socket)")
+
+
 def read_csv(path) -> Run:
-    """The CSV of ``simulate`` (header ``CSV_HEADER``; extra columns are ignored)."""
+    """The CSV of ``simulate`` (header ``CSV_HEADER``; extra columns are ignored), whole."""
+    blocks = list(csv_blocks(path, None, force=True))
+    if len(blocks) == 1:
+        return blocks[0]
+    return replace(blocks[0], **{k: np.concatenate([getattr(r, k) for r in blocks])
+                                 for k in ("t", "ball_position", "socket_position", "force")})
+
+
+def csv_blocks(path, rows: int | None, force: bool = False) -> Iterator[Run]:
+    """The CSV of ``simulate`` as :class:`Run` s of ``rows`` rows each (None: one), in file order.
+    Only the columns a :class:`Run` keeps are parsed: t, ball and socket, and the force with ``force``
+    (the rest of a row is not checked then; parsing 7 of 13 columns costs ~0.7x)."""
+    from itertools import islice
     path = Path(path)
     with open(path) as f:
         header = f.readline().strip().split(",")
-    need = CSV_HEADER.split(",")
-    missing = [c for c in need[:7] if c not in header]
-    if missing:
-        raise ValueError(f"not a simulate CSV: columns {', '.join(missing)} missing "
-                         f"(expected the header {CSV_HEADER})")
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as exc:
-        raise ValueError(f"cannot parse the CSV rows: {exc}") from None
-    if data.shape[1] != len(header):
-        raise ValueError(f"the CSV rows have {data.shape[1]} columns, its header {len(header)}")
-    col = {name: data[:, i] for i, name in enumerate(header)}
-    vec = lambda a, b, c: np.column_stack([col[a], col[b], col[c]])   # noqa: E731
-    socket = vec("socket_x", "socket_y", "socket_z")
-    force = vec("fx", "fy", "fz") if {"fx", "fy", "fz"} <= col.keys() else None
-    return Run(col["t"], vec("ball_x", "ball_y", "ball_z"), socket, None, force, None, "csv",
-               notes=["CSV: no excitation column; the socket position stands in for the input "
-                      "(it is the excitation for a prescribed socket)"])
+        need = CSV_HEADER.split(",")
+        missing = [c for c in need[:7] if c not in header]
+        if missing:
+            raise ValueError(f"not a simulate CSV: columns {', '.join(missing)} missing "
+                             f"(expected the header {CSV_HEADER})")
+        names = need[:7] + (["fx", "fy", "fz"] if force and {"fx", "fy", "fz"} <= set(header) else [])
+        use = [header.index(n) for n in names]
+        first = True
+        while True:
+            lines = list(islice(f, rows)) if rows else f.readlines()
+            if not lines and not first:
+                return
+            first = False
+            try:
+                data = (np.loadtxt(lines, delimiter=",", ndmin=2, usecols=use) if lines
+                        else np.empty((0, len(use))))
+            except ValueError as exc:
+                raise ValueError(f"cannot parse the CSV rows: {exc}") from None
+            col = {name: data[:, i] for i, name in enumerate(names)}
+            vec = lambda a, b, c: np.column_stack([col[a], col[b], col[c]])   # noqa: E731
+            force_series = vec("fx", "fy", "fz") if "fx" in col else None
+            yield Run(col["t"], vec("ball_x", "ball_y", "ball_z"), vec("socket_x", "socket_y", "socket_z"),
+                      None, force_series, None, "csv", notes=[CSV_NOTE])
+            if not rows:
+                return
 
 
 PIECE_SAMPLES = 50_000       # a long recording is read in time pieces of about this many ball_pose samples
@@ -195,6 +218,12 @@ def window(run: Run, start: float | None = None, end: float | None = None) -> Ru
     ``TIME_TOLERANCE`` of a bound counts as on it (0.7 written as text reads back as 0.70000000000000007)."""
     if start is None and end is None:
         return run
+    cut, kept = _cut(run, start, end)
+    return replace(cut, notes=run.notes + [window_note(start, end, run.t[:1], run.t[-1:], kept)])
+
+
+def _cut(run: Run, start, end) -> tuple[Run, int]:
+    """(the samples with start <= t <= end, their count), notes unchanged."""
     keep = np.ones(run.t.size, dtype=bool)
     if start is not None:
         keep &= run.t >= start - TIME_TOLERANCE
@@ -204,11 +233,16 @@ def window(run: Run, start: float | None = None, end: float | None = None) -> Ru
            for k, v in (("t", run.t), ("ball_position", run.ball_position),
                         ("socket_position", run.socket_position), ("excitation", run.excitation),
                         ("force", run.force))}
-    span = f"{run.t[0]:.6g}..{run.t[-1]:.6g} s" if run.t.size else "empty"
+    return replace(run, **cut), int(keep.sum())
+
+
+def window_note(start, end, first: np.ndarray, last: np.ndarray, kept: int) -> str:
+    """What ``window`` says it did: the window, the file's span (its first and last time, empty
+    arrays for an empty file) and the samples kept."""
+    span = f"{first[0]:.6g}..{last[0]:.6g} s" if first.size else "empty"
     lo = "start" if start is None else f"{start:g}"
     hi = "end" if end is None else f"{end:g}"
-    return replace(run, **cut, notes=run.notes + [f"window {lo} .. {hi} s of the file's {span}: "
-                                                  f"{int(keep.sum())} samples"])
+    return f"window {lo} .. {hi} s of the file's {span}: {kept} samples"
 
 
 def load_run(path, start: float | None = None, end: float | None = None, *, force: bool = True) -> Run:
@@ -228,9 +262,9 @@ class RunPieces:
     """A run read in time pieces, again on each iteration: each piece a :class:`Run` of arrays of its
     own, about ``PIECE_SAMPLES`` samples, in time order (a sample on a cut between pieces is in the
     first of them only), so that whoever iterates holds one piece at a time whatever the run's length.
-    A run that comes in one piece (a CSV, an MCAP without a summary: nothing tells where to cut it, or
-    a short one) is read once and kept. ``parameters``, ``truncated`` and ``notes`` are set by the
-    first iteration. No force series (the analysis needs none).
+    A CSV is read in blocks of ``PIECE_SAMPLES`` rows; a run that comes in one piece (an MCAP without a
+    summary: nothing tells where to cut it, or a short one) is read once and kept. ``parameters``,
+    ``truncated`` and ``notes`` are set by the first iteration. No force series (the analysis needs none).
 
     ``socket_as_input``: where the file has no excitation series (a CSV), the socket position stands in
     for it (it is the excitation for a prescribed socket)."""
@@ -265,9 +299,7 @@ class RunPieces:
             yield self._whole
             return
         if self.path.suffix.lower() == ".csv":
-            self._whole = self._input(window(read_csv(self.path), self.start, self.end))
-            self.notes = self._whole.notes
-            yield self._whole
+            yield from self._csv_pieces()
             return
         from ..core.parameters import flatten
         if self._windows is None:
@@ -282,6 +314,21 @@ class RunPieces:
             if len(self._windows) == 1:
                 self._whole = piece
             yield piece
+
+    def _csv_pieces(self) -> Iterator[Run]:
+        """A CSV in blocks of ``PIECE_SAMPLES`` rows, windowed; the notes ``window`` would give."""
+        first = last = np.empty(0)
+        kept = 0
+        for block in csv_blocks(self.path, PIECE_SAMPLES):
+            if block.t.size:
+                first = first if first.size else block.t[:1]
+                last = block.t[-1:]
+            piece, n = _cut(block, self.start, self.end)
+            kept += n
+            if n:
+                yield self._input(piece)
+        self.notes = [CSV_NOTE] + ([] if self.start is None and self.end is None else
+                                   [window_note(self.start, self.end, first, last, kept)])
 
     def _input(self, run: Run) -> Run:
         if self.socket_as_input and run.excitation is None:
