@@ -86,6 +86,26 @@ def _gk(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data):
     return sgn * (lam if which == 0 else phi)
 
 
+@njit(inline="always")
+def illinois_point(a, ga, b, gb):
+    """The next trial point of the Illinois method in the bracket [a, b] (g(a) >= 0 > g(b))."""
+    c = (a * gb - b * ga) / (gb - ga) if gb != ga else 0.5 * (a + b)
+    return c if a < c < b else 0.5 * (a + b)
+
+
+@njit(inline="always")
+def illinois_update(a, ga, b, gb, side, c, gc):
+    """(a, ga, b, gb, side): the bracket after g(c) = gc, the far end's value halved when the same
+    end moves twice (Illinois); side -1/1 names the end moved last."""
+    if gc < 0.0:
+        if side == -1:
+            ga *= 0.5
+        return a, ga, c, gc, -1
+    if side == 1:
+        gb *= 0.5
+    return c, gc, b, gb, 1
+
+
 @njit
 def _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data, tol):
     """Root of g in [a, b] with g(a) >= 0 > g(b); returns a theta with g(theta) < 0 or = 0."""
@@ -93,20 +113,9 @@ def _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m,
     for _ in range(80):
         if b - a <= tol:
             break
-        c = (a * gb - b * ga) / (gb - ga) if gb != ga else 0.5 * (a + b)
-        if not (a < c < b):
-            c = 0.5 * (a + b)
+        c = illinois_point(a, ga, b, gb)
         gc = _gk(kind, c, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data)
-        if gc < 0.0:
-            b, gb = c, gc
-            if side == -1:
-                ga *= 0.5
-            side = -1
-        else:
-            a, ga = c, gc
-            if side == 1:
-                gb *= 0.5
-            side = 1
+        a, ga, b, gb, side = illinois_update(a, ga, b, gb, side, c, gc)
     return b
 
 

@@ -2,7 +2,7 @@
 v_s = ``friction.STICK_SPEED``; 0: exact) as events.
 
 The regularised law turns every slip reversal into a force swing of 2 mu |F_c| within ~v_reg /
-(kappa mu |F_c|) (12 us at the default v_reg); at a small v_reg that is too fast for an explicit
+(kappa mu |F_c|) (kappa = 1/m + R2^2/I); at a small v_reg that is too fast for an explicit
 method. A law with a stick state has a true switch there instead, which the event-driven integrators
 locate and restart at, as they do contact onset. The friction mode (``friction.SLIP``, ``STICK``,
 ``DEPART``) is held over a step in the run's data (``truss_cell.D_FMODE``); each mode's force is
@@ -29,7 +29,7 @@ import math
 from ..core.jit import njit
 from ..physics import friction
 from ..physics import truss_cell as tc
-from .events import hermite
+from .events import hermite, illinois_point, illinois_update
 from .switched import contact_on, held_contact
 
 
@@ -186,18 +186,7 @@ def locate_friction(t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode, g0, tol)
     for _ in range(60):                # Illinois on the interpolant of the whole state
         if b - a <= tol:
             break
-        c = (a * gb - b * ga) / (gb - ga) if gb != ga else 0.5 * (a + b)
-        if not (a < c < b):
-            c = 0.5 * (a + b)
+        c = illinois_point(a, ga, b, gb)
         gc = _g_at(c, t0, h, y0, f0, y1, f1, yint, p, data, sl, sp, mode)
-        if gc < 0.0:
-            b, gb = c, gc
-            if side == -1:
-                ga *= 0.5
-            side = -1
-        else:
-            a, ga = c, gc
-            if side == 1:
-                gb *= 0.5
-            side = 1
+        a, ga, b, gb, side = illinois_update(a, ga, b, gb, side, c, gc)
     return b, g1

@@ -36,9 +36,11 @@ LAW_CODES = {"none": NONE, "paper": PAPER, "coulomb": COULOMB}
 # modes of the exact Coulomb law; AUTO: decide from the state
 SLIP, STICK, DEPART, AUTO = 1.0, 0.0, -1.0, 2.0
 #: [m/s] v_s: below this slip speed a law with a stick state (v_reg < v_s) sticks or departs. Leaving
-#: the slip law there costs a velocity error of at most ~v_s over the ~v_s / (mu |F_c| (1/m + R2^2/I))
-#: the slip would still take to stop, a position error ~1e-11 m in the default scene; much smaller and
-#: the slip law's direction, stiff as |v_t| -> 0 (rate |drive| / |v_t|), limits the step.
+#: the slip law there (the impulse that removes the residual slip) moves the contact by at most
+#: ~v_s^2 / (2 kappa mu |F_c|), kappa = 1/m + R2^2/I: an estimate of 5e-10 m for the median kappa mu
+#: |F_c| = 83 m/s^2 of the default scene's permanent contact (``tools/profile_contact_phase.py
+#: --relaxation``); much smaller and the slip law's direction, stiff as |v_t| -> 0 (rate
+#: |drive| / |v_t|), limits the step.
 STICK_SPEED = parameters.STICK_SPEED
 
 
@@ -61,9 +63,18 @@ def friction_force(law, mu_fn, radius, U, nx, ny, nz, dvx, dvy, dvz,
         return k * sx, k * sy, k * sz
     if law == COULOMB:
         vx, vy, vz = slip_velocity(radius, U, nx, ny, nz, dvx, dvy, dvz, w2x, w2y, w2z, w1x, w1y, w1z)
-        k = -mu_fn / math.sqrt(vx * vx + vy * vy + vz * vz + v_reg * v_reg)
-        return k * vx, k * vy, k * vz
+        return coulomb_slip_force(mu_fn, vx, vy, vz, v_reg)
     return 0.0, 0.0, 0.0
+
+
+@njit(inline="always")
+def coulomb_slip_force(mu_fn, vx, vy, vz, v_reg):
+    """-mu |F_c| v_t / sqrt(|v_t|^2 + v_reg^2): the Coulomb law against the slip v_t (0 at v_t = 0)."""
+    scale = math.sqrt(vx * vx + vy * vy + vz * vz + v_reg * v_reg)
+    if scale == 0.0:
+        return 0.0, 0.0, 0.0
+    k = -mu_fn / scale
+    return k * vx, k * vy, k * vz
 
 
 @njit(inline="always")

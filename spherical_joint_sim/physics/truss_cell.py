@@ -387,11 +387,8 @@ def coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode):
                                                w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2])
         speed = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
         if mode == friction.SLIP or speed >= friction.STICK_SPEED:
-            scale = math.sqrt(speed * speed + p[P_VREG] * p[P_VREG])    # the regularised law's
-            if scale == 0.0:
-                return 0.0, 0.0, 0.0, friction.SLIP
-            k = -mu_fn / scale
-            return k * vtx, k * vty, k * vtz, friction.SLIP
+            ffx, ffy, ffz = friction.coulomb_slip_force(mu_fn, vtx, vty, vtz, p[P_VREG])
+            return ffx, ffy, ffz, friction.SLIP
     _, _, _, fsx, fsy, fsz = slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
     size = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
     if mode == friction.AUTO:
