@@ -35,7 +35,7 @@ CLASSES = [
     (r"^spherical-joint-sim (analyze|patterns|sweep|bench|warmup) ", "help", ""),
     (r"^spherical-joint-sim (node|replay)\b", "skip", "starts a ROS node: test_package.py::test_cli_node_subcommand_passes_ros_args, test_replay.py"),
     (r"^python -c 'from spherical_joint_sim\.core\.parameters import parameter_table_markdown", "run", ""),
-    (r"^python tools/(bench_\w+|profile_\w+|paper_study)\.py", "help", ""),
+    (r"^python tools/(bench_\w+|profile_\w+|paper_study|stick_convergence)\.py", "help", ""),
     (r"^(ros2|colcon) ", "skip", "ros2cli, rosbag2 and colcon's ROS build are not installable here; "
                                  "test_package.py tests the contract they use"),
     (r"^<prefix>/lib/spherical_joint_sim/node", "skip", "test_package.py runs the installed executable"),

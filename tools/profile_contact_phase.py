@@ -6,10 +6,13 @@ method, keeps that state, then from it:
 * for each ``--method`` (and ``--set`` overrides): CPU ms per simulated second, steps, rejected
   steps and events per simulated second over ``--seconds``, the fastest of ``--repeat`` runs;
 * with ``--passages``: over the first 0.2 s, the tangential slip |v_t| every 10 us and the steps and
-  rejections of each 1 ms interval, split by whether the slip came within ``--near`` of zero in it.
+  rejections of each 1 ms interval, split by whether the slip came within ``--near`` of zero in it;
+* with ``--relaxation``: kappa mu |F_c| every 1 ms over 0.2 s, the regularised law's relaxation rate
+  times v_reg (``truss_cell.friction_relaxation_rate``; 0 for a scene with a stick state).
 
     python tools/profile_contact_phase.py --start 60 --method dop853 rodas4 --passages
     python tools/profile_contact_phase.py --start 60 --set joint.friction_regularization=1e-2
+    python tools/profile_contact_phase.py --start 30 --seconds 0.01 --repeat 1 --relaxation
 
 (docs/integration.md, "Long horizons", quotes its figures.)
 """
@@ -93,6 +96,20 @@ def passages(scene, k, y, near: float) -> str:
             f"interval minima of |v_t| (10, 50, 90 %): {np.percentile(every, [10, 50, 90])}")
 
 
+def relaxation(scene, k, y) -> str:
+    """kappa mu |F_c| [m/s^2] (``truss_cell.friction_relaxation_rate`` times v_reg), every 1 ms
+    over 0.2 s."""
+    sim = from_state(scene, k, y, scene["solver.method"])
+    rates = []
+    for _ in range(200):
+        sim.step(1)
+        rate = tc.friction_relaxation_rate(sim.t, sim.y, sim.model.p, sim.data)
+        rates.append(rate * scene["joint.friction_regularization"])
+    p10, p50, p90 = np.percentile(rates, [10, 50, 90])
+    return (f"0.2 s from t = {k * sim.dt:g} s: kappa mu |F_c| = {p50:.3g} m/s^2 (median; 10-90 %: "
+            f"{p10:.3g}-{p90:.3g}), so the slip relaxes at {p50 / scene['joint.friction_regularization']:.3g} 1/s at this v_reg")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--params", default=None, help="parameters file (default: the default scene)")
@@ -103,6 +120,9 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--passages", action="store_true")
     ap.add_argument("--near", type=float, default=2e-3, help="[m/s] a passage: |v_t| below this")
+    ap.add_argument("--relaxation", action="store_true",
+                    help="kappa mu |F_c| over 0.2 s (1 ms samples): the regularised law's relaxation "
+                         "rate times v_reg")
     args = ap.parse_args()
     scene = Scene.from_yaml(args.params) if args.params else Scene.default()
     if args.set:
@@ -112,6 +132,8 @@ def main() -> int:
         print(cost(scene, k, y, method, args.seconds, args.repeat))
     if args.passages:
         print(passages(scene, k, y, args.near))
+    if args.relaxation:
+        print(relaxation(scene, k, y))
     return 0
 
 
