@@ -32,6 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from spherical_joint_sim.interface import topics as T  # noqa: E402  (plain data, no rclpy)
+from bench_node import child_env, private_ros  # noqa: E402  (tools/ is this script's sys.path[0])
 
 EXECUTORS = ("single", "spin_once", "multi", "events")
 #: Stamp step of this bench's publisher [ns]: its k-th message is stamped k ms (the node's at 1 kHz).
@@ -41,12 +42,6 @@ BURST = 50
 #: Counts are kept per this much of stamp time [ns]; spans are whole bins.
 BIN_NS = 10_000_000
 _STAMP = struct.Struct("<iI")                  # header.stamp (sec, nanosec) after the 4-byte CDR header
-
-
-def private_ros() -> None:
-    """A ROS domain of this process's own (0-101, as the tests) unless set, loopback only."""
-    os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
 class StampCounter:
@@ -203,7 +198,7 @@ def measure(rate: float, executor: str, raw: bool, depth: int, pub_depth: int, s
                                          STAMP_STEP_NS, from_ns=start)
     pub = subprocess.Popen([sys.executable, __file__, "--role", "publisher", "--rate", str(rate),
                             "--count", str(end // STAMP_STEP_NS), "--pub-depth", str(pub_depth)],
-                           stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                           stdout=subprocess.PIPE, text=True, env=child_env())
     counter = counters[T.WRENCH]
     cpu = []
 
