@@ -20,7 +20,7 @@ from mcap.opcode import Opcode
 
 from ..interface import topics as T
 
-__all__ = ["cdr_payloads", "message_records", "payload_dtype", "record_dtype", "stamped_payload_ok",
+__all__ = ["cdr_payloads", "fill_payloads", "message_records", "payload_blocks", "payload_dtype", "record_dtype", "stamped_payload_ok",
            "RECORD_HEADER", "MESSAGE_HEAD", "FRAME_LEN_OFFSET", "STAMPED_VALUES"]
 
 #: Bytes of an MCAP Message record before its payload: opcode, length, channel, sequence,
@@ -119,20 +119,38 @@ def cdr_payloads(samples, frames: dict[str, str] | None = None) -> dict[str, np.
     if len(stamps) == 1:                        # the record's one-row path (struct) is cheaper
         return {topic: message_records(0, frames[topic], stamps, stamps, values[topic])[:, RECORD_HEADER:]
                 for topic in T.SAMPLE_TOPICS}
+    return fill_payloads(payload_blocks(len(stamps), frames, values), stamps, values)
+
+
+def payload_blocks(n: int, frames: dict[str, str], values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per sample topic, ``n`` CDR ``*Stamped`` messages (``payload_dtype``) with the parts that
+    never change written (CDR header, frame id and its length); ``values``: per topic, an array
+    of n_values columns. ``fill_payloads`` writes the rest; a caller may keep them for reuse."""
+    out = {}
+    for topic in T.SAMPLE_TOPICS:
+        n_values = values[topic].shape[1]
+        frame = record_dtype(frames[topic], n_values)[1]
+        buf = np.zeros(n, dtype=payload_dtype(frames[topic], n_values))
+        buf["encapsulation"] = 0x0100               # bytes 00 01 00 00: CDR little endian
+        buf["frame_len"] = len(frame)
+        buf["frame"] = frame
+        out[topic] = buf
+    return out
+
+
+def fill_payloads(blocks: dict[str, np.ndarray], stamps: np.ndarray,
+                  values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Stamps [ns] and values into ``payload_blocks``' messages; per topic the (N, size) uint8
+    view of them (the same memory)."""
     sec, nanosec = T.split_stamp(stamps)
     if len(sec) and (sec.min() < -2**31 or sec.max() >= 2**31):
         raise ValueError("header stamp out of int32 seconds range")
     out = {}
-    for topic in T.SAMPLE_TOPICS:
-        frame = record_dtype(frames[topic], values[topic].shape[1])[1]
-        buf = np.zeros(len(stamps), dtype=payload_dtype(frames[topic], values[topic].shape[1]))
-        buf["encapsulation"] = 0x0100               # bytes 00 01 00 00: CDR little endian
+    for topic, buf in blocks.items():
         buf["sec"] = sec
         buf["nanosec"] = nanosec
-        buf["frame_len"] = len(frame)
-        buf["frame"] = frame
         buf["values"] = values[topic]
-        out[topic] = buf.view(np.uint8).reshape(len(stamps), buf.dtype.itemsize)
+        out[topic] = buf.view(np.uint8).reshape(len(buf), buf.dtype.itemsize)
     return out
 
 

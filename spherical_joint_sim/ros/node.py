@@ -66,7 +66,7 @@ from ..core.samples import Samples, contact_onsets
 from ..integrators import IntegrationError
 from ..interface import topics as T
 from ..recording import cdr_payloads
-from ..recording.cdr import payload_dtype, record_dtype
+from ..recording.cdr import fill_payloads, payload_blocks
 from ..simulation import Simulation
 from ..simulation.runner import DivergenceError
 from . import parameters as P
@@ -116,37 +116,16 @@ class PayloadBuffers:
         self.frames = frames
         self._buffers: dict[int, dict[str, np.ndarray]] = {}
 
-    def _make(self, n: int, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        if len(self._buffers) >= self.MAX_LENGTHS:
-            self._buffers.clear()
-        buffers = {}
-        for topic in T.SAMPLE_TOPICS:
-            n_values = values[topic].shape[1]
-            frame = record_dtype(self.frames[topic], n_values)[1]
-            buf = np.zeros(n, dtype=payload_dtype(self.frames[topic], n_values))
-            buf["encapsulation"] = 0x0100        # bytes 00 01 00 00: CDR little endian
-            buf["frame_len"] = len(frame)
-            buf["frame"] = frame
-            buffers[topic] = buf
-        self._buffers[n] = buffers
-        return buffers
-
     def __call__(self, samples: Samples) -> dict[str, np.ndarray]:
-        n = len(samples)
-        if n == 1:
+        if len(samples) == 1:
             return cdr_payloads(samples, self.frames)
         values = T.message_values(samples)
-        sec, nanosec = T.split_stamp(T.stamp_ns(samples.t))
-        if sec.min() < -2**31 or sec.max() >= 2**31:
-            raise ValueError("header stamp out of int32 seconds range")
-        buffers = self._buffers.get(n) or self._make(n, values)
-        out = {}
-        for topic, buf in buffers.items():
-            buf["sec"] = sec
-            buf["nanosec"] = nanosec
-            buf["values"] = values[topic]
-            out[topic] = buf.view(np.uint8).reshape(n, buf.dtype.itemsize)
-        return out
+        blocks = self._buffers.get(len(samples))
+        if blocks is None:
+            if len(self._buffers) >= self.MAX_LENGTHS:
+                self._buffers.clear()
+            blocks = self._buffers[len(samples)] = payload_blocks(len(samples), self.frames, values)
+        return fill_payloads(blocks, T.stamp_ns(samples.t), values)
 
 
 def payload_rows(block: np.ndarray) -> list[bytes]:
