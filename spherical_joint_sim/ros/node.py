@@ -105,9 +105,10 @@ def finite_rows(samples: Samples) -> np.ndarray:
 class PayloadBuffers:
     """``recording.cdr_payloads`` for the node's blocks, the same bytes (tested) into buffers kept
     per block length: the parts of a message that never change (CDR header, frame id, padding)
-    are written once, a block writes only stamps and values (1.26 against 1.40 us a sample for
-    ``cdr_payloads`` in blocks of 50, fastest of 5 x 2000 calls each, interleaved). A block of one sample (real time) goes to
-    ``cdr_payloads``, whose one-row path is cheaper still. The arrays returned are reused by the
+    are written once (``recording.cdr.payload_blocks``), a block writes only stamps and values
+    (``fill_payloads``): 1.19-1.21 against 1.32-1.36 us a sample for ``cdr_payloads`` in blocks of
+    50, two runs of the ``node._payloads`` rows of ``python tools/bench_node.py --breakdown``. A
+    block of one sample (real time) goes to ``cdr_payloads``, whose one-row path is cheaper still. The arrays returned are reused by the
     next block of the same length."""
 
     MAX_LENGTHS = 8                              # block lengths kept (free run: the batch, a rest)
@@ -271,8 +272,9 @@ class SphericalJointSimNode(Node):
     def _prepare_realtime(self) -> None:
         """Before the pacing thread starts: the objects of start-up (modules, compiled kernels,
         rclpy) out of the garbage collector's reach (``gc.freeze``: a full collection then scans
-        only what the run allocates, not the 25-29 ms of start-up's objects that
-        ``tools/bench_node.py --breakdown`` measures), and the interpreter's
+        only what the run allocates, not start-up's objects: a full collection of them, which
+        ``tools/bench_node.py --breakdown`` times, took 25-29 ms, and 48-129 ms in two runs on a
+        loaded machine), and the interpreter's
         switch interval short, so the pacing thread gets the GIL within 0.1 ms of its deadline
         when the main thread runs Python (the default, 5 ms, would be five periods)."""
         gc.collect()
@@ -282,8 +284,8 @@ class SphericalJointSimNode(Node):
         self.on_diagnostics_warmup()
 
     def on_diagnostics_warmup(self) -> None:
-        """The diagnostics path once before the run (its first call costs ~5 ms: numpy's
-        percentile and the message classes, cold), without publishing or touching the window."""
+        """The diagnostics path once before the run (its first call is slow, ~5 ms in an ad-hoc
+        check, not rerun: numpy's percentile and the message classes, cold), without publishing or touching the window."""
         window = self._window
         diagnostic_array(*self._status(self.pacer.jitter_p99(), self.pacer.latency_p99()))
         self._window = window
@@ -593,7 +595,9 @@ class SphericalJointSimNode(Node):
         of sample i, then of i + 1): the bytes of each message cut from the block at once, and
         rclpy's ``Publisher.publish`` unrolled: its type dispatch once, its handle (which keeps the
         publisher from being destroyed while in use) entered once per block, the C++ publish_raw
-        per message (``Publisher.publish`` does the same per message, ~1 us of Python each)."""
+        per message (``Publisher.publish`` does the same per message: 4.45-4.47 against 1.98-2.00 us for the
+        three messages of a sample, two runs of the ``node._send`` rows of
+        ``python tools/bench_node.py --breakdown``)."""
         ha, hb, hc = (pub.handle for _, pub in self.sample_pubs)
         wrench, ball, socket = (payload_rows(payloads[topic]) for topic, _ in self.sample_pubs)
         with ha, hb, hc:

@@ -28,7 +28,8 @@ MAX_CATCH_UP = 0.05
 #: Tick statistics kept for the diagnostics' percentiles [s].
 WINDOW_SECONDS = 10.0
 #: Real time: the pacing thread sleeps until this long before a deadline, then spins on the clock
-#: [s] (a sleep wakes ~50-100 us late on an idle core; the spin costs this much CPU per period).
+#: [s] (a sleep wakes late, ~50-100 us on an idle core in an ad-hoc check, not rerun; the spin
+#: costs this much CPU per period).
 #: Only under a real-time scheduling policy (``chrt -f``): under the default policy the spin's CPU
 #: counts against the node when cores are contended, and measured more overruns than none (see
 #: docs/node.md); there the thread sleeps to the deadline itself (timer slack 1 ns where Linux
