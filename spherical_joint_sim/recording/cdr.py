@@ -40,7 +40,7 @@ def stamped_payload_ok(data, n_values: int) -> bool:
     """Whether a CDR payload (either byte order) is a ``*Stamped`` message with ``n_values``
     float64s: the 4-byte CDR header, sec, nanosec, the frame id (its length; rclpy reads any bytes in it, NUL or not), the padding that
     aligns the float64s to 8, and at least the float64s (a deserializer ignores trailing bytes). What
-    deserializing it would check, at ~1/20 of the cost; the float64s may hold any bits."""
+    deserializing it would check, at a small fraction of the cost (docs/recording.md, Replay); the float64s may hold any bits."""
     if len(data) < 17 or data[0] != 0 or data[1] > 1:
         return False
     n = int.from_bytes(data[12:16], "little" if data[1] else "big")
