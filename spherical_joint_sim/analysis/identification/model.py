@@ -406,6 +406,22 @@ class ChannelFit:
                 for w, z, lam in self.candidates(self.order) if lam not in kept]
 
 
+class _Forwarded:
+    """A read-only attribute that is the attribute of the same name of ``of(obj)``."""
+
+    def __init__(self, of):
+        self.of = of
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else getattr(self.of(obj), self.name)
+
+    def __set__(self, obj, value):
+        raise AttributeError(f"{self.name} is read-only")
+
+
 class ModalResults:
     """Result of :meth:`ModalModel.fit`: modes, chosen order, preprocessing, per-order statistics."""
 
@@ -417,21 +433,11 @@ class ModalResults:
     def order(self) -> int:
         return max(c.order for c in self.channels)
 
-    @property
-    def dt(self) -> float:
-        return self.channels[0].dt
-
-    @property
-    def decimation(self) -> int:
-        return self.channels[0].decimation
-
-    @property
-    def n_samples(self) -> int:
-        return self.channels[0].n_samples
-
-    @property
-    def n_samples_raw(self) -> int:
-        return self.channels[0].n_samples_raw
+    # the channels share one preprocessing: these are the first channel's (read-only)
+    dt = _Forwarded(lambda res: res.channels[0])                   # [s]
+    decimation = _Forwarded(lambda res: res.channels[0])
+    n_samples = _Forwarded(lambda res: res.channels[0])
+    n_samples_raw = _Forwarded(lambda res: res.channels[0])
 
     @property
     def preprocessing(self) -> list[str]:
@@ -446,13 +452,8 @@ class ModalResults:
         c = self.channels[0]
         return c.fits[c.order]
 
-    @property
-    def ar(self) -> np.ndarray:
-        return self.fit_.ar
-
-    @property
-    def sigma2(self) -> float:
-        return self.fit_.sigma2
+    ar = _Forwarded(lambda res: res.fit_)                          # of the fit at the chosen order
+    sigma2 = _Forwarded(lambda res: res.fit_)
 
     @cached_property
     def poles(self) -> np.ndarray:
