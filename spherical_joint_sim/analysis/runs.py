@@ -56,7 +56,7 @@ def read_csv(path) -> Run:
 def csv_blocks(path, rows: int | None, force: bool = False) -> Iterator[Run]:
     """The CSV of ``simulate`` as :class:`Run` s of ``rows`` rows each (None: one), in file order.
     Only the columns a :class:`Run` keeps are parsed: t, ball and socket, and the force with ``force``
-    (the rest of a row is not checked then; parsing 7 of 13 columns costs ~0.7x)."""
+    (the rest of a row is not checked then)."""
     from itertools import islice
     path = Path(path)
     with open(path) as f:
@@ -89,7 +89,8 @@ def csv_blocks(path, rows: int | None, force: bool = False) -> Iterator[Run]:
 
 
 PIECE_SAMPLES = 50_000       # a long recording is read in time pieces of about this many ball_pose samples
-                             # (analyze of 1e6 samples: 129 MB peak RSS, 100 000: 152 MB, 25 000: 126 MB
+                             # (peak RSS of analyze on 1e6 samples, taken once with tools/bench_analyze.py
+                             # and this value edited, not rerun: 129 MB; 100 000: 152 MB; 25 000: 126 MB
                              # and 10 % more time)
 
 
@@ -111,8 +112,8 @@ def _span(path) -> tuple[float, float, int] | None:
 def _pieces(path, start, end) -> tuple[list[tuple[float | None, float | None]], int | None]:
     """Time windows that tile start..end, and the file's ball_pose message count (None without a
     summary). Several windows when the summary says the window holds more than ``PIECE_SAMPLES``
-    samples (each is read alone, so the reader's own arrays, ~230 B a sample of every topic, exist for
-    one piece at a time), else the one window asked for."""
+    samples (each is read alone, so the reader's own arrays of every topic exist for one piece at a
+    time), else the one window asked for."""
     span = _span(path)
     if span is None:
         return [(start, end)], None

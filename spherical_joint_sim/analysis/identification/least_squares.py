@@ -12,7 +12,8 @@ BLAS/LAPACK on one thread (``one_blas_thread``).
 
 Why by hand: statsmodels has no transfer-function ARMAX (its ARIMA/SARIMAX ``exog`` is regression with
 ARMA errors), and its ``ARDL`` and ``hannan_rissanen`` were slower on the order scan when this was
-written (3-7x, by a comparison not kept); statsmodels is the tests' oracle, not a runtime dependency.
+written (3-7x, by a comparison not kept, not rerun); statsmodels is the tests' oracle, not a runtime
+dependency.
 """
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ from scipy import signal
 
 
 ROW_BLOCK = 4096            # rows of the regressor built at a time: memory is independent of the record
-                            # (4096 was the fastest of 1024..32768 on one thread; 2.2 MB at 66 columns)
+                            # (4096 x 66 columns x 8 B = 2.2 MB; 4096 was the fastest of 1024..32768 on
+                            # one thread, timed once, not rerun)
 
 
 @dataclass
@@ -173,7 +175,8 @@ def _openblas_thread_controls() -> tuple[tuple, ...]:
 def one_blas_thread():
     """BLAS/LAPACK on one thread inside the block (restored after). The order scan is hundreds of QR
     calls on blocks of ``ROW_BLOCK`` rows: OpenBLAS's threads gain nothing there, and on a machine whose
-    cores are busy they made the scan 5-50x slower than one thread (measured on a shared 2-core box)."""
+    cores are busy they made the scan 5-50x slower than one thread (measured once on a shared 2-core
+    box, not rerun)."""
     controls = _openblas_thread_controls()
     saved = [get() for get, _ in controls]
     for _, put in controls:
