@@ -46,11 +46,7 @@ CSV_NOTE = ("CSV: no excitation column; the socket position stands in for the in
 
 def read_csv(path) -> Run:
     """The CSV of ``simulate`` (header ``CSV_HEADER``; extra columns are ignored), whole."""
-    blocks = list(csv_blocks(path, None, force=True))
-    if len(blocks) == 1:
-        return blocks[0]
-    return replace(blocks[0], **{k: np.concatenate([getattr(r, k) for r in blocks])
-                                 for k in ("t", "ball_position", "socket_position", "force")})
+    return next(csv_blocks(path, None, force=True))        # rows None: one block, the whole file
 
 
 def csv_blocks(path, rows: int | None, force: bool = False) -> Iterator[Run]:
