@@ -242,13 +242,17 @@ def window_note(start, end, first: np.ndarray, last: np.ndarray, kept: int) -> s
     return f"window {lo} .. {hi} s of the file's {span}: {kept} samples"
 
 
+def _check_window(start, end) -> None:
+    if start is not None and end is not None and not end > start:
+        raise ValueError(f"--end {end:g} must be later than --start {start:g}")
+
+
 def load_run(path, start: float | None = None, end: float | None = None, *, force: bool = True) -> Run:
     """A run from ``.csv`` (``simulate``) or an MCAP recording, windowed to start <= t <= end [s].
 
     ``force=False``: an MCAP's force series is not kept (``Run.force`` None; the analysis needs none)."""
     path = Path(path)
-    if start is not None and end is not None and not end > start:
-        raise ValueError(f"--end {end:g} must be later than --start {start:g}")
+    _check_window(start, end)
     if path.suffix.lower() == ".csv":
         run = read_csv(path)
         return window(run, start, end)
@@ -271,8 +275,7 @@ class RunPieces:
     def __init__(self, path, start: float | None = None, end: float | None = None, *,
                  socket_as_input: bool = False):
         self.path = Path(path)
-        if start is not None and end is not None and not end > start:
-            raise ValueError(f"--end {end:g} must be later than --start {start:g}")
+        _check_window(start, end)
         self.start, self.end = start, end
         self.socket_as_input = socket_as_input
         self.parameters, self.truncated, self.notes = None, False, []
