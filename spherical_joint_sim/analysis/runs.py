@@ -46,17 +46,13 @@ CSV_NOTE = ("CSV: no excitation column; the socket position stands in for the in
 
 def read_csv(path) -> Run:
     """The CSV of ``simulate`` (header ``CSV_HEADER``; extra columns are ignored), whole."""
-    blocks = list(csv_blocks(path, None, force=True))
-    if len(blocks) == 1:
-        return blocks[0]
-    return replace(blocks[0], **{k: np.concatenate([getattr(r, k) for r in blocks])
-                                 for k in ("t", "ball_position", "socket_position", "force")})
+    return next(csv_blocks(path, None, force=True))        # rows None: one block, the whole file
 
 
 def csv_blocks(path, rows: int | None, force: bool = False) -> Iterator[Run]:
     """The CSV of ``simulate`` as :class:`Run` s of ``rows`` rows each (None: one), in file order.
     Only the columns a :class:`Run` keeps are parsed: t, ball and socket, and the force with ``force``
-    (the rest of a row is not checked then; parsing 7 of 13 columns costs ~0.7x)."""
+    (the rest of a row is not checked then)."""
     from itertools import islice
     path = Path(path)
     with open(path) as f:
@@ -89,7 +85,8 @@ def csv_blocks(path, rows: int | None, force: bool = False) -> Iterator[Run]:
 
 
 PIECE_SAMPLES = 50_000       # a long recording is read in time pieces of about this many ball_pose samples
-                             # (analyze of 1e6 samples: 129 MB peak RSS, 100 000: 152 MB, 25 000: 126 MB
+                             # (peak RSS of analyze on 1e6 samples, taken once with tools/bench_analyze.py
+                             # and this value edited, not rerun: 129 MB; 100 000: 152 MB; 25 000: 126 MB
                              # and 10 % more time)
 
 
@@ -111,8 +108,8 @@ def _span(path) -> tuple[float, float, int] | None:
 def _pieces(path, start, end) -> tuple[list[tuple[float | None, float | None]], int | None]:
     """Time windows that tile start..end, and the file's ball_pose message count (None without a
     summary). Several windows when the summary says the window holds more than ``PIECE_SAMPLES``
-    samples (each is read alone, so the reader's own arrays, ~230 B a sample of every topic, exist for
-    one piece at a time), else the one window asked for."""
+    samples (each is read alone, so the reader's own arrays of every topic exist for one piece at a
+    time), else the one window asked for."""
     span = _span(path)
     if span is None:
         return [(start, end)], None
@@ -245,13 +242,17 @@ def window_note(start, end, first: np.ndarray, last: np.ndarray, kept: int) -> s
     return f"window {lo} .. {hi} s of the file's {span}: {kept} samples"
 
 
+def _check_window(start, end) -> None:
+    if start is not None and end is not None and not end > start:
+        raise ValueError(f"--end {end:g} must be later than --start {start:g}")
+
+
 def load_run(path, start: float | None = None, end: float | None = None, *, force: bool = True) -> Run:
     """A run from ``.csv`` (``simulate``) or an MCAP recording, windowed to start <= t <= end [s].
 
     ``force=False``: an MCAP's force series is not kept (``Run.force`` None; the analysis needs none)."""
     path = Path(path)
-    if start is not None and end is not None and not end > start:
-        raise ValueError(f"--end {end:g} must be later than --start {start:g}")
+    _check_window(start, end)
     if path.suffix.lower() == ".csv":
         run = read_csv(path)
         return window(run, start, end)
@@ -274,8 +275,7 @@ class RunPieces:
     def __init__(self, path, start: float | None = None, end: float | None = None, *,
                  socket_as_input: bool = False):
         self.path = Path(path)
-        if start is not None and end is not None and not end > start:
-            raise ValueError(f"--end {end:g} must be later than --start {start:g}")
+        _check_window(start, end)
         self.start, self.end = start, end
         self.socket_as_input = socket_as_input
         self.parameters, self.truncated, self.notes = None, False, []
