@@ -16,7 +16,8 @@ all of them.
 
 Contract of ``--rate F`` (also 1): message k is published at ``t0 + (log_time_k - log_time_0) / F``
 of the wall clock or as soon after as the process runs (never earlier, never skipped, in log-time
-order). Replay does not slow down for a subscriber: each topic is published with its recorded QoS
+order; at the end replay waits up to ``DELIVERY_TIMEOUT`` s for reliable subscribers to acknowledge
+the last messages). Replay does not slow down for a subscriber: each topic is published with its recorded QoS
 (reliable, keep last 100 for the sample topics), so a reliable subscriber that falls more than 100
 messages behind on a topic loses the oldest ones (keep-last history), and a best-effort one loses
 what its transport drops. A subscriber that must see every message keeps up with 1000 F messages
@@ -41,6 +42,8 @@ from .qos import message_class, rclpy_qos
 
 #: [s] waited after every awaited publisher has a subscriber (``Replay.wait_for_subscribers``)
 MATCH_SETTLE = 0.2
+#: [s] at most waited at the end for reliable subscribers to acknowledge (``Replay.wait_for_delivery``)
+DELIVERY_TIMEOUT = 2.0
 
 
 class Replay(Node):
@@ -155,6 +158,19 @@ class Replay(Node):
             self.refused[topic] = self.refused.get(topic, 0) + 1
         return ok
 
+    def wait_for_delivery(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s in all) until every reliable subscriber acknowledged what was
+        published: destroying the node at once lost the last message of a play now and then (a
+        reliable writer gone before its reader took it; 2 of 5 runs of test_replay.py)."""
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + timeout
+        done = True
+        for pub in list(self.publishers_by_channel.values()) + [self.clock_publisher]:
+            if pub is not None:
+                left = max(deadline - time.monotonic(), 0.0)
+                done = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and done
+        return done
+
     def report(self) -> str:
         """What was played, refused and lost (the final log line)."""
         text = f"replayed {self.published} messages from {self.path}"
@@ -211,6 +227,7 @@ def main(args=None) -> int:
         if options.delay > 0:
             time.sleep(options.delay)
         node.play()
+        node.wait_for_delivery(DELIVERY_TIMEOUT)
         if node.refused or node.lost:
             node.get_logger().warning(node.report())
         else:
