@@ -87,6 +87,16 @@ ARG_CASES = [
      ["solver.time_step", "stability"]),
     ("diverging scene", ["--set", "socket.angular_velocity=[0, 0, 1e4]", "--set", "model.friction=paper",
                          "--duration", "0.5"], ["diverged"]),
+    # issue 22: scenes that hung or were blamed on the wrong parameter; each stops within seconds
+    ("steps collapse", ["--set", "joint.clearance=1e-9", "--set", "joint.contact_stiffness=1e13",
+                        "--duration", "1"], ["collapsed", "joint.contact_stiffness", "ball.mass"]),
+    ("overdamped stiff contact", ["--set", "joint.contact_damping_ratio=10", "--set",
+                                  "joint.contact_stiffness=1e13", "--duration", "1"],
+     ["stiff", "joint.contact_damping_ratio", "rodas4"]),
+    ("amplitude far beyond the clearance", ["--set", "excitation.amplitude=0.5", "--duration", "0.1"],
+     ["excitation.amplitude"]),
+    ("initial position in the wall", ["--set", "ball.initial_position=[0.5, 0, 0]"],
+     ["ball.initial_position", "into the socket"]),
 ]
 
 

@@ -323,11 +323,16 @@ def test_stiff_scene_explicit_stops_with_advice(base):
 
 
 # ---- ownership: the scene lives in the Simulation alone -----------------------------------------
-def test_method_registry_is_the_parameter_tables_choice_list():
-    """A scene is validated against the parameter table, which needs no integrator code: the table's
-    solver.method choices and the registry must name the same methods."""
-    from spherical_joint_sim.core.parameters import PARAMETERS
-    assert list(PARAMETERS["solver.method"].choices) == list(METHODS)
+def test_the_registry_is_the_one_list_of_methods(base):
+    """``METHODS`` is the only list of method names: the parameter table keeps no copy (it used to,
+    held equal to the registry by a test), and a run naming another method stops with one line
+    that names the parameter and the registry's methods."""
+    from spherical_joint_sim.core.parameters import PARAMETERS, ParameterError
+    assert PARAMETERS["solver.method"].choices == ()
+    assert list(METHODS) == ["dop853", "dopri5", "rodas4", "paper_euler"]
+    with pytest.raises(ParameterError, match="solver.method = 'rk45' is not allowed: one of 'dop853', "
+                                             "'dopri5', 'rodas4', 'paper_euler'"):
+        Simulation(base.with_values({"solver.method": "rk45"}))
 
 
 def test_runtime_update_reaches_model_and_data_and_survives_reset(base):

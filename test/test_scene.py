@@ -61,7 +61,6 @@ def test_wildcard_node_section(tmp_path):
     ("model.friction", 1, ["model.friction", "expected a string"]),
     ("excitation.seed", 1.5, ["excitation.seed", "integer"]),
     ("node.realtime", "yes", ["node.realtime", "true or false"]),
-    ("solver.method", "magic", ["solver.method", "not allowed", "paper_euler"]),
     ("node.rate", 0.0, ["node.rate", "out of range"]),
 ])
 def test_invalid_values_are_refused_with_their_name(name, value, words):

@@ -1,4 +1,10 @@
-"""SIGTERM handled like Ctrl-C, so ``finally`` blocks close files on either."""
+"""SIGINT and SIGTERM stop a run the same way (KeyboardInterrupt), so ``finally`` blocks close files.
+
+SIGINT is handled even when the process inherited it ignored (a background job of a
+non-interactive shell starts with SIGINT ignored, and Python then installs no handler): a user's
+or a supervisor's Ctrl-C must stop the run, and the compiled loops return to Python often enough
+(``integrators.base.WorkSlices``) for it to land within a fraction of a second.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -10,15 +16,17 @@ class Terminated(KeyboardInterrupt):
 
 
 @contextlib.contextmanager
-def sigterm_raises():
-    def handler(signum, frame):
+def stop_signals_raise():
+    def on_term(signum, frame):
         raise Terminated(f"signal {signum}")
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
+        previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term),
+                    signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
     except ValueError:          # not the main thread: leave signals alone
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -11,7 +11,7 @@ from ..core.scene import Scene
 from ..integrators import IntegrationError
 from ..core.progress import ProgressBar
 from ..simulation import Simulation
-from ._signals import sigterm_raises
+from ._signals import stop_signals_raise
 
 HELP = "run a scene offline and write its samples (CSV, or MCAP with the node's topics)"
 
@@ -106,7 +106,7 @@ def run(args) -> int:
     keep = [] if args.plot else None
     written = 0                                 # samples whose write returned (a block is one write)
     try:
-        with sigterm_raises():
+        with stop_signals_raise():
             for block in sim.run(args.duration, progress=progress):
                 writer.write(block)
                 written += len(block)

@@ -28,11 +28,11 @@ def run(args) -> int:
     if not jit.JIT_ENABLED:
         print("SPHERICAL_JOINT_SIM_NO_JIT is set: nothing to compile")
         return 0
-    from ..core.parameters import SOLVER_METHODS
-    methods = SOLVER_METHODS if args.methods == "all" else [m.strip() for m in args.methods.split(",")]
-    unknown = [m for m in methods if m not in SOLVER_METHODS]
+    from ..integrators import METHODS
+    methods = list(METHODS) if args.methods == "all" else [m.strip() for m in args.methods.split(",")]
+    unknown = [m for m in methods if m not in METHODS]
     if unknown:
-        raise ParameterError(f"--methods: unknown {', '.join(unknown)}: one of {', '.join(SOLVER_METHODS)} or all")
+        raise ParameterError(f"--methods: unknown {', '.join(unknown)}: one of {', '.join(METHODS)} or all")
     for method in methods:                    # one kernel set per method serves every scene
         sim = Simulation(scene.with_values({"solver.method": method}))
         cold = not jit.is_warm(sim.kernel_family)

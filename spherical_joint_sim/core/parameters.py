@@ -53,9 +53,6 @@ class ParamSpec:
 
 CONTACT_LAWS = ("kelvin_voigt", "kelvin_voigt_clamped", "hunt_crossley")
 FRICTION_LAWS = ("none", "paper", "coulomb")
-#: The integration methods a scene may name (the registry ``integrators.METHODS`` holds exactly these;
-#: a test keeps them equal). Named here so that validating a scene needs no integrator code.
-SOLVER_METHODS = ("dop853", "dopri5", "rodas4", "paper_euler")
 #: [m/s] v_s, the stick band of the Coulomb law: with joint.friction_regularization below it the slip
 #: sticks or departs where |v_t| < v_s (``physics.friction``). Named here so that validating a scene
 #: and describing the parameter need no physics code.
@@ -155,7 +152,9 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=1.0e6),
     _p("excitation.seed", "int", 1, "seed of the random excitation and random friction", "",
        low=0, high=2**63 - 1),
-    _p("solver.method", "str", "dop853", "integration method", choices=SOLVER_METHODS),
+    _p("solver.method", "str", "dop853",
+       "integration method: a name of spherical_joint_sim.integrators.METHODS (docs/integration.md; "
+       "checked when a run is built)"),
     _p("solver.time_step", "float", 1.0e-6, "step of fixed-step methods; initial step of adaptive ones", "s",
        low=0.0, high=1.0, low_open=True),
     _p("solver.rtol", "float", 5.0e-9, "relative tolerance of adaptive methods", "",

@@ -16,7 +16,7 @@ import yaml
 
 from .. import NODE_NAME
 from .arma import check_arma_coefficients
-from .parameters import (PARAMETERS, STICK_SPEED, ParameterError, coerce, flatten, nest,
+from .parameters import (PARAMETERS, ParameterError, coerce, flatten, nest,
                          ros_parameters_from_file)
 
 
@@ -26,9 +26,25 @@ def _check_unit(name: str, vec: list[float]) -> None:
         raise ParameterError(f"{name} = {vec!r} is not a unit vector (norm {norm:.9g}); give it normalised")
 
 
+#: A ball farther into the socket wall than this many clearances (and than its own radius) is out of
+#: every contact law's range: a run that gets there has diverged, and a scene may not start there.
+PENETRATION_LIMIT_CLEARANCES = 100.0
+
+
+def penetration_limit(v: Mapping[str, Any]) -> float:
+    """The penetration lambda [m] beyond which a run has diverged (``PENETRATION_LIMIT_CLEARANCES``)."""
+    return max(PENETRATION_LIMIT_CLEARANCES * v["joint.clearance"], v["joint.ball_radius"])
+
+
 def _check_scene(v: Mapping[str, Any]) -> None:
     """Checks that involve more than one parameter."""
     _check_unit("excitation.direction", v["excitation.direction"])
+    start = math.sqrt(sum(c * c for c in v["ball.initial_position"])) - v["joint.clearance"]
+    if v["joint.contact_stiffness"] > 0.0 and start > penetration_limit(v):
+        raise ParameterError(
+            f"ball.initial_position = {v['ball.initial_position']!r} starts the ball {start:.3g} m into the socket "
+            f"wall ({start / max(v['joint.clearance'], 1e-12):.3g} clearances; joint.clearance = {v['joint.clearance']:g} "
+            f"m): a run diverges beyond {penetration_limit(v):.3g} m; start it inside the socket (|r| <= the clearance)")
     if v["model.dimension"] == "planar":
         for name in ("excitation.direction", "ball.initial_position", "ball.initial_velocity"):
             if v[name][2] != 0.0:
@@ -42,12 +58,6 @@ def _check_scene(v: Mapping[str, Any]) -> None:
         raise ParameterError("joint.friction_regularization = 0.0: the printed friction law (model.friction: "
                              "paper) needs a regularisation > 0 (its direction is 0/0 at zero relative spin "
                              "and nothing locates its switch); the stick state is the coulomb law's")
-    if (v["model.friction"] == "coulomb" and v["joint.friction_regularization"] < STICK_SPEED
-            and v["solver.method"] == "paper_euler"):
-        raise ParameterError(f"joint.friction_regularization = {v['joint.friction_regularization']!r} "
-                             f"(below {STICK_SPEED:g} m/s: the Coulomb law with a stick state) needs "
-                             "a method that locates stick and slip as events: solver.method dop853, dopri5 "
-                             "or rodas4, not paper_euler")
     if v["excitation.source"] == "arma":
         check_arma_coefficients(v["excitation.arma_ar"], v["excitation.arma_ma"])
 

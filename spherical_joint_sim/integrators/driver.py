@@ -7,16 +7,23 @@ mode flips there and integration restarts with a fresh derivative. Output times 
 (the last step before t_end is shortened). ``drive_many`` runs n output intervals in one call.
 
 Arrays shared with the Python side (one set per method instance):
-  st  float64[12]: h (proposed next step), rtol, atol, max_step (0 = none), s_lambda, s_phi,
+  st  float64[ST_SIZE]: h (proposed next step), rtol, atol, max_step (0 = none), s_lambda, s_phi,
                    t of the last return (signs are reused when the caller hands back that state),
-                   -, last accepted step out of / in contact (the first trial after a switch)
+                   -, last accepted step out of / in contact (the first trial after a switch),
+                   the work count and budget, and an interrupted call's loop state (S_RESUME ...)
   cnt int64[N_COUNTERS]: the method's counters (``base.C_*``: steps, rhs evaluations, rejected
                    steps, events, status, Jacobian valid), incremented in place
   W   float64[W_ROWS + 2n, n]: stages, f0, ytmp, ynew, fnew, yint, ylast, ft, h|lambda|, the dense
                    output, J, LU (the ROW_* constants below);
   piv int64[n];  gs float64[3, NS + 1]: ``events.locate``'s scratch and its switching values at the step ends
 Status: 0 ok, 1 step size underflow, 2 non-finite state, 3 too many steps, 4 too stiff for an
-explicit scheme (STIFF_STEPS consecutive accepted steps limited by stability, not accuracy).
+explicit scheme (most of the last ~STIFF_STEPS accepted steps limited by stability, not accuracy),
+6 the steps collapsed (after COLLAPSE_STEPS trial steps in one interval their mean is below
+COLLAPSE_STEP: a run that would take hours), 5 interrupted: the work budget ``st[S_BUDGET]`` (trial steps counted in ``st[S_WORK]``) ran out. An
+interrupted call saves its whole loop state in ``st`` (and keeps f0 and the event scratch), so the
+next call for the same t_end from the state it left continues exactly where it stopped: the numbers
+do not depend on where or how often a run is interrupted (tested). Python returns to the
+interpreter between the calls (signals, deadlines); the entry points release the GIL.
 """
 from __future__ import annotations
 
@@ -38,10 +45,18 @@ from .switched import contact_on, monitors_phi, rhs_mode, signs_of, switching
 DOP853, DOPRI5, RODAS4 = 0, 1, 2
 ERROR_EXPONENT = np.array([-1.0 / 8.0, -1.0 / 5.0, -1.0 / 4.0])   # -1 / (error order + 1)
 STIFF_BOUND = np.array([6.1, 3.3, np.inf])                        # h |lambda| at the stability boundary
-STIFF_STEPS = 1000                 # consecutive stability-limited steps before status 4 (too stiff)
+STIFF_STEPS = 1000                 # steps of the running share of stability-limited steps (status 4 above 1/2)
 MAX_STEPS = 50_000_000
+COLLAPSE_STEPS = 200_000           # trial steps in one interval after which their mean step is checked:
+COLLAPSE_STEP = 1e-8               # [s] below this a run needs > 1e8 steps per simulated second (status 6)
 PI_BETA = 0.04                                                    # 0: plain I controller
-S_H, S_RTOL, S_ATOL, S_HMAX, S_LAM, S_PHI, S_TLAST, S_HMODE = 0, 1, 2, 3, 4, 5, 6, 8
+S_H, S_RTOL, S_ATOL, S_HMAX, S_LAM, S_PHI, S_TLAST, S_HMODE = 0, 1, 2, 3, 4, 5, 6, 8   # S_HMODE: 2 slots
+S_WORK, S_BUDGET = 10, 11          # trial steps since the caller zeroed S_WORK; the budget (0: none)
+S_RESUME, S_TEND = 12, 13          # 1: an interrupted call to t_end S_TEND left its loop state below
+S_EPB, S_ZERO, S_FIRST, S_STIFF, S_FZERO, S_GF0, S_GFOK, S_STEPS = 14, 15, 16, 17, 18, 19, 20, 21
+S_T0 = 22                          # where the interval's (first) call started
+ST_SIZE = 24
+INTERRUPTED, COLLAPSED = 5, 6
 # rows of the work array W (float64[W_ROWS + 2n, n])
 ROW_K = 0                          # 16 rows: the Runge-Kutta / Rosenbrock stages K
 N_STAGES = 16
@@ -56,7 +71,7 @@ W_ROWS = 32                        # then the Jacobian J (n rows) and its LU fac
 
 def work_arrays(n: int):
     """(st, W, piv, gs) for a state of size n (the counters are the method's own)."""
-    st = np.zeros(12)
+    st = np.zeros(ST_SIZE)
     st[S_TLAST] = np.nan
     return st, np.zeros((W_ROWS + 2 * n, n)), np.zeros(n, dtype=np.int64), np.zeros((3, NS + 1))
 
@@ -211,31 +226,52 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
             if y[i] != ylast[i]:
                 same = False
                 break
+    resume = same and st[S_RESUME] == 1.0 and st[S_TEND] == t_end
+    st[S_RESUME] = 0.0
     if same:
         sl, sp = st[S_LAM], st[S_PHI]
     else:
         sl, sp = signs_of(t, y, p, data)
     watch = monitors_phi(p, data)
-    tc.set_phase_reference(t, data)                   # the excitation's phase, cheap within the interval
     watch_f = watches_friction(p)                     # exact Coulomb: stick and slip are events too
-    if watch_f:                                       # a sampled source's velocity jumps between
-        settle_friction_mode(t, y, p, data, sl, sp)   # intervals: the slip may have jumped too
-    gf0 = 0.0
-    gf_ok = False                                     # gf0 is g of the held friction mode at (t, y)
-    fzero = 0
     rtol, atol, hmax = st[S_RTOL], st[S_ATOL], st[S_HMAX]
     expo = ERROR_EXPONENT[scheme]
-    _start_derivative(t, y, p, data, sl, sp, f0, ytmp, cnt)
-    cnt[C_JAC] = 0
-    gs[2, NS] = 0.0                                # y, p may have changed since the last call
     h = st[S_H]
     status = 0
-    steps = 0
-    zero_events = 0
-    err_prev_beta = 1.0                            # err_prev ** PI_BETA of the last accepted step
-    first_in_mode = False
-    stiff = 0
+    budget = st[S_BUDGET]
+    if resume:                                     # go on exactly where the interrupted call stopped
+        gf0, gf_ok, fzero = st[S_GF0], st[S_GFOK] != 0.0, int(st[S_FZERO])
+        steps, zero_events, stiff = int(st[S_STEPS]), int(st[S_ZERO]), st[S_STIFF]
+        err_prev_beta, first_in_mode = st[S_EPB], st[S_FIRST] != 0.0
+        t_start = st[S_T0]
+    else:
+        t_start = t
+        tc.set_phase_reference(t, data)               # the excitation's phase, cheap within the interval
+        if watch_f:                                   # a sampled source's velocity jumps between
+            settle_friction_mode(t, y, p, data, sl, sp)   # intervals: the slip may have jumped too
+        gf0 = 0.0
+        gf_ok = False                                 # gf0 is g of the held friction mode at (t, y)
+        fzero = 0
+        _start_derivative(t, y, p, data, sl, sp, f0, ytmp, cnt)
+        cnt[C_JAC] = 0
+        gs[2, NS] = 0.0                               # y, p may have changed since the last call
+        steps = 0
+        zero_events = 0
+        err_prev_beta = 1.0                           # err_prev ** PI_BETA of the last accepted step
+        first_in_mode = False
+        stiff = 0.0                                   # running share of stability-limited steps
     while t < t_end:
+        if budget > 0.0 and st[S_WORK] >= budget:  # out of work: save the loop, return to Python
+            st[S_GF0], st[S_GFOK], st[S_FZERO] = gf0, 1.0 if gf_ok else 0.0, fzero
+            st[S_STEPS], st[S_ZERO], st[S_STIFF] = steps, zero_events, stiff
+            st[S_EPB], st[S_FIRST] = err_prev_beta, 1.0 if first_in_mode else 0.0
+            st[S_RESUME], st[S_TEND], st[S_T0] = 1.0, t_end, t_start
+            status = INTERRUPTED
+            break
+        if steps >= COLLAPSE_STEPS and steps % 4096 == 0 and t - t_start < steps * COLLAPSE_STEP:
+            st[S_STEPS], st[S_T0] = steps, t_start
+            status = COLLAPSED
+            break
         if hmax > 0.0 and h > hmax:
             h = hmax
         hmin = 1e-14 * max(1.0, abs(t))
@@ -246,6 +282,7 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
             last = True
         err = _step(scheme, t, y, f0, hs, p, data, sl, sp, rtol, atol, W, piv, cnt)
         steps += 1
+        st[S_WORK] += 1.0
         if steps > MAX_STEPS:
             status = 3
             break
@@ -301,13 +338,12 @@ def drive(scheme, t, y, t_end, p, data, st, cnt, W, piv, gs):
             cnt[C_JAC] = 0
             zero_events = 0
             fzero = 0
-            if W[ROW_HLAM, 0] > 0.9 * STIFF_BOUND[scheme]:
-                stiff += 1
-                if stiff >= STIFF_STEPS:
-                    status = 4
-                    break
-            else:
-                stiff = 0
+            # stiffness (Hairer's h |lambda| test): the share of stability-limited steps, averaged
+            # over ~STIFF_STEPS steps; a scene hovering at the boundary is caught as one above it
+            stiff += ((1.0 if W[ROW_HLAM, 0] > 0.9 * STIFF_BOUND[scheme] else 0.0) - stiff) / STIFF_STEPS
+            if stiff > 0.5:
+                status = 4
+                break
             # PI step-size control (Gustafsson): err^-(alpha) err_prev^beta, growth <= 6
             fac = 6.0 if err == 0.0 else min(6.0, 0.9 * err ** (expo + 0.75 * PI_BETA) * err_prev_beta)
             if not last:
@@ -393,32 +429,33 @@ def drive_many(scheme, k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
 # ---- entry points from Python, one per scheme ------------------------------------------------
 # A Python int reaches numba as int64, not as a literal, and every call would first fail the
 # ``literally`` check and dispatch again (milliseconds each). These pass the scheme as a constant.
-@njit
+# They release the GIL: a node's executor thread runs while another thread integrates.
+@njit(nogil=True)
 def drive_dop853(t, y, t_end, p, data, st, cnt, W, piv, gs):
     return drive(DOP853, t, y, t_end, p, data, st, cnt, W, piv, gs)
 
 
-@njit
+@njit(nogil=True)
 def drive_dopri5(t, y, t_end, p, data, st, cnt, W, piv, gs):
     return drive(DOPRI5, t, y, t_end, p, data, st, cnt, W, piv, gs)
 
 
-@njit
+@njit(nogil=True)
 def drive_rodas4(t, y, t_end, p, data, st, cnt, W, piv, gs):
     return drive(RODAS4, t, y, t_end, p, data, st, cnt, W, piv, gs)
 
 
-@njit
+@njit(nogil=True)
 def drive_many_dop853(k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
     return drive_many(DOP853, k0, dt, y, Y, p, data, st, cnt, W, piv, gs)
 
 
-@njit
+@njit(nogil=True)
 def drive_many_dopri5(k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
     return drive_many(DOPRI5, k0, dt, y, Y, p, data, st, cnt, W, piv, gs)
 
 
-@njit
+@njit(nogil=True)
 def drive_many_rodas4(k0, dt, y, Y, p, data, st, cnt, W, piv, gs):
     return drive_many(RODAS4, k0, dt, y, Y, p, data, st, cnt, W, piv, gs)
 
@@ -443,7 +480,3 @@ ENTRY = {DOP853: (drive_dop853, drive_many_dop853, step_dop853),
          DOPRI5: (drive_dopri5, drive_many_dopri5, step_dopri5),
          RODAS4: (drive_rodas4, drive_many_rodas4, step_rodas4)}
 
-
-def mode_is_contact(sl: float, sp: float, p) -> bool:
-    """Python view of the held mode (diagnostics)."""
-    return bool(contact_on(sl, sp, p))

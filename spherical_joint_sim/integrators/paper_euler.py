@@ -14,12 +14,15 @@ contact is tiny (friction's regularisation and the Hunt-Crossley damping are not
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
 from ..core.jit import njit
+from ..core.parameters import ParameterError
+from ..physics import friction
 from ..physics import truss_cell as tc
-from .base import C_EVALS, C_STEPS, IntegrationError, Method, register
+from .base import C_EVALS, C_STEPS, IntegrationError, Method, past
 
 MAX_GROWTH = 1.01       # amplitude factor per half period above which a step is refused
 
@@ -47,41 +50,62 @@ def growth_per_half_period(h, m, k, c):
     return amplification(h, m, k, c) ** max(n, 1.0)
 
 
-@njit
-def euler_advance(t, y, t_end, h, p, data, f):
-    """Fixed steps of size h from t to t_end (eq. 24); returns the number of steps."""
+@njit(nogil=True)
+def euler_advance(t, y, t_end, h, p, data, f, k_start, budget):
+    """Fixed steps of size h from t to t_end (eq. 24), steps k_start.. of the interval, at most
+    ``budget`` of them (<= 0: all); returns (steps done so far, steps of the interval). Step k starts
+    at t + k h, so an interval done in pieces gives the numbers of one done at once."""
     n = int(math.ceil((t_end - t) / h * (1.0 - 1e-12)))
     if n < 1:
         n = 1
-    tc.set_phase_reference(t, data)
-    for k in range(n):
+    if k_start == 0:
+        tc.set_phase_reference(t, data)
+    stop = n if budget <= 0 else min(n, k_start + budget)
+    for k in range(k_start, stop):
         tk = t + k * h
         hk = h if k < n - 1 else t_end - tk
         tc.rhs(tk, y, p, data, f)
         for i in range(y.shape[0]):
             y[i] += hk * f[i]
-    return n
+    return stop, n
 
 
-@njit
-def euler_many(k0, dt, y, Y, h, p, data, f):
-    """Y[i] = state at (k0 + 1 + i) dt; returns the number of steps."""
-    n = 0
+@njit(nogil=True)
+def euler_many(k0, dt, y, Y, h, p, data, f, budget):
+    """Y[i] = state at (k0 + 1 + i) dt, at most ``budget`` steps in all (<= 0: no bound); returns
+    (intervals done, steps done in the next one when the budget ended inside it, steps in all)."""
+    steps = 0
     for i in range(Y.shape[0]):
-        n += euler_advance((k0 + i) * dt, y, (k0 + 1 + i) * dt, h, p, data, f)
+        left = budget - steps
+        if budget > 0 and left <= 0:
+            return i, 0, steps
+        k, n = euler_advance((k0 + i) * dt, y, (k0 + 1 + i) * dt, h, p, data, f, 0, left if budget > 0 else 0)
+        steps += k
+        if k < n:
+            return i, k, steps
         for j in range(y.shape[0]):
             Y[i, j] = y[j]
-    return n
+    return Y.shape[0], 0, steps
 
 
-@register
 class PaperEuler(Method):
     name = "paper_euler"
     order = 1
     description = "eq. 24, forward Euler with frozen coefficient matrices, fixed step solver.time_step"
+    locates_events = False
+
 
     def configure(self, options):
+        p = self.model.p
+        if tc.has_stick_state(p) and p[tc.P_ROT] != 0.0:
+            from . import METHODS
+            located = ", ".join(name for name, cls in METHODS.items() if cls.locates_events)
+            raise ParameterError(
+                f"joint.friction_regularization = {p[tc.P_VREG]!r} (below {friction.STICK_SPEED:g} m/s: "
+                f"the Coulomb law with a stick state) needs a method that locates stick and slip as events: "
+                f"solver.method {located}, not paper_euler")
         super().configure(options)
+        self._resume = None          # (t stopped at, its t_end, the interval's start, steps done)
         self.h = options.time_step
         self._f = np.empty(self.model.n_states)
         self.oscillators = self._oscillators()
@@ -118,24 +142,61 @@ class PaperEuler(Method):
         return (f"solver.time_step = {self.h:.3g} s; contact frequency sqrt((Kp+Ks)/m) = {w:.4g} rad/s, "
                 f"so steps well below 1/w = {1 / w:.3g} s are needed, or choose another solver.method")
 
-    def advance_many(self, k0, dt, y, n, data):
+    def _count(self, steps: int) -> None:
+        self.counters[C_STEPS] += steps
+        self.counters[C_EVALS] += steps
+
+    def _finite(self, values, t_from: float, t_to: float) -> None:
+        if not np.all(np.isfinite(values)):
+            raise IntegrationError(f"solver.method = 'paper_euler': the state became non-finite between "
+                                   f"t = {t_from:.9g} s and {t_to:.9g} s ({self.diagnose()})")
+
+    def advance_many(self, k0, dt, y, n, data, deadline=None):
         if self._unstable:
             raise IntegrationError(self._unstable)
         Y = np.empty((n, y.size))
-        steps = euler_many(int(k0), float(dt), y, Y, self.h, self.model.p, data, self._f)
-        self.counters[C_STEPS] += steps
-        self.counters[C_EVALS] += steps
-        if not np.all(np.isfinite(Y)):
-            raise IntegrationError(f"solver.method = 'paper_euler': the state became non-finite after "
-                                   f"t = {k0 * dt:.9g} s ({self.diagnose()})")
+        self.stopped_at = None
+        done = 0
+        while done < n:
+            t0 = time.perf_counter()
+            intervals, k, steps = euler_many(int(k0 + done), float(dt), y, Y[done:], self.h, self.model.p, data,
+                                             self._f, self.slices.budget)
+            self._count(steps)
+            self._finite(Y[done:done + intervals], (k0 + done) * dt, (k0 + done + intervals) * dt)
+            done += intervals
+            if done == n:
+                break
+            self.slices.used_all(time.perf_counter() - t0)
+            if k > 0:                              # interval k0 + done stopped after k steps
+                start, end = (k0 + done) * dt, (k0 + done + 1) * dt
+                self._resume = (start + k * self.h, end, start, k)
+                if past(deadline):
+                    self.stopped_at = self._resume[0]
+                    return Y[:done]
+                if not self._advance_impl(self._resume[0], y, end, data, deadline):
+                    return Y[:done]
+                Y[done] = y
+                done += 1
+            elif past(deadline):
+                return Y[:done]
         return Y
 
-    def _advance_impl(self, t, y, t_end, data):
+    def _advance_impl(self, t, y, t_end, data, deadline):
         if self._unstable:
             raise IntegrationError(self._unstable)
-        n = euler_advance(t, y, t_end, self.h, self.model.p, data, self._f)
-        self.counters[C_STEPS] += n
-        self.counters[C_EVALS] += n
-        if not np.all(np.isfinite(y)):
-            raise IntegrationError(f"solver.method = 'paper_euler': the state became non-finite between "
-                                   f"t = {t:.9g} s and {t_end:.9g} s ({self.diagnose()})")
+        resume, self._resume = self._resume, None
+        start, k = (resume[2], resume[3]) if resume is not None and resume[:2] == (t, t_end) else (t, 0)
+        while True:
+            t0 = time.perf_counter()
+            k_new, n = euler_advance(start, y, t_end, self.h, self.model.p, data, self._f, k,
+                                     self.slices.budget)
+            self._count(k_new - k)
+            self._finite(y, t, t_end)
+            if k_new >= n:
+                return True
+            self.slices.used_all(time.perf_counter() - t0)
+            k = k_new
+            if past(deadline):
+                self._resume = (start + k * self.h, t_end, start, k)
+                self.stopped_at = self._resume[0]
+                return False

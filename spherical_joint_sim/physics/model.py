@@ -20,23 +20,25 @@ from . import truss_cell as tc
 class TrussCellModel:
     """The reduced truss-cell equations for one scene."""
 
-    def __init__(self, scene: Scene, reduce: bool = True):
+    def __init__(self, scene: Scene, reduce: bool = True, rotation: bool | None = None):
         """``reduce=False`` keeps the full spatial state with rotation even where the scene needs
-        less (to check that the reduced model gives the same answer)."""
+        less (to check that the reduced model gives the same answer); ``rotation`` keeps a run's
+        rotational states when a run-time change makes the scene frictionless."""
         nd = 2 if (scene.planar and reduce) else 3
-        rotation = scene.has_friction or not reduce
+        if rotation is None:
+            rotation = scene.has_friction or not reduce
         self.layout = tc.Layout(nd=nd, rotation=rotation, dynamic=scene.dynamic_socket)
         self.p = np.zeros(tc.N_PARAMS)
         self.p[tc.P_ND] = nd
         self.p[tc.P_ROT] = float(self.layout.rotation)
         self.p[tc.P_DYN] = float(self.layout.dynamic)
         self.p[tc.P_FRICTION] = friction.LAW_CODES[scene["model.friction"]]
-        self.set_constants(scene)
+        self._set_constants(scene)
         self._y0 = self._initial_state(scene)
 
     # ---- parameters ------------------------------------------------------------------------
-    def set_constants(self, scene: Scene) -> None:
-        """Copy the scene's constants into p (again on run-time parameter changes)."""
+    def _set_constants(self, scene: Scene) -> None:
+        """Copy the scene's constants into p (once: p is constant while the model lives)."""
         p = self.p
         p[tc.P_M] = scene["ball.mass"]
         p[tc.P_I] = scene["ball.inertia"]

@@ -18,19 +18,16 @@ import numpy as np
 from ..core.arma import rng_streams
 from .excitation import HeldInput, make_source
 from ..integrators import IntegrationError, SolverOptions, get_method
+from ..integrators.base import past
 from ..physics import TrussCellModel
 from ..physics import truss_cell as tc
 from ..core.samples import Samples
 from ..core import jit
 from ..core.parameters import PARAMETERS, ParameterError
-from ..core.scene import Scene
+from ..core.scene import PENETRATION_LIMIT_CLEARANCES, Scene, penetration_limit
 
 
 log = logging.getLogger(__name__)
-
-#: A run has diverged when the ball is farther outside the socket than this many clearances, and
-#: than its own radius: no contact law keeps a penetration like that.
-DIVERGED_CLEARANCES = 100.0
 
 
 class DivergenceError(IntegrationError):
@@ -63,6 +60,10 @@ class Simulation:
         self.source.write_interval(0, self.dt, self.data)   # the t = 0 sample sees the first segment's start
         self.k = 0
         self.y = self.model.initial_state()
+        #: inside interval k when a deadline stopped a step: the time reached (self.y is the state
+        #: there, ``_y_at_k`` the sample at t_k), and the next step goes on from it
+        self._t_inside: float | None = None
+        self._y_at_k = None
 
     @property
     def t(self) -> float:
@@ -104,29 +105,52 @@ class Simulation:
             named = ", ".join(f"{k} = {v!r}" for k, v in changes.items())
             raise ParameterError(f"{named}: this run started frictionless, so its model has no "
                                  "rotational states for friction to act on; restart with friction")
+        type(self.method)(self._model_for(scene), SolverOptions.from_scene(scene))   # what it refuses
         return scene
 
+    def _model_for(self, scene: Scene) -> TrussCellModel:
+        """The model of a changed scene with this run's state layout (its structure cannot change)."""
+        return TrussCellModel(scene, reduce=self._reduce, rotation=self.model.layout.rotation)
+
     def update(self, changes: dict) -> Scene:
-        """Run-time parameter changes (only those marked runtime); effective from the next interval."""
+        """Run-time parameter changes (only those marked runtime), effective from the current time.
+        The model's constants ``p`` never change during a run: a change builds a new model (same
+        state layout) and hands it to the method."""
         scene = self.check_update(changes)
         self.scene = scene
-        self.model.set_constants(scene)
-        self.method.configure(SolverOptions.from_scene(scene))
+        self.model = self._model_for(scene)
+        self.method.rebind(self.model, SolverOptions.from_scene(scene))
         self.source.configure(scene)
         self.source.start(self.data)
         self.data[tc.D_MU] = self.model.friction_coefficient
         return scene
 
     # ---- stepping ------------------------------------------------------------------------------
-    def _advance_interval(self) -> None:
-        k = self.k
-        self.source.write_interval(k, self.dt, self.data)
+    def _begin_interval(self) -> None:
+        """The per-interval inputs of interval k: the source's segment, the random friction."""
+        self.source.write_interval(self.k, self.dt, self.data)
         if self._random_friction:        # eq. 26, drawn once per output interval, clipped at 0
             mu = self.model.friction_coefficient + \
                 self.scene["joint.friction_variation"] * self._friction_rng.standard_normal()
             self.data[tc.D_MU] = max(mu, 0.0)
-        self.method.advance(k * self.dt, self.y, (k + 1) * self.dt, self.data)
-        self.k = k + 1
+
+    def _finish_interval(self, deadline) -> bool:
+        """Advance to t_k+1 from t_k or from where a deadline stopped the last call; False when the
+        deadline stopped this one too (then ``_t_inside`` says where)."""
+        k = self.k
+        y_k = None
+        if self._t_inside is None:
+            y_k, t = self.y.copy(), k * self.dt
+        else:
+            t = self._t_inside
+        if self.method.advance(t, self.y, (k + 1) * self.dt, self.data, deadline):
+            self._t_inside = self._y_at_k = None
+            self.k = k + 1
+            return True
+        if y_k is not None:
+            self._y_at_k = y_k
+        self._t_inside = self.method.stopped_at
+        return False
 
     @property
     def kernel_family(self) -> str:
@@ -157,11 +181,16 @@ class Simulation:
         log.warning("kernels compiled in %.1f s; later starts load them from the cache", seconds)
 
     def current_sample(self) -> Samples:
-        """The sample at the current time, without advancing."""
+        """The sample at the current time t_k, without advancing."""
         if not self._compiled:
             self._ensure_compiled()
-        return self._samples(np.array([self.t]), self.y[None, :].copy(),
-                             self._outputs(np.array([self.t]), self.y[None, :]))
+        y = (self.y if self._y_at_k is None else self._y_at_k)[None, :].copy()
+        return self._samples(np.array([self.t]), y, self._outputs(np.array([self.t]), y))
+
+    @property
+    def inside_interval(self) -> bool:
+        """Whether a deadline stopped the last step inside an interval (the next step goes on)."""
+        return self._t_inside is not None
 
     def use_method(self, method) -> None:
         """Go on with another integration method (a name or class), e.g. ``rodas4`` after the
@@ -169,51 +198,80 @@ class Simulation:
         self.method = get_method(method)(self.model, SolverOptions.from_scene(self.scene))
         self._compiled = False
 
-    def step(self, n: int = 1) -> Samples:
-        """Advance n output intervals; the n samples at their ends.
+    def step(self, n: int = 1, deadline: float | None = None) -> Samples:
+        """Advance n output intervals; the samples at their ends.
 
-        All or nothing: when the method fails (IntegrationError, DivergenceError) the state, the
-        run's data and the time are those before the call, so the caller may retry (another
-        method, another input) or stop. (Random draws made meanwhile are not taken back.)"""
+        With ``deadline`` (a ``time.monotonic()`` value) it returns the samples of the intervals
+        finished by then, possibly fewer than n or none, and the next call goes on from where this
+        one stopped inside an interval, with the numbers of a run without deadlines (the compiled
+        loops stop in bounded slices and resume exactly). Without one it returns all n; Ctrl-C
+        still reaches Python between slices.
+
+        All or nothing: when the method fails (IntegrationError, DivergenceError) or the call is
+        interrupted (KeyboardInterrupt) the state, the run's data and the time are those before
+        the call, so the caller may retry (another method, another input) or stop. (Random draws
+        made meanwhile are not taken back.)"""
         if not self._compiled:
             self._ensure_compiled()
-        k, y, data = self.k, self.y.copy(), self.data.copy()
+        saved = (self.k, self.y.copy(), self.data.copy(), self._t_inside, self._y_at_k)
         try:
-            return self._step(n)
-        except IntegrationError:
-            self.k, self.y, self.data[:] = k, y, data
+            return self._step(n, deadline)
+        except BaseException:
+            self.k, y, data, self._t_inside, self._y_at_k = saved
+            self.y, self.data[:] = y, data
+            self.method.configure(self.method.options)    # forget the loop state it stopped with
             raise
 
-    def _step(self, n: int) -> Samples:
-        ts = (self.k + 1 + np.arange(n)) * self.dt
+    def _step(self, n: int, deadline) -> Samples:
+        k0 = self.k
         if self.varies_per_interval:   # excitation segment or mu change per interval: outputs per sample
             Y = np.empty((n, self.y.size))
             out = np.empty((n, tc.N_OUT))
-            for i in range(n):
-                self._advance_interval()
-                Y[i] = self.y
-                tc.outputs(ts[i:i + 1], Y[i:i + 1], self.model.p, self.data, out[i:i + 1])
+            done = 0
+            while done < n and not (done and past(deadline)):
+                if self._t_inside is None:
+                    self._begin_interval()
+                if not self._finish_interval(deadline):
+                    break
+                Y[done] = self.y
+                tc.outputs(np.array([self.t]), Y[done:done + 1], self.model.p, self.data, out[done:done + 1])
+                done += 1
+            Y, out = Y[:done], out[:done]
+            ts = (k0 + 1 + np.arange(done)) * self.dt
         else:   # nothing changes per interval: the method runs the whole block (compiled fast path)
-            Y = self.method.advance_many(self.k, self.dt, self.y, n, self.data)
-            self.k += n
+            rows = []
+            if self._t_inside is not None:              # first the interval a deadline stopped inside
+                if self._finish_interval(deadline):
+                    rows.append(self.y[None, :].copy())
+            if self._t_inside is None and self.k - k0 < n and not (rows and past(deadline)):
+                y_start = self.y.copy()
+                block = self.method.advance_many(self.k, self.dt, self.y, n - (self.k - k0), self.data,
+                                                 deadline)
+                self.k += len(block)
+                if self.method.stopped_at is not None:
+                    self._y_at_k = block[-1].copy() if len(block) else y_start
+                    self._t_inside = self.method.stopped_at
+                rows.append(block)
+            Y = np.vstack(rows) if rows else np.empty((0, self.y.size))
+            ts = (k0 + 1 + np.arange(len(Y))) * self.dt
             out = self._outputs(ts, Y)
         self._check_bounded(ts, out)
         return self._samples(ts, Y, out)
 
     def _check_bounded(self, ts, out) -> None:
-        """Stop a run whose ball left the socket by ``DIVERGED_CLEARANCES`` clearances or whose
+        """Stop a run whose ball left the socket by ``PENETRATION_LIMIT_CLEARANCES`` clearances or whose
         outputs are not finite, instead of producing numbers nobody should read."""
         lam = out[:, tc.O_LAMBDA]
         bad = ~np.isfinite(out).all(axis=1)
         if self.scene["joint.contact_stiffness"] > 0.0:   # without a contact spring the ball may roam
-            bound = max(DIVERGED_CLEARANCES * self.scene["joint.clearance"], self.scene["joint.ball_radius"])
+            bound = penetration_limit(self.scene.values)
             bad |= ~(lam <= bound)
         if bad.any():
             i = int(np.argmax(bad))
             force = np.linalg.norm(out[i, tc.O_FORCE:tc.O_FORCE + 3])
             raise DivergenceError(
                 f"the run diverged at t = {ts[i]:.9g} s: the ball is {lam[i]:.3g} m outside the socket, "
-                f"force {force:.3g} N (bound: {DIVERGED_CLEARANCES:g} clearances and the ball's radius, "
+                f"force {force:.3g} N (bound: {PENETRATION_LIMIT_CLEARANCES:g} clearances and the ball's radius, "
                 "finite numbers). Check the excitation, spins and contact parameters, or use another "
                 "solver.method")
 
