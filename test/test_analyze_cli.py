@@ -125,6 +125,28 @@ def test_reads_the_csv_of_simulate_and_a_window(default_run, default_params_file
     assert mcap["n_samples_raw"] == 501
 
 
+@pytest.mark.slow
+def test_harmonic_run_lists_its_forced_lines_not_modes(tmp_path, default_params_file, subprocess_env):
+    """Issue 21's reproducer: at clearance 0.5 mm the 800 rad/s sine and its fifth harmonic (4000 rad/s,
+    folded at 1 kHz to 2 pi 1000 - 4000 = 2283 rad/s) were listed as modes. Now: no natural mode, the
+    forcing named, the lines under their own key, the random-excitation scene suggested."""
+    path = tmp_path / "h.mcap"
+    cli(["simulate", "--params", default_params_file, "--duration", "7.183", "--set", "joint.clearance=5e-4",
+         "--out", path], subprocess_env)
+    doc = json.loads(cli(["analyze", path, "--json"], subprocess_env).stdout)
+    assert doc["modes"] == []
+    assert doc["excitation"]["kind"] == "harmonic" and doc["excitation"]["frequency"] == 800.0
+    lines = {m["line"]["harmonic"]: m for m in doc["forced"]}
+    assert lines and all(abs(m["frequency"] - m["line"]["frequency"]) <= 40.0 for m in doc["forced"])
+    assert 1 in lines and lines[1]["frequency"] == pytest.approx(800.0, rel=0.05)
+    assert any("800 rad/s" in r and "config/truss_cell_arma.yaml" in r for r in doc["why_no_modes"])
+    for key in ("structure", "order", "dt", "decimation", "n_samples", "preprocessing", "rejected"):
+        assert key in doc
+    text = cli(["analyze", path], subprocess_env).stdout
+    assert "no natural mode: harmonic excitation at 800 rad/s" in text and "forced lines" in text
+    assert "the forcing frequency" in text
+
+
 @pytest.mark.parametrize("args, match", [
     (["--start", "0.5", "--end", "0.2"], "--end 0.2 must be later than --start 0.5"),
     (["--start", "nan"], "--start must be a finite time"),

@@ -315,3 +315,164 @@ def test_one_blas_thread_sets_one_thread_and_restores():
             assert all(get() == 1 for get, _ in controls)
         assert [get() for get, _ in controls] == before
     assert _openblas_thread_controls() is controls
+
+
+# ---------------------------------------------------------------------------------------------
+# forced lines apart from natural modes; the scatter of a mode over the orders
+# ---------------------------------------------------------------------------------------------
+def test_forcing_lines_are_the_harmonics_folded_at_the_recordings_nyquist():
+    """At 1 kHz (ws = 2 pi 1000 = 6283.19 rad/s, Nyquist 3141.6 rad/s) the lines of 800 rad/s are
+    800, 1600, 2400 (below Nyquist), 3200 -> 6283.19 - 3200 = 3083.19 and 4000 -> 2283.19 (aliased)."""
+    from spherical_joint_sim.analysis.identification import Forcing
+    f = Forcing("harmonic", 800.0, "test", 1e-3)
+    lines = {ln.harmonic: ln for ln in f.lines()}
+    assert [lines[k].frequency for k in (1, 2, 3)] == pytest.approx([800.0, 1600.0, 2400.0])
+    assert not any(lines[k].aliased for k in (1, 2, 3))
+    assert lines[4].frequency == pytest.approx(2e3 * np.pi - 3200.0) and lines[4].aliased
+    assert lines[5].frequency == pytest.approx(2e3 * np.pi - 4000.0) and lines[5].aliased
+    assert f.line_of(776.9).harmonic == 1                  # within 5 % of w0 = 40 rad/s
+    assert f.line_of(2289.3).harmonic == 5
+    assert f.line_of(683.2).harmonic == 7                  # 5600 -> 6283.19 - 5600
+    assert f.line_of(550.0) is None and f.line_of(447.2) is None
+
+
+def test_forcing_from_the_parameters_or_a_narrow_band_input():
+    from spherical_joint_sim.analysis.identification import forcing_of, welch_psd
+    harmonic = {"excitation.source": "harmonic", "excitation.frequency": 800.0, "excitation.amplitude": 1.5e-3}
+    f = forcing_of(harmonic, None, DT)
+    assert f.kind == "harmonic" and f.frequency == 800.0 and "excitation.frequency: 800" in f.evidence
+    assert forcing_of({**harmonic, "excitation.amplitude": 0.0}, None, DT) is None    # no drive at all
+    assert forcing_of({"excitation.source": "arma"}, None, DT) is None
+    t = np.arange(20000) * DT
+    rng = np.random.default_rng(3)
+    sine = welch_psd(np.sin(650.0 * t) + 1e-3 * rng.standard_normal(t.size), DT)
+    f = forcing_of(None, sine, DT)                         # a CSV, or a topic input: its spectrum tells
+    assert f.kind == "narrow-band" and f.frequency == pytest.approx(650.0, rel=0.01)
+    assert forcing_of({"excitation.source": "arma"}, welch_psd(rng.standard_normal(t.size), DT), DT) is None
+
+
+@pytest.mark.slow
+def test_a_forced_record_lists_its_stable_poles_as_forced_lines_not_modes(base_driven):
+    """with_forcing: no natural mode; a stable pole on a line is forced (with its harmonic), one on no
+    line a response line. The JSON keeps every key and adds the two lists and the excitation."""
+    from spherical_joint_sim.analysis.identification import Forcing
+    u, y, _ = base_driven
+    res = ModalModel(y, u, DT).fit()
+    forced = res.with_forcing(Forcing("harmonic", OMEGA[0], "test", DT))
+    assert res.modes and forced.modes == [] and len(forced.stable) == 2
+    assert [(m.frequency, line.harmonic) for m, line in forced.forced] == [(res.modes[0].frequency, 1)]
+    assert [m.frequency for m in forced.response_lines] == [res.modes[1].frequency]
+    doc, plain = forced.to_dict(), res.to_dict()
+    assert set(plain) <= set(doc) and doc["modes"] == []
+    assert doc["excitation"]["frequency"] == OMEGA[0] and doc["forced"][0]["line"]["harmonic"] == 1
+    assert plain["excitation"] is None and plain["forced"] == plain["response_lines"] == []
+    text = forced.summary()
+    assert "no natural mode" in text and "forced lines" in text and "the forcing frequency" in text
+
+
+@pytest.mark.slow
+def test_each_mode_carries_its_scatter_over_the_stable_orders(base_driven):
+    """The uncertainty: the sample standard deviation of the pole over the orders that found it, in
+    the modes, the JSON and the table; small against the mode and covering its error here."""
+    u, y, rng = base_driven
+    res = ModalModel(y + 0.05 * y.std() * rng.standard_normal(y.size), u, DT).fit()
+    assert_modes(res.modes)
+    c = res.channels[0]
+    for mode, w in zip(res.modes, OMEGA):
+        run = np.array(c.run_poles(mode.frequency, mode.damping_ratio, c.order))
+        assert len(run) == mode.stable_orders >= 3
+        assert mode.frequency_std == pytest.approx(run[:, 0].std(ddof=1))
+        assert mode.damping_ratio_std == pytest.approx(run[:, 1].std(ddof=1))
+        assert 0 < mode.frequency_std < 0.01 * mode.frequency
+    doc = res.to_dict()
+    assert all(m["frequency_std"] > 0 and m["damping_ratio_std"] > 0 for m in doc["modes"])
+    assert "+-" in res.summary() and "scatter" in res.summary()
+
+
+def scene_modes(changes: dict, duration: float, base: str = "truss_cell.yaml"):
+    """Simulate config/<base> with ``changes`` and identify its record as analyze does (the scene's
+    parameters tell its excitation). Returns (scene, samples, results)."""
+    from pathlib import Path
+    from spherical_joint_sim.analysis.identification import identify_record
+    from spherical_joint_sim.core.scene import Scene
+    from spherical_joint_sim.simulation import simulate
+    scene = Scene.from_yaml(Path(__file__).resolve().parents[1] / "config" / base).with_values(changes)
+    samples = simulate(scene, duration)
+    return scene, samples, identify_record(samples, parameters=dict(scene.values))
+
+
+def two_dof_closed_form(m, m1, ks, cs, k1, c1, kp, cp):
+    """Natural frequencies [rad/s] and damping ratios of the ball (m on Ks, Cs to ground) joined by a
+    linear joint (Kp, Cp) to the socket (m1 on K1, C1 to the base), both moving along one line.
+
+    With x the ball's and x1 the socket's displacement, the free motion (base at rest) is
+        m x'' + (Cs + Cp) x' + (Ks + Kp) x - Cp x1' - Kp x1 = 0
+        m1 x1'' + (C1 + Cp) x1' + (K1 + Kp) x1 - Cp x' - Kp x = 0,
+    so x = X e^(st) needs det [[m s^2 + (Cs+Cp) s + Ks+Kp, -(Cp s + Kp)], [-(Cp s + Kp), m1 s^2 +
+    (C1+Cp) s + K1+Kp]] = 0, the quartic a4 s^4 + a3 s^3 + a2 s^2 + a1 s + a0 below. Each pair of
+    complex roots s gives omega = |s| and zeta = -Re(s) / |s|."""
+    a4 = m * m1
+    a3 = m * (c1 + cp) + m1 * (cs + cp)
+    a2 = m * (k1 + kp) + m1 * (ks + kp) + (cs + cp) * (c1 + cp) - cp ** 2
+    a1 = (cs + cp) * (k1 + kp) + (ks + kp) * (c1 + cp) - 2 * cp * kp
+    a0 = (ks + kp) * (k1 + kp) - kp ** 2
+    s = np.roots([a4, a3, a2, a1, a0])
+    s = np.sort_complex(s[s.imag > 0])
+    s = s[np.argsort(np.abs(s))]
+    return np.abs(s), -s.real / np.abs(s)
+
+
+@pytest.mark.slow
+def test_linear_scene_modes_match_the_closed_form():
+    """A scene without contact events is linear: zero clearance with the printed law (eq. 1, which also
+    pulls) makes the joint a spring-damper Kp, Cp along the line of motion, no friction; ARMA base
+    excitation drives ball and socket along the excitation's direction. Its two modes are those of
+    ``two_dof_closed_form``: frequencies within 1 %, damping within 10 %, nothing else."""
+    kp, cp = 2.0e4, 2.0
+    scene, _, res = scene_modes({"joint.clearance": 0.0, "model.contact_law": "kelvin_voigt",
+                                 "model.friction": "none", "socket.mode": "dynamic", "excitation.source": "arma",
+                                 "joint.contact_stiffness": kp, "joint.contact_damping": cp}, 20.0)
+    omega, zeta = two_dof_closed_form(*(scene[k] for k in ("ball.mass", "socket.mass", "ball.link_stiffness",
+                                                           "ball.link_damping", "socket.link_stiffness",
+                                                           "socket.link_damping")), kp, cp)
+    assert res.forcing is None
+    assert len(res.modes) == 2, res.summary()
+    for mode, w, z in zip(res.modes, omega, zeta):
+        assert mode.frequency == pytest.approx(w, rel=0.01)
+        assert mode.damping_ratio == pytest.approx(z, rel=0.10)
+
+
+@pytest.mark.slow
+def test_free_ball_without_contact_matches_its_oscillator():
+    """No contact at all (the clearance never closes): the ball is the oscillator m on Ks, Cs, released
+    with a velocity: omega = sqrt(Ks/m), zeta = Cs / (2 sqrt(Ks m)), within 1 % and 10 %."""
+    scene, samples, res = scene_modes({"joint.clearance": 0.5, "excitation.source": "none",
+                                       "ball.initial_velocity": [0.05, 0.02, 0.0], "node.rate": 4000.0}, 0.3)
+    ks, m, cs = scene["ball.link_stiffness"], scene["ball.mass"], scene["ball.link_damping"]
+    assert np.linalg.norm(samples.ball_position - samples.socket_position, axis=1).max() < 0.5
+    assert len(res.modes) == 1, res.summary()
+    assert res.modes[0].frequency == pytest.approx(np.sqrt(ks / m), rel=0.01)
+    assert res.modes[0].damping_ratio == pytest.approx(cs / (2 * np.sqrt(ks * m)), rel=0.10)
+
+
+@pytest.mark.slow
+def test_arma_scene_first_mode_lies_between_the_papers_bounds():
+    """config/truss_cell_arma.yaml, recorded for the length its header states (at most 30 s): contacts
+    (more than 100 per second, each resolved by at least 5 samples), a dynamic socket, and a first mode
+    between sqrt(Ks/(m+m1)) and sqrt(Ks/m) (paper, Fig. 8), whose scatter is reported."""
+    import re
+    from pathlib import Path
+    from spherical_joint_sim.analysis.patterns import contact_intervals
+    text = (Path(__file__).resolve().parents[1] / "config" / "truss_cell_arma.yaml").read_text()
+    duration = float(re.search(r"simulate --params config/truss_cell_arma.yaml --duration (\S+)", text).group(1))
+    assert duration <= 30.0
+    scene, samples, res = scene_modes({}, duration, "truss_cell_arma.yaml")
+    assert scene["socket.mode"] == "dynamic" and scene["excitation.source"] == "arma"
+    u = np.linalg.norm(samples.ball_position - samples.socket_position, axis=1)
+    starts, ends = contact_intervals(u >= scene["joint.clearance"])
+    assert starts.size > 100 * duration and np.median(ends - starts) >= 5
+    m, m1, ks = scene["ball.mass"], scene["socket.mass"], scene["ball.link_stiffness"]
+    assert res.modes, res.summary()
+    first = res.modes[0]
+    assert np.sqrt(ks / (m + m1)) < first.frequency < np.sqrt(ks / m), res.summary()
+    assert 0 < first.frequency_std < 0.01 * first.frequency

@@ -47,7 +47,7 @@ def _fail(message: str, code: int = 1) -> int:
 def load_parameters(path) -> dict:
     """Flat dotted-name values of a parameters file (ParameterError on a bad one)."""
     from ..core.scene import Scene
-    return Scene.from_yaml(path).to_parameters()
+    return dict(Scene.from_yaml(path).values)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -92,9 +92,10 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"{path}: no ball_pose messages")
     if survey.n < 64:
         return _fail(f"{path}: too few samples: {survey.n} ball_pose messages, need at least 64")
+    where = f"--params {args.params}" if params else "the recording's parameters"
     params = params or source.parameters
     try:
-        res = survey.identify(use_input=False if args.output_only else None,
+        res = survey.identify(use_input=False if args.output_only else None, parameters=params, where=where,
                               structure=args.structure, axis=args.axis, max_order=args.max_order,
                               criterion=args.criterion, decimate=decimate, max_frequency=args.max_frequency)
     except ValueError as exc:
@@ -174,11 +175,13 @@ def _int(text: str) -> int | None:
 def plot_spectrum(res, out: str, reasons: list[str] | None = None) -> None:
     """Welch spectrum of the fitted series with the identified model's spectrum and the modes.
 
-    Each mode is a dashed vertical line numbered at the top of the axes; the numbers' frequency and
-    damping go into the legend (no text over the curves). Without a mode the plot says so."""
+    Each mode is a dashed vertical line numbered just inside the top of the axes (below the title);
+    the numbers' frequency and damping go into the legend (no text over the curves). Forced lines (a
+    harmonic run's poles on the forcing's lines) and response lines are dotted grey lines, named in the
+    legend. Without a mode the plot says so."""
     from ..analysis.plots import pyplot
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(8, 5.5))
     top = 0.0
     for i, c in enumerate(res.channels):
         f, p = c.spectrum()
@@ -192,12 +195,21 @@ def plot_spectrum(res, out: str, reasons: list[str] | None = None) -> None:
     for i, m in enumerate(res.modes, 1):
         ax.axvline(m.frequency_hz, color="C3", ls="--", lw=0.9,
                    label=f"mode {i}: {m.frequency:.4g} rad/s ({m.frequency_hz:.4g} Hz), zeta {m.damping_ratio:.3f}")
-        ax.annotate(str(i), (m.frequency_hz, 1.0), xycoords=("data", "axes fraction"), xytext=(0, 2),
-                    textcoords="offset points", ha="center", va="bottom", fontsize=8, color="C3")
+        ax.annotate(str(i), (m.frequency_hz, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -3),
+                    textcoords="offset points", ha="left", va="top", fontsize=8, color="C3")
+    for m, line in res.forced:
+        ax.axvline(m.frequency_hz, color="0.45", ls=":", lw=1.0,
+                   label=f"forced: {m.frequency:.4g} rad/s, {line.describe(res.forcing.frequency)}")
+    for m in res.response_lines:
+        ax.axvline(m.frequency_hz, color="0.7", ls=":", lw=1.0,
+                   label=f"response line: {m.frequency:.4g} rad/s (on no forcing line; not a natural mode)")
     bottom = 0.0
     if not res.modes:                     # said below the axes, where it cannot hide a curve
         text = "No mode stable across orders"
-        if reasons:
+        if res.forcing is not None:
+            text = (f"No natural mode: {res.forcing.describe()} identifies none; its stable poles are "
+                    "forced lines (dotted)")
+        elif reasons:
             text += ": " + "; ".join(r.split(". ")[0] for r in reasons[:2])
         text = _wrap(text + ". See the analyze output for what to do.", 110)
         bottom = 0.035 * (text.count("\n") + 2)
@@ -208,7 +220,7 @@ def plot_spectrum(res, out: str, reasons: list[str] | None = None) -> None:
     ax.set_title(f"modal identification: {res.model.structure.upper()} order {res.order} by "
                  f"{res.model.criterion.upper()}, dt {res.dt:.3g} s (decimation {res.decimation})", fontsize=9)
     ax.grid(True, which="both", alpha=0.25)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     fig.tight_layout(rect=(0, bottom, 1, 1))
     fig.savefig(out, dpi=110)
     plt.close(fig)

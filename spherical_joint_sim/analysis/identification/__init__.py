@@ -20,6 +20,9 @@ The modules, each importing only modules listed before it:
   ``_ls_scan``), BLAS on one thread (``one_blas_thread``).
 * ``model``: ``ModalModel`` (eq. 27a: structure, preprocessing, Hannan-Rissanen passes, order choice,
   stabilisation) and its results (``ChannelFit``, ``ModalResults``).
+* ``forcing``: what drove a record (``forcing_of``: the parameters' harmonic source or a narrow-band
+  input spectrum, ``band_concentration``) and which poles sit on its lines (``Forcing.line_of``:
+  harmonics and their aliases): forced lines, never natural modes.
 * ``records``: a record (a Samples block, a recording, their pieces) surveyed and fitted
   (``RecordSurvey``, ``identify_record``).
 * ``diagnosis``: why no mode stabilised, and what to do (``why_no_modes``).
@@ -36,8 +39,9 @@ from .series import (PIECE, Series, SeriesStats, band_edge, motion_band, princip
                      welch_nperseg, welch_psd)
 from .least_squares import ROW_BLOCK, _ls_scan, _openblas_thread_controls, one_blas_thread
 from .model import AXES, CRITERIA, STRUCTURES, ChannelFit, ModalModel, ModalResults
+from .forcing import NARROW_BAND, Forcing, Line, band_concentration, forcing_of
 from .records import RTOL, RecordSurvey, identify_record
-from .diagnosis import FEW_CONTACTS, NARROW_BAND, SHORT_RECORD, band_concentration, why_no_modes
+from .diagnosis import FEW_CONTACTS, SHORT_RECORD, why_no_modes
 
 __all__ = ["Mode", "ModalModel", "ModalResults", "Series", "RecordSurvey", "identify_record", "poles_to_modes",
-           "eq29"]
+           "eq29", "Forcing", "forcing_of"]

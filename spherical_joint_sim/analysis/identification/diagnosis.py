@@ -1,33 +1,27 @@
 """When nothing is found: why, and what to do (``why_no_modes``, which ``analyze`` reports).
 
-The checks, in order: a narrow-band input or response (``band_concentration`` of its Welch PSD at
-least ``NARROW_BAND``), a record shorter than ``SHORT_RECORD`` samples after decimation, fewer than
-``FEW_CONTACTS`` contacts or permanent contact, and otherwise the candidate poles (eq. 29) that moved
-with the model order.
+The checks, in order: a narrow-band input (the results' ``forcing``, or ``band_concentration`` of
+the input's or the response's Welch PSD at least ``NARROW_BAND``), a record shorter than
+``SHORT_RECORD`` samples after decimation, fewer than ``FEW_CONTACTS`` contacts or permanent contact,
+and otherwise the candidate poles (eq. 29) that moved with the model order.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from .forcing import NARROW_BAND, band_concentration
 from .model import ModalResults
 from .series import welch_psd
 
 
-NARROW_BAND = 0.8          # share of the power within +-10 % of the peak frequency
+#: What to run for natural modes instead of a harmonic run.
+RUN_INSTEAD = ("run the random-excitation scene: spherical-joint-sim simulate --params config/truss_cell_arma.yaml "
+               "--duration 20 --out arma.mcap, then spherical-joint-sim analyze arma.mcap (the file is also in the "
+               "package's share/spherical_joint_sim/config); or --set excitation.source=arma with "
+               "socket.mode dynamic, or a free decay (excitation.source: none with ball.initial_velocity).")
 SHORT_RECORD = 5000        # samples after decimation (on the default scene with ARMA input, 1 s and
                            # 3 s at 1 kHz found no stable mode, 10 s did)
 FEW_CONTACTS = 20
-
-
-def band_concentration(f: np.ndarray, p: np.ndarray) -> tuple[float, float]:
-    """(share of the power of the Welch PSD p(f) within +-10 % of its peak frequency, the power centroid
-    of that band [rad/s], finer than the Welch bins)."""
-    if p.size < 3 or not np.any(p[1:] > 0):
-        return 0.0, float("nan")
-    k = int(np.argmax(p[1:]) + 1)
-    near = np.abs(f - f[k]) <= 0.1 * f[k]
-    centre = float(np.sum(f[near] * p[near]) / np.sum(p[near]))     # power centroid of the peak
-    return float(p[near].sum() / p[1:].sum()), 2 * np.pi * centre
 
 
 def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float | None = None,
@@ -48,7 +42,13 @@ def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float |
         spectrum, what = welch_psd(input_series, dt), "input: the excitation"
     elif ch is not None:
         spectrum, what = ch.output_spectrum, "response (output only): the ball displacement"
-    if spectrum is not None:
+    forcing = getattr(results, "forcing", None)
+    if forcing is not None:
+        out.append(f"narrow-band input: {forcing.describe()}. "
+                   "A sine-driven response is periodic: its stable poles sit on the forcing frequency and its "
+                   "harmonics (the forced lines), and the input has no power anywhere else, so a harmonic run "
+                   f"identifies no natural mode. Do: {RUN_INSTEAD}")
+    elif spectrum is not None:
         share, w = band_concentration(*spectrum)
         if share >= NARROW_BAND:
             src = p.get("excitation.source")

@@ -373,29 +373,44 @@ class ChannelFit:
         """order -> list of (omega, zeta) of all underdamped in-band poles (the stabilisation diagram)."""
         return {na: [(w, z) for w, z, _ in self.candidates(na)] for na in self.fits}
 
-    def _matches(self, w, z, na) -> bool:
+    def _match(self, w, z, na) -> tuple[float, float] | None:
+        """The pole of order na nearest in frequency to (w, z) within the tolerances, or None."""
         m = self.model
-        return any(abs(w2 - w) <= m.freq_tol * w and abs(z2 - z) <= m.damping_tol * z
-                   for w2, z2 in self.stabilisation.get(na, []))
+        near = [(abs(w2 - w), w2, z2) for w2, z2 in self.stabilisation.get(na, [])
+                if abs(w2 - w) <= m.freq_tol * w and abs(z2 - z) <= m.damping_tol * z]
+        return min(near)[1:] if near else None
+
+    def _matches(self, w, z, na) -> bool:
+        return self._match(w, z, na) is not None
+
+    def run_poles(self, w, z, na) -> list[tuple[float, float]]:
+        """(omega, zeta) of the matching pole at each of the consecutive orders around na (inclusive)
+        that have one, in order: the stabilisation run of the pole (w, z) of order na."""
+        below, above = [], []
+        k = na - 1
+        while k in self.fits and (hit := self._match(w, z, k)) is not None:
+            below.append(hit)
+            k -= 1
+        k = na + 1
+        while k in self.fits and (hit := self._match(w, z, k)) is not None:
+            above.append(hit)
+            k += 1
+        return below[::-1] + [(w, z)] + above
 
     def run_length(self, w, z, na) -> int:
         """Consecutive orders around na (inclusive) that have a matching pole."""
-        count = 1
-        k = na - 1
-        while k in self.fits and self._matches(w, z, k):
-            count, k = count + 1, k - 1
-        k = na + 1
-        while k in self.fits and self._matches(w, z, k):
-            count, k = count + 1, k + 1
-        return count
+        return len(self.run_poles(w, z, na))
 
     @cached_property
     def modes(self) -> list[Mode]:
+        """Poles of the chosen order stable over ``min_stable`` consecutive orders, each with the scatter
+        (sample standard deviation) of its frequency and damping ratio over those orders."""
         out = []
         for w, z, lam in self.candidates(self.order):
-            run = self.run_length(w, z, self.order)
-            if run >= self.model.min_stable:
-                out.append(Mode(w, z, lam, run, (self.label,)))
+            run = np.array(self.run_poles(w, z, self.order))
+            if len(run) >= self.model.min_stable:
+                w_std, z_std = run.std(axis=0, ddof=1)
+                out.append(Mode(w, z, lam, len(run), (self.label,), float(w_std), float(z_std)))
         return out
 
     @cached_property
@@ -423,11 +438,21 @@ class _Forwarded:
 
 
 class ModalResults:
-    """Result of :meth:`ModalModel.fit`: modes, chosen order, preprocessing, per-order statistics."""
+    """Result of :meth:`ModalModel.fit`: modes, chosen order, preprocessing, per-order statistics.
 
-    def __init__(self, model: ModalModel, channels: list[ChannelFit]):
+    ``forcing`` (a :class:`~.forcing.Forcing`, set by ``with_forcing``): the record was driven
+    narrow-band (a sine). Its stable poles are then no natural modes: those on the forcing's lines
+    are ``forced``, the others ``response_lines`` (lines of the nonlinear response), and ``modes`` is
+    empty."""
+
+    def __init__(self, model: ModalModel, channels: list[ChannelFit], forcing=None):
         self.model = model
         self.channels = channels
+        self.forcing = forcing
+
+    def with_forcing(self, forcing) -> "ModalResults":
+        """The same fit with the record's forcing known (None: broadband, every stable pole a mode)."""
+        return ModalResults(self.model, self.channels, forcing)
 
     @property
     def order(self) -> int:
@@ -461,8 +486,9 @@ class ModalResults:
         return c.poles(c.order)
 
     @cached_property
-    def modes(self) -> list[Mode]:
-        """Stable modes sorted by frequency; with several axes, modes within freq_tol are merged."""
+    def stable(self) -> list[Mode]:
+        """Every pole stable across orders, sorted by frequency; with several axes, those within freq_tol
+        are merged (their scatter: the per-axis scatter and the spread between the axes)."""
         if len(self.channels) == 1:
             return list(self.channels[0].modes)
         pool = sorted((m for c in self.channels for m in c.modes), key=lambda m: m.frequency)
@@ -473,19 +499,47 @@ class ModalResults:
             else:
                 groups.append([m])
         return [Mode(float(np.mean([m.frequency for m in g])), float(np.mean([m.damping_ratio for m in g])),
-                     g[0].pole, min(m.stable_orders for m in g), tuple(a for m in g for a in m.axes))
+                     g[0].pole, min(m.stable_orders for m in g), tuple(a for m in g for a in m.axes),
+                     _pooled_std([m.frequency for m in g], [m.frequency_std for m in g]),
+                     _pooled_std([m.damping_ratio for m in g], [m.damping_ratio_std for m in g]))
                 for g in groups]
 
+    @cached_property
+    def modes(self) -> list[Mode]:
+        """The natural modes: the stable poles, none when the record was driven narrow-band."""
+        return [] if self.forcing is not None else list(self.stable)
+
+    @cached_property
+    def forced(self) -> list[tuple[Mode, object]]:
+        """(stable pole, the forcing line it sits on) of a narrow-band driven record."""
+        if self.forcing is None:
+            return []
+        return [(m, line) for m in self.stable if (line := self.forcing.line_of(m.frequency)) is not None]
+
+    @cached_property
+    def response_lines(self) -> list[Mode]:
+        """Stable poles of a narrow-band driven record on no forcing line (sub-harmonics, combinations
+        of the nonlinear response): no natural modes either, the input has no power there."""
+        if self.forcing is None:
+            return []
+        on = {id(m) for m, _ in self.forced}
+        return [m for m in self.stable if id(m) not in on]
+
     def to_dict(self) -> dict:
-        return {"modes": [m.to_dict() for m in self.modes],
-                "structure": self.model.structure, "order": int(self.order), "criterion": self.model.criterion,
-                "dt": self.dt, "decimation": int(self.decimation), "n_samples": int(self.n_samples),
-                "n_samples_raw": int(self.n_samples_raw), "preprocessing": self.preprocessing,
-                "rejected": [{"frequency": m.frequency, "damping_ratio": m.damping_ratio,
-                              "stable_orders": m.stable_orders} for c in self.channels for m in c.rejected]}
+        doc = {"modes": [m.to_dict() for m in self.modes],
+               "structure": self.model.structure, "order": int(self.order), "criterion": self.model.criterion,
+               "dt": self.dt, "decimation": int(self.decimation), "n_samples": int(self.n_samples),
+               "n_samples_raw": int(self.n_samples_raw), "preprocessing": self.preprocessing,
+               "rejected": [{"frequency": m.frequency, "damping_ratio": m.damping_ratio,
+                             "stable_orders": m.stable_orders} for c in self.channels for m in c.rejected]}
+        doc["excitation"] = None if self.forcing is None else self.forcing.to_dict()
+        doc["forced"] = [{**m.to_dict(), "line": line.to_dict()} for m, line in self.forced]
+        doc["response_lines"] = [m.to_dict() for m in self.response_lines]
+        return doc
 
     def summary(self) -> str:
-        """Table of modes and the preprocessing, as a string."""
+        """Table of modes (with their scatter over the stable orders), forced lines and the
+        preprocessing, as a string."""
         m = self.model
         lines = [f"Modal identification: {m.structure.upper()} model, order {self.order} by {m.criterion.upper()}"
                  f" (scanned 2..{max(max(c.fits) for c in self.channels)})",
@@ -493,14 +547,45 @@ class ModalResults:
                  f"dt = {self.dt:.6g} s",
                  "preprocessing:"]
         lines += [f"  - {n}" for n in self.preprocessing]
-        lines.append(f"{'mode':>4} {'omega [rad/s]':>14} {'f [Hz]':>10} {'zeta':>9} {'stable':>7}")
-        for i, mode in enumerate(self.modes, 1):
-            lines.append(f"{i:>4} {mode.frequency:14.5g} {mode.frequency_hz:10.5g} "
-                         f"{mode.damping_ratio:9.4f} {mode.stable_orders:>7d}")
-        if not self.modes:
+        lines.append(_ROW_HEAD)
+        lines += [_row(str(i), mode) for i, mode in enumerate(self.modes, 1)]
+        if not self.stable:
             lines.append("  (no mode stable across orders)")
+        elif not self.modes:
+            lines.append(f"  (no natural mode: {self.forcing.describe()}; a narrow-band drive identifies none)")
+        if self.modes:
+            lines.append("  +-: scatter (standard deviation) over the stable orders")
+        if self.forced:
+            lines.append("forced lines (stable poles on the forcing's lines, not natural modes):")
+            lines += [_row("-", mode) + f"  {line.describe(self.forcing.frequency)}" for mode, line in self.forced]
+        if self.response_lines:
+            lines.append("response lines (stable, on no forcing line: the nonlinear response, not natural modes):")
+            lines += [_row("-", mode) for mode in self.response_lines]
         rej = [r for c in self.channels for r in c.rejected]
         if rej:
             lines.append(f"rejected (not stable over {m.min_stable} orders): " +
-                         ", ".join(f"{r.frequency:.4g} rad/s zeta {r.damping_ratio:.3f}" for r in rej))
+                         ", ".join(f"{r.frequency:.4g} rad/s zeta {r.damping_ratio:.3f}" + self._on_line(r)
+                                   for r in rej))
         return "\n".join(lines)
+
+    def _on_line(self, mode: Mode) -> str:
+        line = None if self.forcing is None else self.forcing.line_of(mode.frequency)
+        return "" if line is None else f" (forcing, harmonic {line.harmonic})"
+
+
+_ROW_HEAD = (f"{'mode':>4} {'omega [rad/s]':>14} {'+-':>8} {'f [Hz]':>10} {'zeta':>9} {'+-':>7} "
+             f"{'stable':>7}")
+
+
+def _row(label: str, mode: Mode) -> str:
+    def pm(x: float, width: int) -> str:
+        return f"{x:{width}.2g}" if np.isfinite(x) else f"{'-':>{width}}"
+    return (f"{label:>4} {mode.frequency:14.5g} {pm(mode.frequency_std, 8)} {mode.frequency_hz:10.5g} "
+            f"{mode.damping_ratio:9.4f} {pm(mode.damping_ratio_std, 7)} {mode.stable_orders:>7d}")
+
+
+def _pooled_std(means: list[float], stds: list[float]) -> float:
+    """Scatter of a quantity found on several axes: the axes' own scatter and the spread of their means."""
+    own = [s ** 2 for s in stds if np.isfinite(s)]
+    spread = float(np.var(means, ddof=1)) if len(means) > 1 else 0.0
+    return float(np.sqrt((np.mean(own) if own else 0.0) + spread)) if own or len(means) > 1 else float("nan")

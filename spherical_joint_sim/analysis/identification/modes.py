@@ -26,13 +26,16 @@ def eq29(lam: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class Mode:
-    """One identified mode: natural frequency [rad/s], damping ratio, discrete pole, evidence."""
+    """One identified mode: natural frequency [rad/s], damping ratio, discrete pole, evidence, and the
+    scatter of frequency and damping over the orders that found it (its uncertainty; NaN from one)."""
 
     frequency: float                 # omega_n [rad/s] (eq. 29a)
     damping_ratio: float             # zeta (eq. 29b)
     pole: complex = 0j               # lambda_k at the fitted sample interval
     stable_orders: int = 1           # consecutive model orders that found it
     axes: tuple[str, ...] = ()       # which axes / projections found it
+    frequency_std: float = float("nan")      # [rad/s] over the stable orders (and axes)
+    damping_ratio_std: float = float("nan")
 
     @property
     def frequency_hz(self) -> float:
@@ -41,7 +44,13 @@ class Mode:
     def to_dict(self) -> dict:
         return {"frequency": float(self.frequency), "frequency_hz": float(self.frequency_hz),
                 "damping_ratio": float(self.damping_ratio), "stable_orders": int(self.stable_orders),
-                "axes": list(self.axes)}
+                "axes": list(self.axes), "frequency_std": _number(self.frequency_std),
+                "damping_ratio_std": _number(self.damping_ratio_std)}
+
+
+def _number(x: float) -> float | None:
+    """A JSON number: None for NaN."""
+    return float(x) if np.isfinite(x) else None
 
 
 def poles_to_modes(poles: np.ndarray, dt: float, max_damping: float = 0.5,

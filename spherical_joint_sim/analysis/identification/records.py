@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from ..streaming import StepStats
+from .forcing import forcing_of
 from .model import ModalModel, ModalResults
 from .series import PIECE, Series, SeriesStats, _as_2d
 
@@ -73,9 +74,12 @@ class RecordSurvey:
         k = max(self._stats_from - self.n, 0)
         self._stats.add(y[k:], None if exc is None else exc[k:])
 
-    def identify(self, *, use_input: bool | None = None, **options) -> "ModalResults":
+    def identify(self, *, use_input: bool | None = None, parameters: dict | None = None,
+                 where: str = "the recording's parameters", **options) -> "ModalResults":
         """Modal identification of the record: the input is the excitation (socket or base
         displacement) when it moves and ``use_input`` is not False; otherwise the fit is output-only.
+        The record's forcing (``forcing.forcing_of``: a harmonic source in ``parameters``, flat dotted
+        names from ``where``, or a narrow-band input) labels its stable poles forced instead of modes.
         ``options`` go to :class:`ModalModel`."""
         notes = []
         first, stop = 0, self.n                        # the rows fitted
@@ -119,7 +123,7 @@ class RecordSurvey:
             notes.append("output only (no moving excitation series used as input)")
         for c in results.channels:
             c.preprocessing[:0] = notes
-        return results
+        return results.with_forcing(forcing_of(parameters, results.channels[0].input_spectrum, dt, where))
 
     def _narrowed(self, with_input: bool):
         """The pieces for the passes after the survey: only t, the output and (``with_input``) the
@@ -209,7 +213,9 @@ def _interp(grid, t, s) -> np.ndarray:
     return np.column_stack([np.interp(grid, t, s[:, k]) for k in range(s.shape[1])])
 
 
-def identify_record(record, *, use_input: bool | None = None, **options) -> "ModalResults":
+def identify_record(record, *, use_input: bool | None = None, parameters: dict | None = None,
+                    **options) -> "ModalResults":
     """Modal identification of anything with ``t``, ``ball_position`` and ``excitation`` fields, or of
-    its pieces (see :class:`RecordSurvey`, which this is: survey, then ``identify``)."""
-    return RecordSurvey(record).identify(use_input=use_input, **options)
+    its pieces (see :class:`RecordSurvey`, which this is: survey, then ``identify``); ``parameters``
+    (the record's, flat dotted names) tell a harmonic run."""
+    return RecordSurvey(record).identify(use_input=use_input, parameters=parameters, **options)
