@@ -16,11 +16,20 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 102))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 
-# The tests' kernel cache: in the temporary directory, never the user's (~/.cache). Shared by the
-# test runs of the same sources on this machine (the cache is keyed on them), so the inner loop does
-# not compile every time; child processes inherit it.
-os.environ["SPHERICAL_JOINT_SIM_CACHE_DIR"] = os.environ.get(
-    "SPHERICAL_JOINT_SIM_TEST_CACHE_DIR", os.path.join(tempfile.gettempdir(), "spherical_joint_sim-tests"))
+
+
+def test_cache_root(environ) -> str:
+    """The tests' kernel cache: SPHERICAL_JOINT_SIM_TEST_CACHE_DIR, else a directory of its own under the
+    user's XDG_CACHE_HOME when that is set, else in the temporary directory; never the user's own
+    cache. Shared by the test runs of the same sources on this machine (the cache is keyed on them), so
+    the inner loop does not compile every time; child processes inherit it."""
+    if environ.get("SPHERICAL_JOINT_SIM_TEST_CACHE_DIR"):
+        return environ["SPHERICAL_JOINT_SIM_TEST_CACHE_DIR"]
+    return os.path.join(environ.get("XDG_CACHE_HOME") or tempfile.gettempdir(), "spherical_joint_sim-tests")
+
+
+test_cache_root.__test__ = False          # a helper, not a test
+os.environ["SPHERICAL_JOINT_SIM_CACHE_DIR"] = test_cache_root(os.environ)
 
 
 @pytest.fixture(scope="session")

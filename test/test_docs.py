@@ -39,6 +39,8 @@ CLASSES = [
     (r"^(ros2|colcon) ", "skip", "ros2cli, rosbag2 and colcon's ROS build are not installable here; "
                                  "test_package.py tests the contract they use"),
     (r"^<prefix>/lib/spherical_joint_sim/node", "skip", "test_package.py runs the installed executable"),
+    (r"^source \.venv/bin/activate$", "skip",
+     "test_readme_says_to_activate_the_venv_and_it_serves_the_commands runs the commands in it"),
 ]
 
 #: fenced python blocks: (their first code line, action, reason)
@@ -158,3 +160,44 @@ def test_documented_python_runs(doc, snippet, scratch, subprocess_env):
     proc = subprocess.run([sys.executable, "-c", snippet], cwd=scratch, env=subprocess_env, capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, f"{doc}: snippet failed\n{snippet}\n{proc.stderr[-2000:]}"
+
+
+def test_setup_says_what_it_does_and_hides_the_editable_install_box(tmp_path):
+    """tools/setup.sh on a fresh checkout: a line before pip's silent minute and before the compile,
+    pip's editable install with setuptools' 'Editable installation' warning filtered, and at the end
+    how to activate the venv. Run with a stand-in .venv/bin/python that records its calls."""
+    (tmp_path / "tools").mkdir()
+    shutil.copy(ROOT / "tools" / "setup.sh", tmp_path / "tools" / "setup.sh")
+    shutil.copy(ROOT / "setup.py", tmp_path / "setup.py")
+    bin_ = tmp_path / ".venv" / "bin"
+    bin_.mkdir(parents=True)
+    log = tmp_path / "calls.log"
+    (bin_ / "python").write_text(f'#!/usr/bin/env bash\necho "$PYTHONWARNINGS|$*" >> {log}\necho "[python $*]"\n')
+    (bin_ / "python").chmod(0o755)
+    proc = subprocess.run(["bash", "tools/setup.sh"], cwd=tmp_path, capture_output=True, text=True, timeout=60,
+                          env={"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)})
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout.splitlines()
+    first_pip = next(i for i, line in enumerate(out) if line.startswith("[python -m pip"))
+    assert any("installing" in line and "pip" in line for line in out[:first_pip])
+    warmup = out.index("[python -m spherical_joint_sim warmup]")
+    assert "compiling" in out[warmup - 1] and "source .venv/bin/activate" in out[-1]
+    editable = [c for c in log.read_text().splitlines() if "install -q -e" in c]
+    assert editable and editable[0].startswith("ignore:Editable installation|")
+    again = subprocess.run(["bash", "tools/setup.sh"], cwd=tmp_path, capture_output=True, text=True, timeout=60,
+                           env={"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)})
+    assert "[python -m pip" not in again.stdout                       # installed: the stamp says so
+
+
+def test_readme_says_to_activate_the_venv_and_it_serves_the_commands():
+    """The README tells to activate the venv before its commands; in the activated venv the console
+    script and the interpreter with numba are the ones found on PATH."""
+    readme = (ROOT / "README.md").read_text()
+    assert "source .venv/bin/activate" in readme
+    if not (ROOT / ".venv" / "bin" / "activate").exists():
+        pytest.skip("no .venv here (tools/setup.sh makes it)")
+    proc = subprocess.run(["bash", "-c", "source .venv/bin/activate && command -v spherical-joint-sim && "
+                           "python -c 'import numba, spherical_joint_sim'"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().endswith("/bin/spherical-joint-sim")

@@ -94,3 +94,42 @@ def test_two_installs_of_the_same_sources_share_one_cache(tmp_path):
     assert (hits2, misses2) == (1, 0)                                 # the second loaded its kernel
     caches = list((tmp_path / "cache" / "spherical_joint_sim").glob("numba-*"))
     assert len(caches) == 1, caches                                   # one cache directory for both
+
+
+def test_the_test_suites_cache_follows_xdg_cache_home(tmp_path):
+    """conftest's kernel cache: its own override first, then under XDG_CACHE_HOME, else the temp dir."""
+    import tempfile
+    from conftest import test_cache_root
+    xdg = str(tmp_path / "xdg")
+    assert test_cache_root({"XDG_CACHE_HOME": xdg}) == str(tmp_path / "xdg" / "spherical_joint_sim-tests")
+    assert test_cache_root({"XDG_CACHE_HOME": xdg, "SPHERICAL_JOINT_SIM_TEST_CACHE_DIR": "/x"}) == "/x"
+    assert test_cache_root({}) == str(_jit.Path(tempfile.gettempdir()) / "spherical_joint_sim-tests")
+
+
+def test_profile_compile_leaves_no_temporary_directory(tmp_path, subprocess_env):
+    """tools/profile_compile.py compiles into an empty temporary cache and removes it (run as plain
+    Python here: the same directory handling, no minute of compiling)."""
+    import subprocess
+    import sys
+    env = dict(subprocess_env, TMPDIR=str(tmp_path), SPHERICAL_JOINT_SIM_NO_JIT="1")
+    proc = subprocess.run([sys.executable, str(_jit.PACKAGE_ROOT.parent / "tools" / "profile_compile.py")],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "first step (cold compile)" in proc.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_compile_notice_quotes_this_machines_last_compile(tmp_path, monkeypatch):
+    """A fresh cache (new kernel sources) has no compile of its own yet: the notice's estimate is then
+    this machine's last cold compile (of another version), and only without one the nominal figure."""
+    monkeypatch.setenv("SPHERICAL_JOINT_SIM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(_jit, "cache_key", lambda: "old")
+    _jit._cache_dir_at.cache_clear()
+    assert _jit.expected_compile_seconds("dop853") == _jit.EXPECTED_COMPILE_S["dop853"]
+    _jit.mark_warm("dop853", 41.3)
+    monkeypatch.setattr(_jit, "cache_key", lambda: "new")
+    _jit._cache_dir_at.cache_clear()
+    assert not _jit.is_warm("dop853")
+    assert _jit.expected_compile_seconds("dop853") == 41.3
+    assert _jit.expected_compile_seconds("paper_euler") == _jit.EXPECTED_COMPILE_S["paper_euler"]
+    _jit._cache_dir_at.cache_clear()

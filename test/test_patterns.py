@@ -88,3 +88,45 @@ def test_patterns_command(tmp_path, default_params_file, subprocess_env):
     ok = subprocess.run([*cmd, str(csv), "--params", str(default_params_file), "--json"], capture_output=True,
                         text=True, env=subprocess_env, timeout=60)
     assert ok.returncode == 0 and json.loads(ok.stdout)["contacts"] > 0
+
+
+# ---------------------------------------------------------------------------------------------
+# sampling that resolves a contact: simulate and its plot warn when it does not
+# ---------------------------------------------------------------------------------------------
+def test_contact_sampling_counts_contacts_across_blocks():
+    """Contacts of 3, 3, 7, 2 and 9 samples (median 3), cut into blocks at every possible place, also
+    inside a contact and on its edges: the same median as the whole."""
+    from spherical_joint_sim.analysis.patterns import ContactSampling
+    inside = np.concatenate([[0], np.ones(3), [0, 0], np.ones(3), [0], np.ones(7), [0], np.ones(2), [0, 0],
+                             np.ones(9)]).astype(bool)
+    ball = np.zeros((inside.size, 3))
+    ball[:, 0] = np.where(inside, 1.1e-3, 0.5e-3)
+    for cuts in [(), (2,), (4, 5), (10, 11, 12, 13), tuple(range(1, inside.size))]:
+        s = ContactSampling(1e-3, 1000.0)
+        for part in np.split(np.arange(inside.size), cuts):
+            s.add(ball[part], None)
+        assert s.median == 3.0, cuts
+
+
+def test_unresolved_contacts_names_a_rate_that_resolves_them():
+    """A 1-sample contact at 1 kHz: the impact of the default scene lasts pi / sqrt((Kc + Ks)/m) =
+    0.98 ms; the rate named gives it at least RESOLVED samples. Five samples need no note."""
+    import re
+    from spherical_joint_sim.analysis.patterns import RESOLVED, impact_duration, unresolved_contacts
+    impact = np.pi / np.sqrt((5e5 + 1e4) / 0.05)
+    assert impact_duration(PARAMS) == pytest.approx(impact)
+    note = unresolved_contacts(1.0, 1000.0, PARAMS)
+    rate = float(re.search(r"--set node.rate=(\d+)", note).group(1))
+    assert rate * impact >= RESOLVED and rate == 10000.0
+    assert unresolved_contacts(RESOLVED, 1000.0, PARAMS) is None
+
+
+def test_link_oscillation_without_free_flight_is_said_not_nan():
+    """Always in contact, no free flight to fit: '-' and a note, never 'nan'."""
+    dt, delta = 1e-3, 1e-3
+    t = np.arange(2000) * dt
+    ball = np.zeros((t.size, 3))
+    ball[:, 0] = delta + 1e-4 * (1.1 + np.sin(700.0 * t))
+    cp = contact_pattern(t, ball, None, delta, PARAMS)
+    assert not np.isfinite(cp.link_oscillation)
+    assert "nan" not in cp.summary() and any("link oscillation not measured" in n for n in cp.notes)

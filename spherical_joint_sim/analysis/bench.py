@@ -296,7 +296,11 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
 
 def _bench_euler(name, scene, ref, quick) -> list[Row]:
     """paper_euler over the horizon: at its largest stable step, then 10x smaller steps until the
-    error is below 1e-3 (or the step 1e-4 of the stable one); the step for 1e-3 is interpolated."""
+    error is below 1e-3 (or the step 1e-4 of the stable one); the step for 1e-3 is interpolated. A run
+    shorter than ``ROUND_LIMIT`` is timed as the fastest of ``ROUNDS`` + 1: timed once, the 50 ms
+    horizon at the largest step (~2550 steps, 0.5 ms) read 94.4 ms per simulated second once and
+    9.4 ms the next two times, a pause of the shared machine in the first run (so that the planar
+    h = 1.96e-5 showed slower than 1.96e-6 in ``bench --quick``)."""
     from ..integrators.paper_euler import PaperEuler
     probe = PaperEuler(TrussCellModel(scene), SolverOptions.from_scene(scene))
     h = probe.largest_stable_step
@@ -305,6 +309,8 @@ def _bench_euler(name, scene, ref, quick) -> list[Row]:
         sc = scene.with_values({"solver.method": "paper_euler", "solver.time_step": h})
         comp = warm_up(sc)
         samples, wall, st = run_ours(sc, ref.horizon)
+        if wall < ROUND_LIMIT:          # a few ms: one pause of a shared machine would be most of it
+            wall = min([wall] + [run_ours(sc, ref.horizon)[1] for _ in range(ROUNDS)])
         err = ref.error(samples)
         pts.append((h, err))
         rows.append(Row(name, "ours", "paper_euler", f"h={h:.3g}" + (" (largest stable)" if k == 0 else ""),
@@ -411,8 +417,8 @@ def speedups(rows: list[Row], default: str) -> dict:
 
 def markdown(rows: list[Row], info: dict, speed: dict, command: str, compile_cold: dict | None = None) -> str:
     lines = [f"Benchmark (`{command}`); wall time per simulated second after warm-up, one core; our runs "
-             f"shorter than {ROUND_LIMIT:g} s: the fastest of {ROUNDS + 1} (round robin over the settings); "
-             "paper_euler's and the peers' runs: once. "
+             f"shorter than {ROUND_LIMIT:g} s: the fastest of {ROUNDS + 1} (round robin over the settings; "
+             "paper_euler's one after the other); longer runs and the peers' runs: once. "
              "'compile s' is the first call in the benchmark process (numba cache load when cached).", ""]
     if compile_cold:
         lines.append("* numba compile from an empty cache (child process; each method's first call in turn, "

@@ -32,9 +32,82 @@ import numpy as np
 
 from .accuracy import mean_interval
 
-__all__ = ["ContactPattern", "contact_pattern", "contact_intervals", "SUSTAINED"]
+__all__ = ["ContactPattern", "contact_pattern", "contact_intervals", "SUSTAINED", "RESOLVED", "ContactSampling",
+           "unresolved_contacts"]
 
 SUSTAINED = 5.0       # a contact longer than 5 impact durations is sustained (an 'asymptote')
+RESOLVED = 5          # a contact is resolved when it lasts at least this many samples (median)
+FREE_FLIGHT = 10      # free-flight samples the link oscillation's fit needs
+
+
+def impact_duration(parameters: dict | None) -> float:
+    """pi / sqrt((Kc + Ks) / m_c) [s]: half a period of the contact spring on the ball (m_c = m; with a
+    dynamic socket the reduced mass m m1 / (m + m1)); NaN without the parameters."""
+    p = parameters or {}
+    try:
+        m, kc, ks = (float(p[k]) for k in ("ball.mass", "joint.contact_stiffness", "ball.link_stiffness"))
+    except KeyError:
+        return math.nan
+    if p.get("socket.mode") == "dynamic" and float(p.get("socket.mass", 0.0)) > 0:
+        m = m * float(p["socket.mass"]) / (m + float(p["socket.mass"]))
+    return math.pi / math.sqrt((kc + ks) / m) if m > 0 and kc + ks > 0 else math.nan
+
+
+def unresolved_contacts(median_samples: float, rate: float, parameters: dict | None = None) -> str | None:
+    """A note when the median contact lasts fewer than ``RESOLVED`` samples at ``rate`` [Hz], naming the
+    rate (1, 2, 5 x 10^k Hz) at which the shorter of the measured and the impact duration
+    (``impact_duration``) lasts ``RESOLVED`` samples; None when resolved (or no contact)."""
+    if not (median_samples > 0) or median_samples >= RESOLVED:
+        return None
+    shortest = np.nanmin([median_samples / rate, impact_duration(parameters)])
+    need = RESOLVED / shortest
+    decade = 10.0 ** math.floor(math.log10(need))
+    good = next(f * decade for f in (1, 2, 5, 10) if f * decade >= need)
+    return (f"contacts last {median_samples:.0f} sample(s) (median) at {rate:.6g} Hz, fewer than {RESOLVED}: "
+            "the samples do not resolve a contact (its oscillation, peak force and penetration are "
+            f"missed, and slow beats in the plot can be aliasing); --set node.rate={good:.0f} resolves one "
+            f"by {RESOLVED} samples or more")
+
+
+class ContactSampling:
+    """Contact lengths in samples, counted block by block (``add``): ``median`` of the finished
+    contacts (and the one still open at the end) and ``note``, ``unresolved_contacts``'s."""
+
+    def __init__(self, clearance: float, rate: float, parameters: dict | None = None):
+        self.clearance, self.rate, self.parameters = float(clearance), float(rate), parameters
+        self._counts = np.zeros(64, dtype=np.int64)     # counts[k]: contacts of k samples (the last bin: more)
+        self._open = 0                                   # samples of the contact running at the block's end
+
+    def add(self, ball: np.ndarray, socket: np.ndarray | None) -> None:
+        rel = np.asarray(ball) - (0.0 if socket is None else np.asarray(socket))
+        inside = np.linalg.norm(rel, axis=1) >= self.clearance
+        if not inside.size:
+            return
+        starts, ends = contact_intervals(inside)
+        lengths = ends - starts
+        if starts.size and starts[0] == 0:               # continues the contact open at the last block's end
+            lengths[0] += self._open
+        elif self._open:
+            self._count([self._open])
+        self._open = int(lengths[-1]) if ends.size and ends[-1] == inside.size else 0
+        self._count(lengths[:-1] if self._open else lengths)
+
+    def _count(self, lengths) -> None:
+        np.add.at(self._counts, np.minimum(np.asarray(lengths, dtype=np.int64), self._counts.size - 1), 1)
+
+    @property
+    def median(self) -> float:
+        counts = self._counts.copy()
+        if self._open:
+            counts[min(self._open, counts.size - 1)] += 1
+        total = counts.sum()
+        if not total:
+            return math.nan
+        return float(np.searchsorted(np.cumsum(counts), (total + 1) / 2.0))
+
+    @property
+    def note(self) -> str | None:
+        return unresolved_contacts(self.median, self.rate, self.parameters)
 
 
 def contact_intervals(inside: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +163,9 @@ class ContactPattern:
         lines.append(f"  1 contact oscillation       {tri(self.contact_oscillation, '.4g'):<34} "
                      f"sqrt(Kc/m) = {th.get('sqrt(Kc/m)', float('nan')):.4g}, "
                      f"sqrt((Kc+Ks)/m) = {th.get('sqrt((Kc+Ks)/m)', float('nan')):.4g}")
-        lines.append(f"  2 link oscillation          {self.link_oscillation:<34.4g} "
+        link = (f"{self.link_oscillation:.4g}" if np.isfinite(self.link_oscillation)
+                else "- (not measured: see the note)")
+        lines.append(f"  2 link oscillation          {link:<34} "
                      f"sqrt(Ks/m) = {th.get('sqrt(Ks/m)', float('nan')):.4g}")
         lines.append(f"  3 contact frequency         {2 * np.pi * self.contacts_per_second[0]:<34.4g} "
                      "(2 pi x contacts per second)")
@@ -142,9 +217,9 @@ def contact_pattern(t, ball, socket, clearance: float, parameters: dict | None =
     mean_len = _batch_stat(per_len)
     osc = tuple(math.pi / x if x and np.isfinite(x) else math.nan
                 for x in (mean_len[0], mean_len[2], mean_len[1]))
-    if lengths.size and np.median(ends - starts) < 4:
-        notes.append(f"contacts last {np.median(ends - starts):.0f} sample(s) (median) at {1 / dt:.6g} Hz: the "
-                     "contact oscillation is not resolved; record at a higher node.rate (e.g. 20000)")
+    unresolved = unresolved_contacts(float(np.median(ends - starts)), 1 / dt, p) if lengths.size else None
+    if unresolved:
+        notes.append(unresolved)
     m, kc, ks = (float(p[k]) if k in p else math.nan
                  for k in ("ball.mass", "joint.contact_stiffness", "ball.link_stiffness"))
     theory = {}
@@ -152,6 +227,9 @@ def contact_pattern(t, ball, socket, clearance: float, parameters: dict | None =
         theory = {"sqrt(Kc/m)": math.sqrt(kc / m), "sqrt((Kc+Ks)/m)": math.sqrt((kc + ks) / m),
                   "sqrt(Ks/m)": math.sqrt(ks / m)}
     link = _free_flight_frequency(t, ball, inside, dt)
+    if not np.isfinite(link):
+        notes.append(f"link oscillation not measured: fewer than {FREE_FLIGHT} samples of free flight (each "
+                     f"with both neighbours out of contact) at {1 / dt:.6g} Hz, or no oscillation in them")
     impact = (math.pi / theory["sqrt((Kc+Ks)/m)"]) if theory else (
         float(np.median(lengths)) if lengths.size else math.nan)
     threshold = SUSTAINED * max(impact, dt)
@@ -177,7 +255,7 @@ def _free_flight_frequency(t, ball, inside, dt) -> float:
         return math.nan
     free = ~inside
     mid = free[1:-1] & free[:-2] & free[2:]
-    if np.count_nonzero(mid) < 10:
+    if np.count_nonzero(mid) < FREE_FLIGHT:
         return math.nan
     r = ball[1:-1][mid]
     v = ((ball[2:] - ball[:-2]) / (2 * dt))[mid]

@@ -15,12 +15,13 @@ def pyplot():
     return plt
 
 
-def contact_pattern(samples: Samples, scene: Scene, path, zoom: int = 4) -> None:
+def contact_pattern(samples: Samples, scene: Scene, path, zoom: int = 4, note: str | None = None) -> None:
     """Fig. 4 style plot of a simulated run (``simulate --plot``): see :func:`draw_contact_pattern`."""
     title = (f"contact pattern: clearance {scene['joint.clearance'] * 1e3:g} mm, "
-             f"{scene['excitation.source']} excitation, mu {scene['joint.friction_coefficient']:g}")
+             f"{scene['excitation.source']} excitation, mu {scene['joint.friction_coefficient']:g}, "
+             f"sampled at {scene['node.rate']:g} Hz")
     draw_contact_pattern(samples.t, samples.ball_position, samples.socket_position, samples.force,
-                         scene["joint.clearance"], path, title, zoom)
+                         scene["joint.clearance"], path, title, zoom, note)
 
 
 def _zoom_window(t, inside, zoom: int) -> tuple[float, float]:
@@ -36,10 +37,11 @@ def _zoom_window(t, inside, zoom: int) -> tuple[float, float]:
 
 
 def draw_contact_pattern(t, ball, socket, force, clearance: float, path, title: str = "contact pattern",
-                         zoom: int = 4) -> None:
+                         zoom: int = 4, note: str | None = None) -> None:
     """The paper's Fig. 4: relative displacement U = |r2 - r1| against the clearance over the run, and a
     zoom on ``zoom`` consecutive contacts (contact intervals shaded) with the joint force, so that
-    single impacts can be seen."""
+    single impacts can be seen. ``note`` (e.g. that the samples do not resolve a contact) is written
+    in red below the axes."""
     plt = pyplot()
     t = np.asarray(t, dtype=float)
     rel = np.linalg.norm(np.asarray(ball) - (0.0 if socket is None else np.asarray(socket)), axis=1)
@@ -74,6 +76,12 @@ def draw_contact_pattern(t, ball, socket, force, clearance: float, path, title: 
     ax2.set_xlabel("t [ms]")
     ax2.set_xlim(ts[0], ts[-1])
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    bottom = 0.0
+    if note:
+        import textwrap
+        text = "\n".join(textwrap.wrap("Warning: " + note, 130))
+        bottom = 0.022 * (text.count("\n") + 2)
+        fig.text(0.5, 0.008, text, ha="center", va="bottom", fontsize=8, color="C3")
+    fig.tight_layout(rect=(0, bottom, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         title = (f"contact pattern: clearance {clearance * 1e3:g} mm, {p.get('excitation.source', '?')} "
                  f"excitation, mu {p.get('joint.friction_coefficient', float('nan')):g}")
         draw_contact_pattern(run_.t, run_.ball_position, run_.socket_position, run_.force, clearance,
-                             args.plot, title, args.zoom)
+                             args.plot, title, args.zoom, "; ".join(cp.notes) or None)
     if args.json:
         doc = {"source": label, **cp.to_dict()}
         if args.plot:

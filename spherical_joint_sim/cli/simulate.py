@@ -104,12 +104,15 @@ def run(args) -> int:
     sim = Simulation(scene)
     progress = ProgressBar("simulate", enabled=True if args.progress else None)
     keep = [] if args.plot else None
+    from ..analysis.patterns import ContactSampling
+    sampling = ContactSampling(scene["joint.clearance"], scene["node.rate"], dict(scene.values))
     written = 0                                 # samples whose write returned (a block is one write)
     try:
         with sigterm_raises():
             for block in sim.run(args.duration, progress=progress):
                 writer.write(block)
                 written += len(block)
+                sampling.add(block.ball_position, block.socket_position)
                 if keep is not None:
                     keep.append(block)
     except KeyboardInterrupt:                   # (finally closes the file)
@@ -119,7 +122,8 @@ def run(args) -> int:
         return 130
     except IntegrationError as exc:
         _close(writer, out)
-        raise IntegrationError(f"{exc} (samples before it in {out}: {written})") from None
+        raise IntegrationError(f"{_drive_beyond_the_joint(scene)}{exc} (samples before it in {out}: {written})") \
+            from None
     except OSError as exc:
         _close(writer, out)
         raise OSError(exc.errno, f"writing {out}: {exc.strerror} ({written} samples written)") from None
@@ -129,15 +133,31 @@ def run(args) -> int:
         raise OSError(exc.errno, f"writing {out}: {exc.strerror} (the file is incomplete)") from None
     print(f"wrote {written} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
           f"method {scene['solver.method']}) to {out.resolve()}")
+    unresolved = sampling.note
     if keep is not None:
         from ..analysis.plots import contact_pattern
         from ..core.samples import Samples
         try:
-            contact_pattern(Samples.concatenate(keep), scene, args.plot)
+            contact_pattern(Samples.concatenate(keep), scene, args.plot, note=unresolved)
         except OSError as exc:
             raise OSError(exc.errno, f"--plot {args.plot}: {exc.strerror} (the samples are in {out})") from None
         print(f"contact pattern plot: {Path(args.plot).resolve()}")
+    if unresolved:                              # last: an error above stays the one line on stderr
+        print(f"spherical-joint-sim simulate: warning: {unresolved}", file=sys.stderr)
     return 0
+
+
+def _drive_beyond_the_joint(scene: Scene) -> str:
+    """When a failed run's harmonic amplitude exceeds what the joint carries at rest (the node's limit
+    for a held input, ``ros.inputs.input_limit``), the words that name it, to put before the error."""
+    from ..ros.inputs import input_limit
+    amplitude, limit = float(scene["excitation.amplitude"]), input_limit(scene)
+    if scene["excitation.source"] != "harmonic" or amplitude <= limit:
+        return ""
+    return (f"excitation.amplitude = {amplitude:g} m is {amplitude / limit:.3g} x the largest displacement this "
+            f"joint carries at rest ({limit * 1e3:.3g} mm: the clearance, half a clearance of penetration and the "
+            "link springs' deflection under that contact force), far outside the contact law's range; use a "
+            "smaller excitation.amplitude. The integration stopped: ")
 
 
 def _close(writer, out: Path) -> None:

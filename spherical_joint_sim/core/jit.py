@@ -192,7 +192,11 @@ else:  # pragma: no cover - exercised by setting the environment variable
 # ---- saying what happens: a cold start compiles ----------------------------------------------
 #: Cold compile [s] of one kernel family on a 2-core machine (tools/profile_compile.py measures it);
 #: the notice quotes it until this machine has measured its own.
-EXPECTED_COMPILE_S = {"dop853": 25.0, "dopri5": 20.0, "rodas4": 25.0, "paper_euler": 5.0}
+#: Nominal wall time [s] of a cold compile, for the notice before it, when this machine has measured
+#: none yet: on a shared 2-core machine a cold dop853 took 34-56 s (the README's first hour), 72 and
+#: 97 s while other jobs ran (``python tools/profile_compile.py --set solver.method=dop853``: 68 s of CPU
+#: in the 97 s); paper_euler 12.7 s (9 s of CPU). dopri5 and rodas4 scaled from dop853's.
+EXPECTED_COMPILE_S = {"dop853": 60.0, "dopri5": 50.0, "rodas4": 60.0, "paper_euler": 10.0}
 
 
 def _warm_marker(family: str) -> Path:
@@ -205,20 +209,31 @@ def is_warm(family: str) -> bool:
     return not JIT_ENABLED or _warm_marker(family).exists()
 
 
+def _machine_marker(family: str) -> Path:
+    """This machine's last cold compile of ``family``, beside the caches of every version (a new version
+    compiles afresh: its notice then quotes what the last one took here)."""
+    return cache_dir().parent / f"last-compile-{family}"
+
+
 def expected_compile_seconds(family: str) -> float:
-    """This machine's last cold compile of ``family`` if it measured one, else the nominal figure."""
-    try:
-        return float(_warm_marker(family).read_text().split()[0])
-    except (OSError, ValueError, IndexError):
-        return EXPECTED_COMPILE_S.get(family, 25.0)
+    """This cache's cold compile of ``family`` if it measured one, else this machine's last one (of
+    another version), else the nominal figure ``EXPECTED_COMPILE_S``."""
+    for marker in (_warm_marker(family), _machine_marker(family)):
+        try:
+            return float(marker.read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue
+    return EXPECTED_COMPILE_S.get(family, 60.0)
 
 
 def mark_warm(family: str, seconds: float) -> None:
-    """Record that ``family`` is compiled into this cache, and how long it took."""
-    try:
-        _warm_marker(family).write_text(f"{seconds:.1f}\n")
-    except OSError:
-        pass
+    """Record that ``family`` is compiled into this cache, and how long it took (also as this machine's
+    last compile of it)."""
+    for marker in (_warm_marker(family), _machine_marker(family)):
+        try:
+            marker.write_text(f"{seconds:.1f}\n")
+        except OSError:
+            pass
 
 
 # ---- compile only the branch a run takes ----------------------------------------------------
