@@ -118,3 +118,18 @@ def test_windows_of_a_long_run(tmp_path):
     assert all(r["cpu_ms_per_s"] > 0 and r["steps_per_s"] > 0 for r in rows) and rows[0]["ratio_to_first"] == 1.0
     assert main(["bench", "--windows", "0:0.02", "--out", str(tmp_path)]) == 0
     assert "CPU ms / sim s" in (tmp_path / "windows.md").read_text() and (tmp_path / "windows.json").exists()
+
+
+def test_work_precision_legend_covers_no_curve_and_no_line_name():
+    """The legend sits below the axes: outside the data area, apart from the 'real time' labels."""
+    rows = [bench.Row(scene, "ours", "dop853", f"rtol={r:g}", 1.0, w, error=e)
+            for scene in ("planar", "reference") for r, w, e in ((1e-6, 3e-3, 1e-3), (1e-9, 5e-3, 1e-7))]
+    rows += [bench.Row("reference", "scipy", "DOP853", "rtol=1e-10", 0.2, 4.0, error=1e-7)]
+    fig = bench.work_precision_figure(rows, ("dop853", "rtol=1e-09"))
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        box, legend = ax.get_window_extent(renderer), ax.get_legend().get_window_extent(renderer)
+        assert legend.y1 <= box.y0                       # below the axes
+        names = [t for t in ax.texts if "real time" in t.get_text()]
+        assert len(names) == 2 and not any(t.get_window_extent(renderer).overlaps(legend) for t in names)

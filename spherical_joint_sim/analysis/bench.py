@@ -452,12 +452,22 @@ def _e(x) -> str:
 
 
 def plot(rows: list[Row], path: Path, default: tuple[str, str] | None = None) -> None:
-    """Error against wall time per scene, log-log; the real-time and 100x-real-time lines, and the
-    ``default`` (method, setting) ringed."""
+    """Error against wall time per scene, log-log (``work_precision_figure``), as a PNG."""
+    from .plots import pyplot
+    fig = work_precision_figure(rows, default)
+    fig.savefig(path, dpi=120)
+    pyplot().close(fig)
+
+
+def work_precision_figure(rows: list[Row], default: tuple[str, str] | None = None):
+    """Error against wall time per scene, log-log; the real-time and 100x-real-time lines (named at the
+    top of the axes) and the ``default`` (method, setting) ringed; the legend below the axes, where it
+    covers neither a curve nor a line's name."""
+    from matplotlib.transforms import blended_transform_factory
     from .plots import pyplot
     plt = pyplot()
     scenes = sorted({r.scene for r in rows})
-    fig, axes = plt.subplots(1, len(scenes), figsize=(6.5 * len(scenes), 5), squeeze=False)
+    fig, axes = plt.subplots(1, len(scenes), figsize=(6.5 * len(scenes), 6.2), squeeze=False)
     for ax, scene in zip(axes[0], scenes):
         groups: dict[str, list[Row]] = {}
         for r in rows:
@@ -473,17 +483,17 @@ def plot(rows: list[Row], path: Path, default: tuple[str, str] | None = None) ->
                         and np.isfinite(r.wall_per_second) and r.error > 0:
                     ax.loglog([r.wall_per_second], [r.error], "o", ms=14, mfc="none", mec="black",
                               label=f"default ({r.method} {r.setting})")
+        top = blended_transform_factory(ax.transData, ax.transAxes)
         for x, text in ((1.0, " real time"), (0.01, " 100x real time")):
             ax.axvline(x, color="grey", lw=0.8, ls="-" if x == 1.0 else ":")
-            ax.text(x, ax.get_ylim()[0], text, color="grey", va="bottom")
+            ax.text(x, 0.99, text, color="grey", va="top", transform=top)
         ax.set_xlabel("wall time per simulated second [s]")
         ax.set_ylabel("max |r - r_ref| / clearance (short horizon)")
         ax.set_title(scene)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def rewrite(out: Path, default=None) -> dict:
