@@ -104,7 +104,7 @@ def test_default_recording_explains_why_no_mode(default_run, tmp_path):
     assert "(no mode stable across orders)" in text
     assert "why no mode was found:" in text
     assert "narrow-band input" in text and "excitation.source: harmonic" in text
-    assert "--set excitation.source=arma" in text
+    assert "--params config/truss_cell_arma.yaml" in text     # was --set excitation.source=arma: no mode
     assert png.stat().st_size > 5000
     doc = json.loads(cli(["analyze", out / "run.mcap", "--json"], env).stdout)
     assert doc["modes"] == [] and any("narrow-band" in r for r in doc["why_no_modes"])

@@ -220,7 +220,7 @@ def test_why_no_modes_names_a_narrow_band_input():
     res = ModalModel(y, u, DT, decimate=1).fit()
     reasons = why_no_modes(res, duration=2.0, contacts=500, contact_fraction=0.3,
                            parameters={"excitation.source": "harmonic"})
-    assert any("narrow-band input" in r and "excitation.source=arma" in r and "800" in r[:200]
+    assert any("narrow-band input" in r and "config/truss_cell_arma.yaml" in r and "800" in r[:200]
                for r in reasons), reasons
     assert any("short record" in r for r in reasons)                    # 4000 < 5000 samples
     assert not any("few contacts" in r for r in reasons)
@@ -349,6 +349,8 @@ def test_forcing_from_the_parameters_or_a_narrow_band_input():
     f = forcing_of(None, sine, DT)                         # a CSV, or a topic input: its spectrum tells
     assert f.kind == "narrow-band" and f.frequency == pytest.approx(650.0, rel=0.01)
     assert forcing_of({"excitation.source": "arma"}, welch_psd(rng.standard_normal(t.size), DT), DT) is None
+    assert forcing_of({"excitation.source": "arma"}, sine, DT) is None       # random, however narrow its band
+    assert forcing_of({"excitation.source": "topic"}, sine, DT).kind == "narrow-band"
 
 
 @pytest.mark.slow
@@ -476,3 +478,19 @@ def test_arma_scene_first_mode_lies_between_the_papers_bounds():
     first = res.modes[0]
     assert np.sqrt(ks / (m + m1)) < first.frequency < np.sqrt(ks / m), res.summary()
     assert 0 < first.frequency_std < 0.01 * first.frequency
+
+
+@pytest.mark.slow
+def test_why_no_modes_of_a_prescribed_socket_points_to_the_arma_scene(base_driven):
+    """No mode stable (min_stable above every run), long record, contacts: with a prescribed socket the
+    reason names it and the random-excitation scene; with a dynamic one, the moving candidates."""
+    from spherical_joint_sim.analysis.identification import why_no_modes
+    u, y, _ = base_driven
+    res = ModalModel(y, u, DT, min_stable=100).fit()
+    assert not res.modes
+    kw = dict(duration=30.0, contacts=500, contact_fraction=0.3)
+    prescribed = why_no_modes(res, parameters={"socket.mode": "prescribed"}, **kw)
+    assert len(prescribed) == 1 and "prescribed socket" in prescribed[0]
+    assert "config/truss_cell_arma.yaml" in prescribed[0]
+    dynamic = why_no_modes(res, parameters={"socket.mode": "dynamic"}, **kw)
+    assert len(dynamic) == 1 and "moved with the model order" in dynamic[0]

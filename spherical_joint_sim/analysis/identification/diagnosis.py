@@ -14,13 +14,13 @@ from .model import ModalResults
 from .series import welch_psd
 
 
-#: What to run for natural modes instead of a harmonic run.
+#: What to run for natural modes instead: the random-excitation scene (its first mode at ~359 rad/s).
 RUN_INSTEAD = ("run the random-excitation scene: spherical-joint-sim simulate --params config/truss_cell_arma.yaml "
-               "--duration 20 --out arma.mcap, then spherical-joint-sim analyze arma.mcap (the file is also in the "
-               "package's share/spherical_joint_sim/config); or --set excitation.source=arma with "
-               "socket.mode dynamic, or a free decay (excitation.source: none with ball.initial_velocity).")
-SHORT_RECORD = 5000        # samples after decimation (on the default scene with ARMA input, 1 s and
-                           # 3 s at 1 kHz found no stable mode, 10 s did)
+               "--duration 10 --out arma.mcap, then spherical-joint-sim analyze arma.mcap (the file is also in the "
+               "package's share/spherical_joint_sim/config: a dynamic socket under ARMA base excitation), or "
+               "analyse a free decay (excitation.source: none with ball.initial_velocity).")
+SHORT_RECORD = 5000        # samples after decimation (the ARMA scene's 10 s at 10 kHz leave 11112; its
+                           # mode was found in 5 s, not in 1 s)
 FEW_CONTACTS = 20
 
 
@@ -56,9 +56,8 @@ def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float |
             out.append(f"narrow-band {what}{source} has {share:.0%} of its power within +-10 % of "
                        f"{w:.4g} rad/s. A sine-driven response is periodic: the fitted poles sit at the "
                        "forcing frequency and its harmonics and move with the order, so no natural "
-                       "frequency stands out. Do: excite broadband (--set excitation.source=arma when "
-                       "simulating, or an ARMA/noise input on the node's excitation topic), or analyse "
-                       "a free decay (excitation.source: none with ball.initial_velocity).")
+                       "frequency stands out. Do: excite broadband (an ARMA/noise input on the node's "
+                       f"excitation topic), or {RUN_INSTEAD}")
     if results is not None and results.n_samples < SHORT_RECORD:
         span = f"{duration:.3g} s, " if duration else ""
         out.append(f"short record: {span}{results.n_samples} samples after decimation (the order scan "
@@ -77,6 +76,11 @@ def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float |
     elif parameters is None:
         out.append("contacts unknown: the file carries no joint.clearance (a CSV); pass --params FILE "
                    "to count them.")
+    if not out and results is not None and p.get("socket.mode") == "prescribed":
+        out.append("prescribed socket: the input (the socket's displacement) reaches the ball only through its "
+                   "impacts, a strongly nonlinear path, and the fitted poles move with the "
+                   "order (the default scene under ARMA input found none at 1, 3, 10 and 30 s). Do: a dynamic "
+                   f"socket, whose base excitation moves ball and socket together: {RUN_INSTEAD}")
     if not out and results is not None:
         rej = [r for c in results.channels for r in c.rejected]
         near = ", ".join(f"{r.frequency:.4g} rad/s ({r.stable_orders} orders)" for r in rej[:4]) or "none"

@@ -85,9 +85,13 @@ class Forcing:
 def forcing_of(parameters: dict | None, input_spectrum: tuple | None, sample_interval: float,
                where: str = "the recording's parameters") -> Forcing | None:
     """The record's forcing: from ``parameters`` (a harmonic source with an amplitude and a frequency),
-    else from the input's Welch spectrum (f [Hz], PSD) when it is narrow-band; None when broadband or
-    unknown. ``where`` names the parameters' origin in the evidence."""
+    else, unless they name a random or no source (``arma``, ``none``: nothing periodic, whatever the
+    band), from the input's Welch spectrum (f [Hz], PSD) when it is narrow-band (a CSV without
+    parameters, a ``topic`` input); None when broadband or unknown. ``where`` names the parameters'
+    origin in the evidence."""
     p = parameters or {}
+    if p.get("excitation.source") in ("arma", "none"):
+        return None
     if p.get("excitation.source") == "harmonic":
         w0, amp = float(p.get("excitation.frequency", 0.0)), float(p.get("excitation.amplitude", 0.0))
         if w0 > 0 and amp > 0:
