@@ -278,3 +278,25 @@ def test_a_run_that_diverges_is_counted_not_fatal(tmp_path):
     assert calm["failed_runs"] == 0 and wild["failed_runs"] == 2
     assert all("diverged" in r["failed"] for r in res.runs if r["point"] == wild["point"])
     assert math.isnan(wild["peak_force_mean"]) and calm["peak_force_mean"] > 0
+
+
+def test_paper_study_names_the_points_where_every_run_diverged():
+    """tools/paper_study.py: a sweep point whose runs all failed has no mark in its figure; the page
+    names those clearances per curve instead of leaving them out silently."""
+    import importlib.util
+    from types import SimpleNamespace
+    from spherical_joint_sim.analysis.sweep import Axis
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location("paper_study", Path(__file__).resolve().parents[1] / "tools" / "paper_study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    mu = "joint.friction_coefficient"
+    pts = [{"joint.clearance": c, mu: f, "failed_runs": failed}
+           for c, f, failed in ((1e-5, 0.06, 3), (1e-5, 0.1, 3), (3e-5, 0.06, 3), (3e-5, 0.1, 1), (1e-4, 0.1, 0))]
+    res = SimpleNamespace(points=pts, axes=[Axis("joint.clearance", (1e-5, 3e-5, 1e-4)), Axis(mu, (0.06, 0.1))])
+    study.note_failed(res, "fig7_x.png", runs=3)
+    assert study.FIGURE_NOTES == ["`fig7_x.png`: every run diverged at clearance 1e-05, 3e-05 m "
+                                  f"({mu} 0.06); 1e-05 m ({mu} 0.1): no mark there (the curves start or stop "
+                                  "short of the axis)."]
+    study.note_failed(SimpleNamespace(points=pts[4:], axes=res.axes), "fig7_y.png", runs=3)
+    assert len(study.FIGURE_NOTES) == 1

@@ -46,6 +46,7 @@ PHYSICAL = {}                                        # the file's defaults: kelv
 PAPER_ASSUMPTIONS = {"joint.contact_damping_ratio": 0.025, "joint.stiffness_variation": 0.3,
                      "joint.stiffness_variation_order": 2}
 ROWS: list[dict] = []
+FIGURE_NOTES: list[str] = []      # said below the figures: what a figure leaves out
 
 
 def log(msg: str) -> None:
@@ -72,6 +73,20 @@ def verdict(a: tuple, b: tuple, increases: bool) -> str:
     if up or down:
         return "opposite"
     return "not resolved (intervals overlap)"
+
+
+def note_failed(res, figure: str, runs: int) -> None:
+    """Name the points of a sweep where every run diverged: the figure has no mark there."""
+    others = [a.name for a in res.axes[1:]]
+    groups: dict[str, list[str]] = {}
+    for p in res.points:
+        if p.get("failed_runs", 0) >= runs:
+            key = ", ".join(f"{n} {p[n]:g}" for n in others)
+            groups.setdefault(key, []).append(f"{p['joint.clearance']:.2g}")
+    if groups:
+        where = "; ".join(f"{', '.join(xs)} m" + (f" ({key})" if key else "") for key, xs in groups.items())
+        FIGURE_NOTES.append(f"`{figure}`: every run diverged at clearance {where}: no mark there (the curves "
+                            "start or stop short of the axis).")
 
 
 def row(fig, statement, config, measured, result):
@@ -272,6 +287,7 @@ def force_sweeps(base: Scene, figures: Path, runs: int, duration: float, workers
         r7 = sweep(params, [Axis("joint.clearance", clearances, log=True),
                             Axis("joint.friction_coefficient", (0.06, 0.1))], runs, duration, workers, fixed=extra)
         plot_sweep(r7, figures / name)
+        note_failed(r7, name, runs)
         mu = {"joint.friction_coefficient": 0.1}
         c0 = clearances[0]
         cmin = minimum_location(r7, "peak_force", **mu)
@@ -358,6 +374,32 @@ def frequency_sweep(base: Scene, figures: Path, runs: int, duration: float, work
             f"mode per clearance: {counts})", "not measured")
 
 
+def arma_scene_mode(figures: Path, runs: int, duration: float, workers: int) -> None:
+    """The documented random-excitation scene (config/truss_cell_arma.yaml) for the record length its
+    header states: the first mode of each seeded run, against the paper's bounds."""
+    import re
+    path = ROOT / "config" / "truss_cell_arma.yaml"
+    stated = float(re.search(r"--duration (\S+)", path.read_text()).group(1))
+    duration = min(duration, stated)
+    scene = Scene.from_yaml(path)
+    params = scene.to_parameters()
+    r = sweep(params, [Axis("joint.clearance", (scene["joint.clearance"],))], runs, duration, workers,
+              identify={})
+    m, m1, ks, k1 = (scene[k] for k in ("ball.mass", "socket.mass", "ball.link_stiffness", "socket.link_stiffness"))
+    lo, hi, both = math.sqrt(ks / (m + m1)), math.sqrt(ks / m), math.sqrt((ks + k1) / (m + m1))
+    w = point_ci(r, "frequency_1", **{"joint.clearance": scene["joint.clearance"]})
+    z = point_ci(r, "damping_1", **{"joint.clearance": scene["joint.clearance"]})
+    n = r.points[0]["frequency_1_n"]
+    inside = np.isfinite(w[0]) and lo < w[1] and w[2] < hi
+    row("8", "The first natural frequency lies between sqrt(Ks/(m+m1)) and sqrt(Ks/m)",
+        f"config/truss_cell_arma.yaml: dynamic socket, ARMA base excitation, {runs} runs x {duration:g} s at "
+        f"{scene['node.rate']:g} Hz, analyze's identification per run",
+        f"omega_1 {tri(w)} rad/s, zeta_1 {tri(z, 3)} ({n} of {runs} runs gave a mode); sqrt(Ks/(m+m1)) = {lo:.4g}, "
+        f"sqrt(Ks/m) = {hi:.4g}, sqrt((Ks+K1)/(m+m1)) = {both:.4g} rad/s",
+        ("reproduced" if inside else "not reproduced")
+        + "; ball and socket move together on both links (near sqrt((Ks+K1)/(m+m1)))")
+
+
 def _config_name(config: str) -> str:
     """The modelling choices of a row's configuration, without the run counts and settings."""
     import re
@@ -421,6 +463,7 @@ def write_page(out: Path, command: str, elapsed: float, quick: bool, commit: str
               "![Fig. 7, printed friction law](figures/fig7_printed_friction.png) "
               "![Fig. 7, dynamic socket](figures/fig7_dynamic.png)",
               "![Fig. 7, the paper's assumptions](figures/fig7_paper_assumptions.png)", "",
+              *([f"* {n}" for n in FIGURE_NOTES] + [""] if FIGURE_NOTES else []),
               "![Fig. 8](figures/fig8.png)", "",
               "## How the contact-pattern components are measured", "",
               "`spherical-joint-sim patterns run.mcap` (module `spherical_joint_sim/analysis/patterns.py`) prints "
@@ -455,6 +498,8 @@ def main(argv=None) -> int:
     if "frequencies" in parts:
         log("Fig. 8: first natural frequency")
         frequency_sweep(base, figures, runs, duration, args.workers, args.quick)
+        log("Fig. 8: the random-excitation scene")
+        arma_scene_mode(figures, runs, 5.0 if args.quick else 60.0, args.workers)
     elapsed = time.perf_counter() - t0
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
