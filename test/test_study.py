@@ -287,7 +287,8 @@ def test_paper_study_names_the_points_where_every_run_diverged():
     from types import SimpleNamespace
     from spherical_joint_sim.analysis.sweep import Axis
     from pathlib import Path
-    spec = importlib.util.spec_from_file_location("paper_study", Path(__file__).resolve().parents[1] / "tools" / "paper_study.py")
+    tool = Path(__file__).resolve().parents[1] / "tools" / "paper_study.py"
+    spec = importlib.util.spec_from_file_location("paper_study", tool)
     study = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(study)
     mu = "joint.friction_coefficient"

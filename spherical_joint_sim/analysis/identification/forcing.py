@@ -40,7 +40,8 @@ class Line:
     aliased: bool
 
     def describe(self, w0: float) -> str:
-        name = "the forcing frequency" if self.harmonic == 1 else f"harmonic {self.harmonic} ({self.harmonic} x {w0:.4g} rad/s)"
+        k = self.harmonic
+        name = "the forcing frequency" if k == 1 else f"harmonic {k} ({k} x {w0:.4g} rad/s)"
         if self.aliased:
             name = f"the alias of {name} = {self.harmonic * w0:.4g} rad/s, folded to {self.frequency:.4g} rad/s"
         return name
