@@ -554,7 +554,8 @@ class ModalResults:
         elif not self.modes:
             lines.append(f"  (no natural mode: {self.forcing.describe()}; a narrow-band drive identifies none)")
         if self.modes:
-            lines.append("  +-: scatter (standard deviation) over the stable orders")
+            lines.append("  +-: scatter (standard deviation) over the stable orders"
+                         + (" and the fitted axes" if len(self.channels) > 1 else ""))
         if self.forced:
             lines.append("forced lines (stable poles on the forcing's lines, not natural modes):")
             lines += [_row("-", mode) + f"  {line.describe(self.forcing.frequency)}" for mode, line in self.forced]
