@@ -296,7 +296,11 @@ def bench_scene(name: str, scene: Scene, duration: float, peer_duration: float, 
 
 def _bench_euler(name, scene, ref, quick) -> list[Row]:
     """paper_euler over the horizon: at its largest stable step, then 10x smaller steps until the
-    error is below 1e-3 (or the step 1e-4 of the stable one); the step for 1e-3 is interpolated."""
+    error is below 1e-3 (or the step 1e-4 of the stable one); the step for 1e-3 is interpolated. A run
+    shorter than ``ROUND_LIMIT`` is timed as the fastest of ``ROUNDS`` + 1: timed once, the 50 ms
+    horizon at the largest step (~2550 steps, 0.5 ms) read 94.4 ms per simulated second once and
+    9.4 ms the next two times, a pause of the shared machine in the first run (so that the planar
+    h = 1.96e-5 showed slower than 1.96e-6 in ``bench --quick``)."""
     from ..integrators.paper_euler import PaperEuler
     probe = PaperEuler(TrussCellModel(scene), SolverOptions.from_scene(scene))
     h = probe.largest_stable_step
@@ -305,6 +309,8 @@ def _bench_euler(name, scene, ref, quick) -> list[Row]:
         sc = scene.with_values({"solver.method": "paper_euler", "solver.time_step": h})
         comp = warm_up(sc)
         samples, wall, st = run_ours(sc, ref.horizon)
+        if wall < ROUND_LIMIT:          # a few ms: one pause of a shared machine would be most of it
+            wall = min([wall] + [run_ours(sc, ref.horizon)[1] for _ in range(ROUNDS)])
         err = ref.error(samples)
         pts.append((h, err))
         rows.append(Row(name, "ours", "paper_euler", f"h={h:.3g}" + (" (largest stable)" if k == 0 else ""),
@@ -411,8 +417,8 @@ def speedups(rows: list[Row], default: str) -> dict:
 
 def markdown(rows: list[Row], info: dict, speed: dict, command: str, compile_cold: dict | None = None) -> str:
     lines = [f"Benchmark (`{command}`); wall time per simulated second after warm-up, one core; our runs "
-             f"shorter than {ROUND_LIMIT:g} s: the fastest of {ROUNDS + 1} (round robin over the settings); "
-             "paper_euler's and the peers' runs: once. "
+             f"shorter than {ROUND_LIMIT:g} s: the fastest of {ROUNDS + 1} (round robin over the settings; "
+             "paper_euler's one after the other); longer runs and the peers' runs: once. "
              "'compile s' is the first call in the benchmark process (numba cache load when cached).", ""]
     if compile_cold:
         lines.append("* numba compile from an empty cache (child process; each method's first call in turn, "
@@ -446,12 +452,22 @@ def _e(x) -> str:
 
 
 def plot(rows: list[Row], path: Path, default: tuple[str, str] | None = None) -> None:
-    """Error against wall time per scene, log-log; the real-time and 100x-real-time lines, and the
-    ``default`` (method, setting) ringed."""
+    """Error against wall time per scene, log-log (``work_precision_figure``), as a PNG."""
+    from .plots import pyplot
+    fig = work_precision_figure(rows, default)
+    fig.savefig(path, dpi=120)
+    pyplot().close(fig)
+
+
+def work_precision_figure(rows: list[Row], default: tuple[str, str] | None = None):
+    """Error against wall time per scene, log-log; the real-time and 100x-real-time lines (named at the
+    top of the axes) and the ``default`` (method, setting) ringed; the legend below the axes, where it
+    covers neither a curve nor a line's name."""
+    from matplotlib.transforms import blended_transform_factory
     from .plots import pyplot
     plt = pyplot()
     scenes = sorted({r.scene for r in rows})
-    fig, axes = plt.subplots(1, len(scenes), figsize=(6.5 * len(scenes), 5), squeeze=False)
+    fig, axes = plt.subplots(1, len(scenes), figsize=(6.5 * len(scenes), 6.2), squeeze=False)
     for ax, scene in zip(axes[0], scenes):
         groups: dict[str, list[Row]] = {}
         for r in rows:
@@ -467,17 +483,17 @@ def plot(rows: list[Row], path: Path, default: tuple[str, str] | None = None) ->
                         and np.isfinite(r.wall_per_second) and r.error > 0:
                     ax.loglog([r.wall_per_second], [r.error], "o", ms=14, mfc="none", mec="black",
                               label=f"default ({r.method} {r.setting})")
+        top = blended_transform_factory(ax.transData, ax.transAxes)
         for x, text in ((1.0, " real time"), (0.01, " 100x real time")):
             ax.axvline(x, color="grey", lw=0.8, ls="-" if x == 1.0 else ":")
-            ax.text(x, ax.get_ylim()[0], text, color="grey", va="bottom")
+            ax.text(x, 0.99, text, color="grey", va="top", transform=top)
         ax.set_xlabel("wall time per simulated second [s]")
         ax.set_ylabel("max |r - r_ref| / clearance (short horizon)")
         ax.set_title(scene)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def rewrite(out: Path, default=None) -> dict:
