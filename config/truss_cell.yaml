@@ -45,6 +45,21 @@ spherical_joint_sim:
       arma_sigma: 1.0e-4              # [m]
       arma_rate: 0.0                  # [Hz] the ARMA series' own rate; 0 = node.rate
       seed: 1
+    truss:                            # a chain of N joints (1: the cell); see the README's truss section
+      cells: 1                        # N: base -(K1,C1)- socket 1, ball k -(KL,CL)- socket k+1, ball N -(Ks,Cs)- ground
+      link_stiffness: 1.0e4           # KL [N/m]
+      link_damping: 2.0               # CL [N s/m]
+      joints:                         # per joint k (N values, joint 1 first); [] = every joint takes joint.*
+        clearance: []
+        contact_stiffness: []
+        contact_damping: []
+        friction_coefficient: []
+      scatter:                        # wear and ageing: each joint's value x a lognormal factor (log std, mean 1)
+        clearance: 0.0
+        contact_stiffness: 0.0
+        contact_damping: 0.0
+        friction_coefficient: 0.0
+        seed: 0
     solver:
       method: dop853                  # dop853 (default: see docs/integration.md) | dopri5 | rodas4 (stiff contact) | paper_euler (eq. 24)
       time_step: 1.0e-6               # [s] paper_euler's step; first trial step of the adaptive methods

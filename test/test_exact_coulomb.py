@@ -272,6 +272,6 @@ def test_no_friction_events_without_friction():
     sim.step(300)
     before = sim.method.counters.copy()
     sim.source.write_interval(sim.k, sim.dt, sim.data)
-    sim.data[tc.D_MU] = 0.0
+    sim.data[:, tc.D_MU] = 0.0
     sim.method.advance(sim.t, sim.y, sim.t + sim.dt, sim.data)
     assert (sim.method.counters - before)[3] == 0

@@ -10,7 +10,8 @@ from scipy.integrate import solve_ivp
 from spherical_joint_sim.integrators import METHODS, IntegrationError, driver, switched
 from spherical_joint_sim.integrators.base import C_JAC
 from spherical_joint_sim.integrators.tableaus import DOP853, DOPRI5, RODAS4
-from kernel_helpers import kernel_model, new_counters
+from kernel_helpers import held_modes, kernel_model, new_counters, step_arrays
+from spherical_joint_sim.physics import truss as tr
 from spherical_joint_sim.physics import truss_cell as tc
 from spherical_joint_sim.core.scene import Scene
 from spherical_joint_sim.simulation import Simulation
@@ -97,9 +98,9 @@ def test_rhs_mode_matches_truss_cell(base, changes):
         if model.layout.rotation:
             y[model.layout.w2] = rng.uniform(-5, 5, model.layout.nr)
         t = rng.uniform(0, 0.01)
-        tc.rhs(t, y, model.p, data, out_a)
-        sl, sp = switched.signs_of(t, y, model.p, data)
-        switched.rhs_mode(t, y, model.p, data, sl, sp, out_b)
+        tr.rhs(t, y, model.P, model.L, data, out_a)
+        sl, sp = switched.signs_of(t, y, model.p, model.L[0], data[0])
+        switched.rhs_mode(t, y, model.P, model.L, data, held_modes(model, sl, sp), out_b)
         np.testing.assert_allclose(out_b, out_a, rtol=1e-12, atol=1e-9)
         hits += sl > 0
     assert 30 < hits < 270, hits      # both modes were exercised
@@ -122,16 +123,17 @@ def _smooth_scene(base):
 
 def _fixed_steps(scheme, model, data, y0, n_steps, T, held=None):
     """y(T) after n fixed steps of a scheme's kernel (the mode of y0, or ``held`` = (s_lam, s_phi))."""
-    st, W, piv, gs = driver.work_arrays(model.n_states)
+    W, JM, piv, band = step_arrays(model, scheme)
     cnt = new_counters()
     y = y0.copy()
     h = T / n_steps
-    sl, sp = held if held else switched.signs_of(0.0, y, model.p, data)
+    sl, sp = held if held else switched.signs_of(0.0, y, model.p, model.L[0], data[0])
+    modes = held_modes(model, sl, sp)
     f0 = np.empty_like(y)
     for k in range(n_steps):
-        switched.rhs_mode(k * h, y, model.p, data, sl, sp, f0)
+        switched.rhs_mode(k * h, y, model.P, model.L, data, modes, f0)
         cnt[C_JAC] = 0
-        driver.ENTRY[scheme][2](k * h, y, f0, h, model.p, data, sl, sp, 1e-6, 1e-9, W, piv, cnt)
+        driver.ENTRY[scheme][2](k * h, y, f0, h, model.P, model.L, data, modes, 1e-6, 1e-9, W, JM, piv, cnt, band)
         y[:] = W[driver.ROW_YNEW]
     return y
 
@@ -159,7 +161,7 @@ def test_observed_order(base, scheme, order, free_steps, contact_steps):
 
     def held(t, y):
         out = np.empty_like(y)
-        switched.rhs_mode(t, y, model.p, data, 1.0, 1.0, out)
+        switched.rhs_mode(t, y, model.P, model.L, data, held_modes(model), out)
         return out
 
     ref = solve_ivp(held, (0, T), y0, method="DOP853", rtol=3e-14, atol=1e-18).y[:6, -1]
@@ -187,16 +189,17 @@ def test_dense_output_endpoints(base):
     model, data = kernel_model(base)
     y = model.initial_state()
     y[0], y[3] = 1.1e-3, 0.4
-    st, W, piv, gs = driver.work_arrays(model.n_states)
+    W = driver.work_arrays(model.n_states, model.joints)[1]
     K, ytmp, ynew, fnew, hlam, F = _rows(W)
     f0 = np.empty_like(y)
-    switched.rhs_mode(0.0, y, model.p, data, 1.0, 1.0, f0)
-    dop853_step(0.0, y, f0, 1e-4, model.p, data, 1.0, 1.0, 1e-8, 1e-11, K, ytmp, ynew, fnew, hlam)
-    dop853_dense_prepare(0.0, y, 1e-4, model.p, data, 1.0, 1.0, K, ytmp, ynew, F)
+    modes = held_modes(model)
+    switched.rhs_mode(0.0, y, model.P, model.L, data, modes, f0)
+    dop853_step(0.0, y, f0, 1e-4, model.P, model.L, data, modes, 1e-8, 1e-11, K, ytmp, ynew, fnew, hlam)
+    dop853_dense_prepare(0.0, y, 1e-4, model.P, model.L, data, modes, K, ytmp, ynew, F)
     out = np.empty_like(y)
-    dop853_dense(1.0, y, F, out, y.size)
+    dop853_dense(1.0, y, F, out, 0, y.size)
     np.testing.assert_allclose(out, ynew, rtol=1e-13, atol=1e-16)
-    dop853_dense(0.0, y, F, out, y.size)
+    dop853_dense(0.0, y, F, out, 0, y.size)
     np.testing.assert_array_equal(out, y)
 
 
@@ -214,9 +217,10 @@ def test_rates_start_with_the_switching_functions(base, law):
         if k:
             y[:6] = rng.normal(size=6) * [1e-3, 1e-3, 1e-3, 0.3, 0.3, 0.3]
         t = 0.0 if k == 0 else float(rng.uniform(0, 0.01))   # k = 0: ball and socket at the centre
-        switched.rhs_mode(t, y, model.p, data, 1.0, 1.0, f)
-        assert switched.rates(t, y, f, model.p, data)[:3] == pytest.approx(
-            switched.switching(t, y, model.p, data), rel=1e-12, abs=1e-300)   # fused multiply-adds may differ
+        switched.rhs_mode(t, y, model.P, model.L, data, held_modes(model), f)
+        lay, row = model.L[0], data[0]
+        assert switched.rates(t, y, f, model.p, lay, row)[:3] == pytest.approx(
+            switched.switching(t, y, model.p, lay, row), rel=1e-12, abs=1e-300)   # fused multiply-adds may differ
 
 
 def test_dop853_written_out_equals_the_tableau_loop(base):
@@ -225,23 +229,24 @@ def test_dop853_written_out_equals_the_tableau_loop(base):
     model, data = kernel_model(base)
     y = model.initial_state()
     y[0], y[1], y[3], y[4] = 1.05e-3, 2e-4, 0.4, -0.3          # in contact, friction active
-    p, h, n = model.p, 1e-4, y.size
+    P, L, h, n = model.P, model.L, 1e-4, y.size
+    modes = held_modes(model)
     f0 = np.empty(n)
-    switched.rhs_mode(0.0, y, p, data, 1.0, 1.0, f0)
-    st, W, piv, gs = driver.work_arrays(n)
+    switched.rhs_mode(0.0, y, P, L, data, modes, f0)
+    W = driver.work_arrays(n, model.joints)[1]
     Kw, ytmp, ynew_w, fnew, hlam, Fw = _rows(W)
-    err = rk.dop853_step(0.0, y, f0, h, p, data, 1.0, 1.0, 1e-9, 1e-12, Kw, ytmp, ynew_w, fnew, hlam)
-    rk.dop853_dense_prepare(0.0, y, h, p, data, 1.0, 1.0, Kw, ytmp, ynew_w, Fw)
+    err = rk.dop853_step(0.0, y, f0, h, P, L, data, modes, 1e-9, 1e-12, Kw, ytmp, ynew_w, fnew, hlam)
+    rk.dop853_dense_prepare(0.0, y, h, P, L, data, modes, Kw, ytmp, ynew_w, Fw)
     # generic: every tableau entry, numpy
     K = np.zeros((16, n))
     K[0] = f0
     for s in range(1, 12):
-        switched.rhs_mode(DOP853.C[s] * h, y + h * DOP853.A[s, :s] @ K[:s], p, data, 1.0, 1.0, K[s])
+        switched.rhs_mode(DOP853.C[s] * h, y + h * DOP853.A[s, :s] @ K[:s], P, L, data, modes, K[s])
     ynew = y + h * DOP853.B @ K[:12]
-    switched.rhs_mode(h, ynew, p, data, 1.0, 1.0, K[12])
+    switched.rhs_mode(h, ynew, P, L, data, modes, K[12])
     for s in range(3):
-        switched.rhs_mode(DOP853.C_EXTRA[s] * h, y + h * DOP853.A_EXTRA[s, :13 + s] @ K[:13 + s], p, data,
-                          1.0, 1.0, K[13 + s])
+        switched.rhs_mode(DOP853.C_EXTRA[s] * h, y + h * DOP853.A_EXTRA[s, :13 + s] @ K[:13 + s], P, L, data,
+                          modes, K[13 + s])
     scale = 1e-12 + 1e-9 * np.maximum(np.abs(y), np.abs(ynew))
     e5 = np.sum((DOP853.E5 @ K[:13] / scale) ** 2)
     e3 = np.sum((DOP853.E3 @ K[:13] / scale) ** 2)
@@ -342,7 +347,7 @@ def test_runtime_update_reaches_model_and_data_and_survives_reset(base):
     sim.step(3)
     sim.update({"joint.clearance": 5e-4, "joint.friction_coefficient": 0.2})
     assert not hasattr(sim.model, "scene") and not hasattr(sim.method, "scene")
-    assert sim.model.p[tc.P_DELTA] == 5e-4 and sim.data[tc.D_MU] == 0.2
+    assert sim.model.p[tc.P_DELTA] == 5e-4 and sim.data[0, tc.D_MU] == 0.2
     fresh = Simulation(base.with_values({"joint.clearance": 5e-4, "joint.friction_coefficient": 0.2}))
     sim.reset()
     np.testing.assert_array_equal(sim.model.p, fresh.model.p)

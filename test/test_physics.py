@@ -183,7 +183,7 @@ def test_frictionless_scene_drops_rotation_and_matches_the_full_model():
 
 def _joint(scene_, y, t=0.0):
     model, data = kernel_model(scene_)
-    j = tc.joint_state(t, y, model.p, data)
+    j = tc.joint_state(t, y, model.p, model.L[0], data[0])
     return model, np.array([j.fx, j.fy, j.fz]), np.array([j.tx, j.ty, j.tz]), j.lam
 
 
@@ -348,7 +348,7 @@ def test_default_scene_keeps_relative_spin_over_a_run(default_params_file):
 def test_excitation_phase_polynomials_match_libm():
     """tc.harmonic: angle addition + Taylor polynomials within 1 rad of the reference, libm beyond."""
     w = 800.0
-    data = tc.new_data(0.0)
+    data = tc.new_data(0.0)[0]
     data[tc.D_EXW] = w
     rng = np.random.default_rng(3)
     for t_ref in (0.0, 0.0123, 7.3, 3600.0):

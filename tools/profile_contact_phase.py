@@ -45,9 +45,9 @@ def from_state(scene: Scene, k: int, y: np.ndarray, method: str) -> Simulation:
 
 def slip_speed(sim: Simulation, t: float, y: np.ndarray) -> float:
     """|v_t| of the ball's contact point against the socket's (``friction.slip_velocity``)."""
-    p, data = sim.model.p, sim.data
+    p, lay, data = sim.model.p, sim.model.L[0], sim.data[0]
     tc.set_phase_reference(t, data)
-    j = tc.relative_motion(t, y, p, data)
+    j = tc.relative_motion(t, y, p, lay, data)
     U = float(np.sqrt(j.dx ** 2 + j.dy ** 2 + j.dz ** 2))
     w2 = sim.model.ball_angular_velocity(y[None, :])[0]
     v = friction.slip_velocity(p[tc.P_R2], U, j.dx / U, j.dy / U, j.dz / U, j.dvx, j.dvy, j.dvz,
@@ -103,7 +103,7 @@ def relaxation(scene, k, y) -> str:
     rates = []
     for _ in range(200):
         sim.step(1)
-        rate = tc.friction_relaxation_rate(sim.t, sim.y, sim.model.p, sim.data)
+        rate = tc.friction_relaxation_rate(sim.t, sim.y, sim.model.p, sim.model.L[0], sim.data[0])
         rates.append(rate * scene["joint.friction_regularization"])
     p10, p50, p90 = np.percentile(rates, [10, 50, 90])
     return (f"0.2 s from t = {k * sim.dt:g} s: kappa mu |F_c| = {p50:.3g} m/s^2 (median; 10-90 %: "

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import accuracy
 from ..integrators import IntegrationError, SolverOptions
-from ..physics import TrussCellModel
+from ..physics import TrussModel
 from ..core.scene import Scene
 from ..simulation import Simulation
 
@@ -302,7 +302,7 @@ def _bench_euler(name, scene, ref, quick) -> list[Row]:
     9.4 ms the next two times, a pause of the shared machine in the first run (so that the planar
     h = 1.96e-5 showed slower than 1.96e-6 in ``bench --quick``)."""
     from ..integrators.paper_euler import PaperEuler
-    probe = PaperEuler(TrussCellModel(scene), SolverOptions.from_scene(scene))
+    probe = PaperEuler(TrussModel(scene), SolverOptions.from_scene(scene))
     h = probe.largest_stable_step
     rows, pts = [], []
     for k in range(3 if quick else 5):

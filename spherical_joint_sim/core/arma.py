@@ -30,6 +30,14 @@ def rng_streams(seed: int | None) -> tuple[np.random.Generator, np.random.Genera
     return np.random.default_rng(excitation_seq), np.random.default_rng(friction_seq)
 
 
+def friction_streams(seed: int | None, joints: int) -> list[np.random.Generator]:
+    """One random-friction stream per joint (eq. 26): joint 1's is ``rng_streams``' friction stream,
+    joint k's (k >= 2) its (k-1)-th child, so a cell and a truss's first joint draw the same numbers
+    and no joint's draws depend on how many joints there are."""
+    friction_seq = np.random.SeedSequence(seed).spawn(2)[1]
+    return [np.random.default_rng(friction_seq)] + [np.random.default_rng(s) for s in friction_seq.spawn(joints - 1)]
+
+
 def characteristic_roots(ar: Sequence[float]) -> np.ndarray:
     """Roots lambda_k of z^p - ar[0] z^(p-1) - ... - ar[p-1]: the inverses of the lag-polynomial roots."""
     ar = np.asarray(ar, dtype=float)

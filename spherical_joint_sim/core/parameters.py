@@ -64,6 +64,14 @@ STICK_SPEED = 3.0e-4
 MAX_ARMA_ORDER = 100
 
 
+#: Most joints a truss may have.
+MAX_TRUSS_CELLS = 1000
+#: The joint parameters a truss may give per joint and scatter between joints: (name under joint.*,
+#: unit, upper bound) (``Scene.per_joint``).
+PER_JOINT_PARAMETERS = (("clearance", "m", 1.0), ("contact_stiffness", "N/m", 1.0e13),
+                        ("contact_damping", "N s/m", 1.0e9), ("friction_coefficient", "", 10.0))
+
+
 def _p(name, kind, default, description, unit="", **kw) -> ParamSpec:
     return ParamSpec(name, kind, default, description, unit, **kw)
 
@@ -163,6 +171,24 @@ PARAMETERS: dict[str, ParamSpec] = {s.name: s for s in [
        low=0.0, high=1.0, low_open=True),
     _p("solver.max_step", "float", 0.0, "largest step of adaptive methods (0: the output interval)", "s",
        low=0.0, high=1.0),
+    _p("truss.cells", "int", 1,
+       "N, the joints of the truss chain (1: the cell): base -(K1, C1)- socket 1, ball k -(KL, CL)- socket k+1, "
+       "ball N -(Ks, Cs)- ground; joint k joins ball k and socket k", "", low=1, high=MAX_TRUSS_CELLS),
+    _p("truss.link_stiffness", "float", 1.0e4, "KL, the link between ball k and socket k+1", "N/m",
+       low=0.0, high=1.0e13, runtime=True),
+    _p("truss.link_damping", "float", 2.0, "CL, the link between ball k and socket k+1", "N s/m",
+       low=0.0, high=1.0e9, runtime=True),
+    *[_p(f"truss.joints.{name}", "floats", [],
+         f"per joint: joint k's {name.replace('_', ' ')} (empty: every joint takes joint.{name}; else truss.cells "
+         "values, joint 1 first)", unit, low=0.0, high=high, runtime=True, max_len=MAX_TRUSS_CELLS)
+      for name, unit, high in PER_JOINT_PARAMETERS],
+    *[_p(f"truss.scatter.{name}", "float", 0.0,
+         f"scatter of the {name.replace('_', ' ')} between joints (wear and ageing: the paper's 'localized joint "
+         f"parameters'): each joint's value times a lognormal factor with this standard deviation of its log and "
+         "mean 1, drawn from truss.scatter.seed", "", low=0.0, high=2.0)
+      for name, _, _ in PER_JOINT_PARAMETERS],
+    _p("truss.scatter.seed", "int", 0, "seed of the scatter between joints (one stream per quantity)", "",
+       low=0, high=2**63 - 1),
     _p("node.rate", "float", 1000.0, "output sample and publish rate", "Hz", low=0.0, high=1.0e6, low_open=True),
     _p("node.realtime", "bool", True, "pace to the wall clock (true) or run as fast as possible with /clock"),
     _p("node.record", "str", "", "MCAP path to record to ('' = off)"),

@@ -12,11 +12,12 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
+import numpy as np
 import yaml
 
 from .. import NODE_NAME
 from .arma import check_arma_coefficients
-from .parameters import (PARAMETERS, ParameterError, coerce, flatten, nest,
+from .parameters import (PARAMETERS, PER_JOINT_PARAMETERS, ParameterError, coerce, flatten, nest,
                          ros_parameters_from_file)
 
 
@@ -39,6 +40,12 @@ def penetration_limit(v: Mapping[str, Any]) -> float:
 def _check_scene(v: Mapping[str, Any]) -> None:
     """Checks that involve more than one parameter."""
     _check_unit("excitation.direction", v["excitation.direction"])
+    cells = v["truss.cells"]
+    for name, _, _ in PER_JOINT_PARAMETERS:
+        listed = v[f"truss.joints.{name}"]
+        if listed and len(listed) != cells:
+            raise ParameterError(f"truss.joints.{name} has {len(listed)} values for truss.cells = {cells}: "
+                                 f"give one per joint, or none (every joint takes joint.{name})")
     start = math.sqrt(sum(c * c for c in v["ball.initial_position"])) - v["joint.clearance"]
     if v["joint.contact_stiffness"] > 0.0 and start > penetration_limit(v):
         raise ParameterError(
@@ -130,9 +137,29 @@ class Scene:
 
     @property
     def has_friction(self) -> bool:
-        """False when friction can never act: law 'none', or mu_c = D = 0."""
+        """False when friction can never act: law 'none', or mu_c = D = 0 in every joint."""
         return (self["model.friction"] != "none"
-                and (self["joint.friction_coefficient"] > 0.0 or self["joint.friction_variation"] > 0.0))
+                and (bool(np.any(self.per_joint("friction_coefficient") > 0.0))
+                     or self["joint.friction_variation"] > 0.0))
+
+    @property
+    def joints(self) -> int:
+        """N, the joints of the truss (1: the cell)."""
+        return self["truss.cells"]
+
+    def per_joint(self, name: str) -> np.ndarray:
+        """Joint k's value of ``joint.<name>`` (a name of ``PER_JOINT_PARAMETERS``), k = 1..N: the
+        ``truss.joints.<name>`` list or else ``joint.<name>``, times its seeded lognormal scatter
+        (``truss.scatter.<name>``: exp(s z - s^2/2), z standard normal, mean 1; one stream per
+        quantity from ``truss.scatter.seed``, so one scatter does not move another)."""
+        index = [n for n, _, _ in PER_JOINT_PARAMETERS].index(name)
+        listed = self[f"truss.joints.{name}"]
+        values = np.array(listed, dtype=float) if listed else np.full(self.joints, float(self[f"joint.{name}"]))
+        spread = self[f"truss.scatter.{name}"]
+        if spread > 0.0:
+            rng = np.random.default_rng(np.random.SeedSequence(self["truss.scatter.seed"], spawn_key=(index,)))
+            values = values * np.exp(spread * rng.standard_normal(self.joints) - 0.5 * spread * spread)
+        return values
 
     @property
     def sample_interval(self) -> float:

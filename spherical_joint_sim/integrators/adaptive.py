@@ -15,7 +15,7 @@ import numpy as np
 from ..core.scene import PENETRATION_LIMIT_CLEARANCES
 from ..physics import friction
 from ..physics import truss_cell as tc
-from . import driver
+from . import driver, rosenbrock
 from .base import C_EVENTS, IntegrationError, Method, past
 
 
@@ -32,8 +32,13 @@ class EventDriven(Method):
     def configure(self, options):
         super().configure(options)
         if not hasattr(self, "_st"):
-            self._st, self._W, self._piv, self._gs = driver.work_arrays(self.model.n_states)
+            model = self.model
+            self._st, self._W, self._piv, self._gs, self._modes = driver.work_arrays(model.n_states, model.joints)
             self._st[driver.S_H] = options.time_step
+            band = rosenbrock.bandwidths(model.L, model.layout.nd) if self.scheme == driver.RODAS4 else (-1, -1)
+            self._band = np.array(band, dtype=np.int64)
+            self._JM = (rosenbrock.jacobian_arrays(model.n_states, band) if self.scheme == driver.RODAS4
+                        else np.zeros((2, 1, 1)))
         self._st[driver.S_RTOL] = options.rtol
         self._st[driver.S_ATOL] = options.atol
         self._st[driver.S_HMAX] = options.max_step
@@ -68,19 +73,23 @@ class EventDriven(Method):
             f"solver.method = {self.name!r}: {reason} between t = {t_from:.9g} s and {t_to:.9g} s "
             f"(solver.rtol = {self.options.rtol:g}, solver.atol = {self.options.atol:g}); {self.diagnose(data, status)}")
 
-    def _last_gap(self, data) -> float:
-        """lambda at the last state (eq. 5)."""
-        return self.model.gap(self._st[driver.S_TLAST], self._W[driver.ROW_YLAST], data)
+    def _last_gaps(self, data) -> np.ndarray:
+        """Each joint's lambda at the last state (eq. 5)."""
+        t, y = self._st[driver.S_TLAST], self._W[driver.ROW_YLAST]
+        return np.array([self.model.gap(t, y, data, k) for k in range(self.model.joints)])
 
     def _at_centre(self, data) -> bool:
-        """The state sits at the socket centre with zero clearance (n = d/|d| undefined, eq. 3)."""
-        return self.model.p[tc.P_DELTA] == 0.0 and data is not None and self._last_gap(data) < 1e-9
+        """A joint of zero clearance sits at its socket centre (n = d/|d| undefined, eq. 3)."""
+        if data is None:
+            return False
+        gaps = self._last_gaps(data)
+        return bool(np.any((self.model.P[:, tc.P_DELTA] == 0.0) & (gaps < 1e-9)))
 
     def _drivers(self, data) -> str:
         """What pushes the ball that deep: the harmonic excitation, the initial state."""
         delta = max(self.model.p[tc.P_DELTA], 1e-12)
         named = []                                       # (clearances, text), the largest first
-        amplitude, w = float(np.linalg.norm(data[tc.D_EXA:tc.D_EXA + 3])), data[tc.D_EXW]
+        amplitude, w = float(np.linalg.norm(data[0, tc.D_EXA:tc.D_EXA + 3])), data[0, tc.D_EXW]
         if amplitude > delta:
             named.append((amplitude / delta, f"excitation.amplitude = {amplitude:.3g} m ({amplitude / delta:.3g} "
                           f"clearances; peak acceleration A w^2 = {amplitude * w * w:.3g} m/s^2 at "
@@ -104,8 +113,9 @@ class EventDriven(Method):
         return "; ".join(text for _, text in named) if named else "the excitation or the initial state"
 
     def _contact_rates(self) -> str:
-        """The contact's own rates, with the parameters behind them."""
-        p = self.model.p
+        """The stiffest joint's contact rates, with the parameters behind them."""
+        P = self.model.P
+        p = P[int(np.argmax(P[:, tc.P_KP] / P[:, tc.P_MC]))]
         kp, mc = p[tc.P_KP] * (1.0 + p[tc.P_KVAR]), p[tc.P_MC]
         cp = p[tc.P_CP] if p[tc.P_ZETA] == 0.0 else 2.0 * p[tc.P_ZETA] * math.sqrt(kp * mc)
         damping = ("joint.contact_damping" if p[tc.P_ZETA] == 0.0 else
@@ -119,14 +129,17 @@ class EventDriven(Method):
             return ("the ball is at the socket centre with joint.clearance = 0, where the contact "
                     "direction d/|d| (eq. 3) and the damping of eq. 1 jump; use solver.method: dop853 "
                     "or a joint.clearance > 0")
-        p = self.model.p
         if data is not None:
-            lam, delta = self._last_gap(data), p[tc.P_DELTA]
+            gaps = self._last_gaps(data)
+            deepest = int(np.argmax(gaps / np.maximum(self.model.P[:, tc.P_DELTA], 1e-6)))
+            p = self.model.P[deepest]
+            lam, delta = gaps[deepest], p[tc.P_DELTA]
             if lam > DEEP_PENETRATION * max(delta, 1e-6):
                 diverged = "the run diverged: " if lam > max(PENETRATION_LIMIT_CLEARANCES * delta, p[tc.P_R2]) else ""
                 return (f"{diverged}the ball is {lam:.3g} m into the socket wall ({lam / max(delta, 1e-12):.3g} clearances, "
                         f"F_n ~ {p[tc.P_KP] * lam:.3g} N): the contact law is far outside its range; it is driven "
                         f"there by {self._drivers(data)}")
+        p = self.model.p
         if status == driver.COLLAPSED:
             stiffer = (" (the regularised friction relaxes slips faster still: joint.friction_regularization = "
                        f"{p[tc.P_VREG]:g} m/s)") if self._friction_is_stiffer(data) else ""
@@ -144,12 +157,13 @@ class EventDriven(Method):
                 "(stiff damping), a softer or better damped contact, or relax solver.rtol")
 
     def _friction_is_stiffer(self, data) -> bool:
-        """At the last state: the regularised friction relaxes the slip faster than the contact
+        """At the last state: a joint's regularised friction relaxes the slip faster than its contact
         spring oscillates (kappa mu |F_n| / v_reg > sqrt(Kp / m))."""
         if data is None:
             return False
-        p, t, y = self.model.p, self._st[driver.S_TLAST], self._W[driver.ROW_YLAST]
-        return tc.friction_relaxation_rate(t, y, p, data) > math.sqrt(p[tc.P_KP] / p[tc.P_M])
+        P, L, t, y = self.model.P, self.model.L, self._st[driver.S_TLAST], self._W[driver.ROW_YLAST]
+        return any(tc.friction_relaxation_rate(t, y, P[k], L[k], data[k]) > math.sqrt(P[k, tc.P_KP] / P[k, tc.P_M])
+                   for k in range(self.model.joints))
 
     def _sliced(self, call):
         """One bounded call into the compiled loop (``driver``'s work budget); its status."""
@@ -163,27 +177,28 @@ class EventDriven(Method):
         return status
 
     def _advance_impl(self, t, y, t_end, data, deadline):
-        drive, p, st = driver.ENTRY[self.scheme][0], self.model.p, self._st
+        drive, m = driver.ENTRY[self.scheme][0], self.model
         t_from = t
         while True:
-            status = self._sliced(lambda: drive(t, y, t_end, p, data, st, self.counters, self._W,
-                                                self._piv, self._gs))
+            status = self._sliced(lambda: drive(t, y, t_end, m.P, m.L, data, self._st, self._modes, self.counters,
+                                                self._W, self._JM, self._piv, self._gs, self._band))
             if status != driver.INTERRUPTED:
                 self._check(status, t_from, t_end, data)
                 return True
-            t = st[driver.S_TLAST]                # the interrupted call goes on from here, exactly
+            t = self._st[driver.S_TLAST]          # the interrupted call goes on from here, exactly
             if past(deadline):
                 self.stopped_at = t
                 return False
 
     def advance_many(self, k0, dt, y, n, data, deadline=None):
         Y = np.empty((n, y.size))
-        drive_many, p, st = driver.ENTRY[self.scheme][1], self.model.p, self._st
+        drive_many, m, st = driver.ENTRY[self.scheme][1], self.model, self._st
         self.stopped_at = None
         done = 0
         while done < n:
-            status, more = self._sliced(lambda: drive_many(int(k0 + done), float(dt), y, Y[done:], p, data, st,
-                                                           self.counters, self._W, self._piv, self._gs))
+            status, more = self._sliced(lambda: drive_many(int(k0 + done), float(dt), y, Y[done:], m.P, m.L, data, st,
+                                                           self._modes, self.counters, self._W, self._JM,
+                                                           self._piv, self._gs, self._band))
             done += more
             if status != driver.INTERRUPTED:
                 self._check(status, (k0 + done) * dt, (k0 + done + 1) * dt, data)
@@ -217,7 +232,8 @@ class Rodas4(EventDriven):
     name = "rodas4"
     order = 4
     scheme = driver.RODAS4
-    description = "RODAS4 Rosenbrock (L-stable, finite-difference Jacobian), contact events, for stiff contact"
+    description = ("RODAS4 Rosenbrock (L-stable, finite-difference Jacobian, banded for a truss), contact events, "
+                   "for stiff contact")
 
 
 __all__ = ["Dop853", "Dopri5", "Rodas4", "IntegrationError"]

@@ -1,7 +1,8 @@
 """Event location on a step: where lambda (eq. 5) or phi crosses zero, grazing contacts included.
 
-The step's interpolant is the cubic Hermite polynomial through (y0, f0) and (y1, f1) of the
-translational states; the switching functions are evaluated on it at NS points. A sign change is
+The step's interpolant is the cubic Hermite polynomial through (y0, f0) and (y1, f1) of one joint's
+translational states (indices lo..hi of y); the joint's switching functions are evaluated on it at NS
+points. A sign change is
 refined by the Illinois method; a dip between samples that does not change the sign at any sample
 (a grazing contact that starts and ends inside the step) is caught by a parabola test on every
 sampled local minimum (and a rate test at the ends), then a golden-section search for the minimum.
@@ -22,15 +23,15 @@ _GOLD = 0.3819660112501051
 
 
 @njit
-def hermite(theta, h, y0, f0, y1, f1, out, m):
-    """Cubic Hermite interpolant of the first m components at t0 + theta h."""
+def hermite(theta, h, y0, f0, y1, f1, out, lo, hi):
+    """Cubic Hermite interpolant of components lo..hi-1 at t0 + theta h."""
     t2 = theta * theta
     t3 = t2 * theta
     h00 = 2.0 * t3 - 3.0 * t2 + 1.0
     h10 = t3 - 2.0 * t2 + theta
     h01 = -2.0 * t3 + 3.0 * t2
     h11 = t3 - t2
-    for i in range(m):
+    for i in range(lo, hi):
         out[i] = h00 * y0[i] + h01 * y1[i] + h * (h10 * f0[i] + h11 * f1[i])
 
 
@@ -39,18 +40,19 @@ _HERM = np.array([HERMITE])   # read at run time: one compiled _gk/_illinois for
 
 
 @njit
-def interpolate(kind, theta, h, y0, f0, y1, f1, F, out, m):
-    """The step's interpolant: cubic Hermite, or the method's own continuous extension (F)."""
+def interpolate(kind, theta, h, y0, f0, y1, f1, F, out, lo, hi):
+    """The step's interpolant of components lo..hi-1: cubic Hermite, or the method's own continuous
+    extension (F)."""
     if kind == DENSE_DOP853:
-        dop853_dense(theta, y0, F, out, m)
+        dop853_dense(theta, y0, F, out, lo, hi)
     elif kind == DENSE_DOPRI5:
-        dopri5_dense(theta, y0, F, out, m)
+        dopri5_dense(theta, y0, F, out, lo, hi)
     else:
-        hermite(theta, h, y0, f0, y1, f1, out, m)
+        hermite(theta, h, y0, f0, y1, f1, out, lo, hi)
 
 
 @njit
-def refine(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data):
+def refine(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, lo, hi, p, lay, data):
     """Sharpen an event found on the Hermite interpolant on the method's dense output F.
 
     lambda: Newton with dlambda/dt (eq. 2c); phi: Illinois in the bracket around theta. Returns the
@@ -59,8 +61,8 @@ def refine(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data):
     if which == 0:
         th = theta
         for _ in range(8):
-            interpolate(kind, th, h, y0, f0, y1, f1, F, yint, m)
-            lam, _, rate = switching(t0 + th * h, yint, p, data)
+            interpolate(kind, th, h, y0, f0, y1, f1, F, yint, lo, hi)
+            lam, _, rate = switching(t0 + th * h, yint, p, lay, data)
             if rate == 0.0:
                 return -1.0
             d = -lam / (rate * h)
@@ -72,17 +74,17 @@ def refine(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data):
         return -1.0
     a = max(theta - 1.0 / NS, 0.0)
     b = min(theta + 1.0 / NS, 1.0)
-    ga = _gk(kind, a, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data) if a > 0.0 else 0.0
-    gb = _gk(kind, b, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data)
+    ga = _gk(kind, a, which, sgn, t0, h, y0, f0, y1, f1, F, yint, lo, hi, p, lay, data) if a > 0.0 else 0.0
+    gb = _gk(kind, b, which, sgn, t0, h, y0, f0, y1, f1, F, yint, lo, hi, p, lay, data)
     if ga < 0.0 or gb >= 0.0:
         return -1.0
-    return _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data, tol)
+    return _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, lo, hi, p, lay, data, tol)
 
 
 @njit
-def _gk(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data):
-    interpolate(kind, theta, h, y0, f0, y1, f1, F, yint, m)
-    lam, phi, _ = switching(t0 + theta * h, yint, p, data)
+def _gk(kind, theta, which, sgn, t0, h, y0, f0, y1, f1, F, yint, lo, hi, p, lay, data):
+    interpolate(kind, theta, h, y0, f0, y1, f1, F, yint, lo, hi)
+    lam, phi, _ = switching(t0 + theta * h, yint, p, lay, data)
     return sgn * (lam if which == 0 else phi)
 
 
@@ -107,25 +109,25 @@ def illinois_update(a, ga, b, gb, side, c, gc):
 
 
 @njit
-def _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data, tol):
+def _illinois(kind, a, ga, b, gb, which, sgn, t0, h, y0, f0, y1, f1, F, yint, lo, hi, p, lay, data, tol):
     """Root of g in [a, b] with g(a) >= 0 > g(b); returns a theta with g(theta) < 0 or = 0."""
     side = 0
     for _ in range(80):
         if b - a <= tol:
             break
         c = illinois_point(a, ga, b, gb)
-        gc = _gk(kind, c, which, sgn, t0, h, y0, f0, y1, f1, F, yint, m, p, data)
+        gc = _gk(kind, c, which, sgn, t0, h, y0, f0, y1, f1, F, yint, lo, hi, p, lay, data)
         a, ga, b, gb, side = illinois_update(a, ga, b, gb, side, c, gc)
     return b
 
 
 @njit
-def _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data):
+def _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, lo, hi, p, lay, data):
     """(theta, g) at the minimum of g on [a, b] (unimodal there), stopping early once g < 0."""
     x1 = a + _GOLD * (b - a)
     x2 = b - _GOLD * (b - a)
-    g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data)
-    g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data)
+    g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, lo, hi, p, lay, data)
+    g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, lo, hi, p, lay, data)
     for _ in range(40):
         if g1 < 0.0:
             return x1, g1
@@ -134,23 +136,23 @@ def _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, d
         if g1 < g2:
             b, x2, g2 = x2, x1, g1
             x1 = a + _GOLD * (b - a)
-            g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data)
+            g1 = _gk(_HERM[0], x1, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, lo, hi, p, lay, data)
         else:
             a, x1, g1 = x1, x2, g2
             x2 = b - _GOLD * (b - a)
-            g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, m, p, data)
+            g2 = _gk(_HERM[0], x2, which, sgn, t0, h, y0, f0, y1, f1, gs_dummy, yint, lo, hi, p, lay, data)
         if b - a < 1e-9:
             break
     return (x1, g1) if g1 < g2 else (x2, g2)
 
 
 @njit
-def _first_root(gs, which, sgn, rate0, rate1, t0, h, y0, f0, y1, f1, yint, m, p, data, tol):
+def _first_root(gs, which, sgn, rate0, rate1, t0, h, y0, f0, y1, f1, yint, lo, hi, p, lay, data, tol):
     """Earliest theta in (0, 1] where the signed function g = gs[which] turns negative, or 2.0."""
     for k in range(1, NS + 1):
         if gs[which, k] < 0.0:
             return _illinois(_HERM[0], (k - 1) / NS, max(gs[which, k - 1], 0.0), k / NS, gs[which, k],
-                             which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, data, tol)
+                             which, sgn, t0, h, y0, f0, y1, f1, gs, yint, lo, hi, p, lay, data, tol)
     # no sign change at a sample: look for a dip between samples (grazing)
     for k in range(0, NS + 1):
         gk = gs[which, k]
@@ -169,12 +171,12 @@ def _first_root(gs, which, sgn, rate0, rate1, t0, h, y0, f0, y1, f1, yint, m, p,
         elif which == 0 and k == NS and rate1 > 0.0 and gk < rate1 * h / NS and gs[0, NS - 1] > gk:
             a, b = (NS - 1.0) / NS, 1.0
         if a >= 0.0:
-            tm, gm = _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, data)
+            tm, gm = _golden_min(a, b, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, lo, hi, p, lay, data)
             if gm < 0.0:
-                ga = _gk(_HERM[0], a, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, m, p, data) if a > 0.0 \
+                ga = _gk(_HERM[0], a, which, sgn, t0, h, y0, f0, y1, f1, gs, yint, lo, hi, p, lay, data) if a > 0.0 \
                     else 0.0
                 return _illinois(_HERM[0], a, max(ga, 0.0), tm, gm, which, sgn, t0, h, y0, f0, y1, f1, gs,
-                                 yint, m, p, data, tol)
+                                 yint, lo, hi, p, lay, data, tol)
     return 2.0
 
 
@@ -222,8 +224,9 @@ def _single_crossing(g0, g1, d0, d1):
 
 
 @njit
-def locate(t0, h, y0, f0, y1, f1, yint, m, p, data, s_lam, s_phi, watch_phi, gs, tol):
-    """(theta, which) of the first switching event in the step, theta in (0, 1]; which = -1: none.
+def locate(t0, h, y0, f0, y1, f1, yint, lo, hi, p, lay, data, s_lam, s_phi, watch_phi, gs, tol):
+    """(theta, which) of a joint's first switching event in the step, theta in (0, 1]; which = -1:
+    none. lo..hi: the joint's translational states; p, lay, data: its rows.
 
     which 0: lambda crosses (contact onset or separation); 1: phi crosses (the normal force changes
     sign inside contact). ``gs`` is scratch (3, NS + 1); its row 2 keeps lambda, phi and their rates
@@ -236,8 +239,8 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, data, s_lam, s_phi, watch_phi, gs,
     if ends[NS] == 1.0:              # the caller vouches: y0 is where the last accepted step ended
         l0, p0, ld0, pd0 = ends[4], ends[5], ends[6], ends[7]
     else:
-        l0, p0, ld0, pd0 = rates(t0, y0, f0, p, data)
-    l1, p1, ld1, pd1 = rates(t0 + h, y1, f1, p, data)
+        l0, p0, ld0, pd0 = rates(t0, y0, f0, p, lay, data)
+    l1, p1, ld1, pd1 = rates(t0 + h, y1, f1, p, lay, data)
     ends[0], ends[1], ends[2], ends[3] = l0, p0, ld0, pd0
     ends[4], ends[5], ends[6], ends[7] = l1, p1, ld1, pd1
     ends[NS] = 0.0
@@ -255,11 +258,11 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, data, s_lam, s_phi, watch_phi, gs,
             which = -1
             if one_l:
                 best = _illinois(_HERM[0], 0.0, s_lam * l0, 1.0, s_lam * l1, 0, s_lam, t0, h, y0, f0,
-                                 y1, f1, gs, yint, m, p, data, tol)
+                                 y1, f1, gs, yint, lo, hi, p, lay, data, tol)
                 which = 0
             if one_p:
                 th = _illinois(_HERM[0], 0.0, s_phi * p0, 1.0, s_phi * p1, 1, s_phi, t0, h, y0, f0,
-                               y1, f1, gs, yint, m, p, data, tol)
+                               y1, f1, gs, yint, lo, hi, p, lay, data, tol)
                 if th < best:
                     best = th
                     which = 1
@@ -269,8 +272,8 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, data, s_lam, s_phi, watch_phi, gs,
     rate0 = ld0
     for k in range(1, NS):
         theta = k / NS
-        hermite(theta, h, y0, f0, y1, f1, yint, m)
-        lam, phi, _ = switching(t0 + theta * h, yint, p, data)
+        hermite(theta, h, y0, f0, y1, f1, yint, lo, hi)
+        lam, phi, _ = switching(t0 + theta * h, yint, p, lay, data)
         gs[0, k] = s_lam * lam
         gs[1, k] = s_phi * phi
     gs[0, NS] = s_lam * l1
@@ -280,8 +283,8 @@ def locate(t0, h, y0, f0, y1, f1, yint, m, p, data, s_lam, s_phi, watch_phi, gs,
     which = -1
     for f in range(nf):
         sgn = s_lam if f == 0 else s_phi
-        th = _first_root(gs, f, sgn, s_lam * rate0, s_lam * rate1, t0, h, y0, f0, y1, f1, yint, m,
-                         p, data, tol)
+        th = _first_root(gs, f, sgn, s_lam * rate0, s_lam * rate1, t0, h, y0, f0, y1, f1, yint, lo, hi,
+                         p, lay, data, tol)
         if th < best:
             best = th
             which = f

@@ -21,6 +21,7 @@ import numpy as np
 from ..core.jit import njit
 from ..core.parameters import ParameterError
 from ..physics import friction
+from ..physics import truss as tr
 from ..physics import truss_cell as tc
 from .base import C_EVALS, C_STEPS, IntegrationError, Method, past
 
@@ -51,7 +52,7 @@ def growth_per_half_period(h, m, k, c):
 
 
 @njit(nogil=True)
-def euler_advance(t, y, t_end, h, p, data, f, k_start, budget):
+def euler_advance(t, y, t_end, h, P, L, D, f, k_start, budget):
     """Fixed steps of size h from t to t_end (eq. 24), steps k_start.. of the interval, at most
     ``budget`` of them (<= 0: all); returns (steps done so far, steps of the interval). Step k starts
     at t + k h, so an interval done in pieces gives the numbers of one done at once."""
@@ -59,19 +60,19 @@ def euler_advance(t, y, t_end, h, p, data, f, k_start, budget):
     if n < 1:
         n = 1
     if k_start == 0:
-        tc.set_phase_reference(t, data)
+        tc.set_phase_reference(t, D[0])
     stop = n if budget <= 0 else min(n, k_start + budget)
     for k in range(k_start, stop):
         tk = t + k * h
         hk = h if k < n - 1 else t_end - tk
-        tc.rhs(tk, y, p, data, f)
+        tr.rhs(tk, y, P, L, D, f)
         for i in range(y.shape[0]):
             y[i] += hk * f[i]
     return stop, n
 
 
 @njit(nogil=True)
-def euler_many(k0, dt, y, Y, h, p, data, f, budget):
+def euler_many(k0, dt, y, Y, h, P, L, D, f, budget):
     """Y[i] = state at (k0 + 1 + i) dt, at most ``budget`` steps in all (<= 0: no bound); returns
     (intervals done, steps done in the next one when the budget ended inside it, steps in all)."""
     steps = 0
@@ -79,7 +80,7 @@ def euler_many(k0, dt, y, Y, h, p, data, f, budget):
         left = budget - steps
         if budget > 0 and left <= 0:
             return i, 0, steps
-        k, n = euler_advance((k0 + i) * dt, y, (k0 + 1 + i) * dt, h, p, data, f, 0, left if budget > 0 else 0)
+        k, n = euler_advance((k0 + i) * dt, y, (k0 + 1 + i) * dt, h, P, L, D, f, 0, left if budget > 0 else 0)
         steps += k
         if k < n:
             return i, k, steps
@@ -97,7 +98,7 @@ class PaperEuler(Method):
 
     def configure(self, options):
         p = self.model.p
-        if tc.has_stick_state(p) and p[tc.P_ROT] != 0.0:
+        if tc.has_stick_state(p) and p[tc.P_ROT] != 0.0:          # (the law is every joint's)
             from . import METHODS
             located = ", ".join(name for name, cls in METHODS.items() if cls.locates_events)
             raise ParameterError(
@@ -113,15 +114,19 @@ class PaperEuler(Method):
         self._unstable = self._stability_message()
 
     def _oscillators(self):
-        """(name, m, k, c) of the linear oscillations eq. 24 must keep stable."""
-        p = self.model.p
-        kp = p[tc.P_KP] * (1.0 + p[tc.P_KVAR])                 # the stiffest contact direction
-        cp = p[tc.P_CP] if p[tc.P_ZETA] == 0.0 else 2.0 * p[tc.P_ZETA] * math.sqrt(kp * p[tc.P_MC])
-        out = [("link", p[tc.P_M], p[tc.P_KS], p[tc.P_CS]),
-               ("contact", p[tc.P_M], p[tc.P_KS] + kp, p[tc.P_CS] + cp)]
-        if self.model.layout.dynamic:
-            out += [("socket link", p[tc.P_M1], p[tc.P_K1], p[tc.P_C1]),
-                    ("socket contact", p[tc.P_M1], p[tc.P_K1] + kp, p[tc.P_C1] + cp)]
+        """(name, m, k, c) of the linear oscillations eq. 24 must keep stable: each joint's ball on
+        its link and with its contact, and its socket likewise."""
+        out = []
+        joints = self.model.joints
+        for k, p in enumerate(self.model.P):
+            which = f" of joint {k + 1}" if joints > 1 else ""
+            kp = p[tc.P_KP] * (1.0 + p[tc.P_KVAR])             # the stiffest contact direction
+            cp = p[tc.P_CP] if p[tc.P_ZETA] == 0.0 else 2.0 * p[tc.P_ZETA] * math.sqrt(kp * p[tc.P_MC])
+            out += [(f"link{which}", p[tc.P_M], p[tc.P_KS], p[tc.P_CS]),
+                    (f"contact{which}", p[tc.P_M], p[tc.P_KS] + kp, p[tc.P_CS] + cp)]
+            if self.model.layouts[k].dynamic:
+                out += [(f"socket link{which}", p[tc.P_M1], p[tc.P_K1], p[tc.P_C1]),
+                        (f"socket contact{which}", p[tc.P_M1], p[tc.P_K1] + kp, p[tc.P_C1] + cp)]
         return out
 
     def _stability_message(self):
@@ -159,8 +164,8 @@ class PaperEuler(Method):
         done = 0
         while done < n:
             t0 = time.perf_counter()
-            intervals, k, steps = euler_many(int(k0 + done), float(dt), y, Y[done:], self.h, self.model.p, data,
-                                             self._f, self.slices.budget)
+            intervals, k, steps = euler_many(int(k0 + done), float(dt), y, Y[done:], self.h, self.model.P,
+                                             self.model.L, data, self._f, self.slices.budget)
             self._count(steps)
             self._finite(Y[done:done + intervals], (k0 + done) * dt, (k0 + done + intervals) * dt)
             done += intervals
@@ -188,7 +193,7 @@ class PaperEuler(Method):
         start, k = (resume[2], resume[3]) if resume is not None and resume[:2] == (t, t_end) else (t, 0)
         while True:
             t0 = time.perf_counter()
-            k_new, n = euler_advance(start, y, t_end, self.h, self.model.p, data, self._f, k,
+            k_new, n = euler_advance(start, y, t_end, self.h, self.model.P, self.model.L, data, self._f, k,
                                      self.slices.budget)
             self._count(k_new - k)
             self._finite(y, t, t_end)

@@ -14,7 +14,12 @@ restart there. Two switching functions decide the mode:
 
 In a held mode (``contact`` 1, ``s_phi`` = +-1) the normal force is the raw law F_n (extended to
 lambda < 0, where it pulls) and the friction magnitude is mu s_phi F_n. With the mode that the state
-itself implies, ``rhs_mode`` equals ``truss_cell.rhs`` exactly (tested).
+itself implies, ``rhs_mode`` equals ``truss.rhs`` exactly (tested).
+
+The held modes are the integrator's state, one row per joint of ``modes`` (float64 (N, N_MODES)): the
+signs s_lambda, s_phi and the friction mode of the stick state (``friction.SLIP`` ...), with what the
+event loop keeps per joint beside them (``driver``). Per-joint kernels take the joint's rows of the
+constants, layout and data (``physics.layout``).
 """
 from __future__ import annotations
 
@@ -23,6 +28,10 @@ import math
 from ..core.jit import njit
 from ..physics import contact, friction
 from ..physics import truss_cell as tc
+from ..physics.layout import L_OFF
+
+#: columns of the per-joint modes array: the contact signs and the friction mode; driver adds its own
+M_SL, M_SP, M_FMODE = 0, 1, 2
 
 
 @njit(inline="always")
@@ -35,11 +44,10 @@ def raw_normal_force(law, lam, lam_dot, kp, cp, exponent, alpha):
 
 
 @njit
-def switching(t, y, p, data):
-    """(lambda, phi, dlambda/dt): penetration (eq. 5), the normal-force sign function, the rate (eq. 2c).
-
-    Reads the translational states (r, v) only."""
-    j = tc.relative_motion(t, y, p, data)
+def switching(t, y, p, lay, data):
+    """(lambda, phi, dlambda/dt) of a joint: penetration (eq. 5), the normal-force sign function, the
+    rate (eq. 2c). Reads the joint's translational states (r, v) only."""
+    j = tc.relative_motion(t, y, p, lay, data)
     dx, dy, dz, dvx, dvy, dvz = j.dx, j.dy, j.dz, j.dvx, j.dvy, j.dvz
     U = math.sqrt(dx * dx + dy * dy + dz * dz)
     lam = U - p[tc.P_DELTA]
@@ -51,22 +59,23 @@ def switching(t, y, p, data):
 
 
 @njit
-def rates(t, y, f, p, data):
+def rates(t, y, f, p, lay, data):
     """(lambda, phi, dlambda/dt, dphi/dt) from a state and its derivative f (for the cubic pre-test).
 
     d^2U/dt^2 = (|dv|^2 - (dU/dt)^2) / U + n . (a2 - a1), a1 the socket acceleration (prescribed:
     the excitation's, -w^2 a sin(w t))."""
     nd = int(p[tc.P_ND])
-    j = tc.relative_motion(t, y, p, data)
+    o = lay[L_OFF]
+    j = tc.relative_motion(t, y, p, lay, data)
     dx, dy, dz, dvx, dvy, dvz = j.dx, j.dy, j.dz, j.dvx, j.dvy, j.dvz
     U = math.sqrt(dx * dx + dy * dy + dz * dz)
     lam = U - p[tc.P_DELTA]
     if U == 0.0:                      # as ``switching`` there (its first three values, always)
         phi0 = 1.0 if p[tc.P_CONTACT] == contact.HUNT_CROSSLEY else p[tc.P_KP] * lam
         return lam, phi0, 0.0, 0.0
-    ax, ay, az = tc._load3(f, nd, nd)
+    ax, ay, az = tc._load3(f, o + nd, nd)
     if (p[tc.P_DYN] != 0.0):
-        a1x, a1y, a1z = tc._load3(f, 3 * nd, nd)
+        a1x, a1y, a1z = tc._load3(f, o + 3 * nd, nd)
     else:                             # prescribed: a1 = -w^2 a sin(w t) = -w^2 (b - c - v (t - t0)),
         w2 = -data[tc.D_EXW] ** 2        # b as relative_motion evaluated it (no second sin)
         tau = t - data[tc.D_EXT0]
@@ -89,7 +98,7 @@ def rates(t, y, f, p, data):
 
 
 @njit
-def monitors_phi(p, data):
+def monitors_phi(p):
     """Whether phi changes the dynamics (a clamp, or the kink of mu |F_c| with the printed law)."""
     law = p[tc.P_CONTACT]
     if law == contact.KELVIN_VOIGT_CLAMPED:
@@ -108,9 +117,9 @@ def contact_on(s_lam, s_phi, p):
 
 
 @njit
-def signs_of(t, y, p, data):
-    """(s_lambda, s_phi) that the state implies: S(lambda) of eq. 4 and the force sign."""
-    lam, phi, _ = switching(t, y, p, data)
+def signs_of(t, y, p, lay, data):
+    """(s_lambda, s_phi) that the state implies for a joint: S(lambda) of eq. 4 and the force sign."""
+    lam, phi, _ = switching(t, y, p, lay, data)
     return (1.0 if lam >= 0.0 else -1.0), (1.0 if phi >= 0.0 else -1.0)
 
 
@@ -132,14 +141,19 @@ def held_contact(t, j, p, data, s_phi):
 
 
 @njit
-def rhs_mode(t, y, p, data, s_lam, s_phi, out):
-    """dy/dt of eq. 19/23 (reduced state, as ``truss_cell.rhs``) with the contact mode held."""
-    j = tc.relative_motion(t, y, p, data)
+def joint_rhs_mode(t, y, p, lay, data, s_lam, s_phi, fmode, out):
+    """dy/dt of a joint's block (eq. 19/23, as ``truss_cell.joint_rhs``) with its mode held."""
+    j = tc.relative_motion(t, y, p, lay, data)
     fx = fy = fz = tx = ty = tz = 0.0
     if contact_on(s_lam, s_phi, p):
         U, nx, ny, nz, fn, mu_fn = held_contact(t, j, p, data, s_phi)
         if U > 0.0:
-            fx, fy, fz, tx, ty, tz = tc.joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, data,
-                                                     data[tc.D_FMODE])
-    tc.assemble(y, p, j.r1x, j.r1y, j.r1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz, j.v1x, j.v1y, j.v1z,
-                fx, fy, fz, tx, ty, tz, out)
+            fx, fy, fz, tx, ty, tz = tc.joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, lay, data, fmode)
+    tc.assemble(y, p, lay, j, fx, fy, fz, tx, ty, tz, out)
+
+
+@njit
+def rhs_mode(t, y, P, L, D, modes, out):
+    """dy/dt of the reduced truss state (eq. 19/23) with every joint's mode held (``modes``)."""
+    for k in range(P.shape[0]):
+        joint_rhs_mode(t, y, P[k], L[k], D[k], modes[k, M_SL], modes[k, M_SP], modes[k, M_FMODE], out)

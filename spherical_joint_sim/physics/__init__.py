@@ -1,8 +1,10 @@
-"""Physics of the spherical joint and the truss cell (no rclpy, no I/O).
+"""Physics of the spherical joint and the jointed truss (no rclpy, no I/O).
 
-``contact`` (eq. 1-5), ``friction`` (eq. 6-13), ``truss_cell`` (eq. 19-23 kernels, reduced state),
-``model`` (a scene turned into kernel inputs).
+``contact`` (eq. 1-5), ``friction`` (eq. 6-13), ``layout`` (the per-joint constants, data and state
+layout tables), ``truss_cell`` (one joint's eq. 19-23 kernels, reduced state), ``truss`` (the chain of
+joints as one state equation), ``model`` (a scene turned into kernel inputs), ``linear`` (the truss
+linearised about rest: its modes).
 """
-from .model import TrussCellModel, rotation_quaternions
+from .model import TrussModel, rotation_quaternions
 
-__all__ = ["TrussCellModel", "rotation_quaternions"]
+__all__ = ["TrussModel", "rotation_quaternions"]

@@ -1,10 +1,11 @@
-"""``TrussCellModel``: a scene compiled into the numbers the kernels read (built once, then constant).
+"""``TrussModel``: a scene compiled into the numbers the kernels read (built once, then constant).
 
-The model keeps the scene's constants and its structure (dimension, rotation, socket mode, law
-codes) in ``p`` (float64, ``truss_cell.P_*``) and the state layout; it keeps no scene. What changes during a run lives elsewhere, as
-MuJoCo splits mjModel from mjData: the state array and the per-run data (``truss_cell.D_*``:
-excitation segment, phase reference, friction coefficient in effect), both owned by the
-``Simulation`` and passed to every kernel call.
+The model keeps, with one row per joint (``physics.layout``), the scene's constants and structure
+(dimension, rotation, socket states, law codes) in ``P`` and the state layout in ``L``; it keeps no
+scene. What changes during a run lives elsewhere, as MuJoCo splits mjModel from mjData: the state
+array and the per-run data ``D`` (excitation segment, phase reference, each joint's friction
+coefficient in effect), both owned by the ``Simulation`` and passed to every kernel call. A run-time
+parameter change builds a new model; a model's ``P`` is never written after it is built.
 """
 from __future__ import annotations
 
@@ -13,12 +14,13 @@ import math
 import numpy as np
 
 from ..core.scene import Scene
-from . import contact, friction
+from . import contact, friction, layout as lt
+from . import truss as tr
 from . import truss_cell as tc
 
 
-class TrussCellModel:
-    """The reduced truss-cell equations for one scene."""
+class TrussModel:
+    """The reduced equations of a truss of ``joints`` cells (one joint: the cell) for one scene."""
 
     def __init__(self, scene: Scene, reduce: bool = True, rotation: bool | None = None):
         """``reduce=False`` keeps the full spatial state with rotation even where the scene needs
@@ -27,120 +29,139 @@ class TrussCellModel:
         nd = 2 if (scene.planar and reduce) else 3
         if rotation is None:
             rotation = scene.has_friction or not reduce
-        self.layout = tc.Layout(nd=nd, rotation=rotation, dynamic=scene.dynamic_socket)
-        self.p = np.zeros(tc.N_PARAMS)
-        self.p[tc.P_ND] = nd
-        self.p[tc.P_ROT] = float(self.layout.rotation)
-        self.p[tc.P_DYN] = float(self.layout.dynamic)
-        self.p[tc.P_FRICTION] = friction.LAW_CODES[scene["model.friction"]]
-        self._set_constants(scene)
+        self.joints = scene.joints
+        self.layouts = lt.chain_layouts(self.joints, nd, rotation, scene.dynamic_socket)
+        self.L = lt.layout_table(self.layouts)
+        self.P = self._constants(scene, nd, rotation)
         self._y0 = self._initial_state(scene)
 
-    # ---- parameters ------------------------------------------------------------------------
-    def _set_constants(self, scene: Scene) -> None:
-        """Copy the scene's constants into p (once: p is constant while the model lives)."""
-        p = self.p
-        p[tc.P_M] = scene["ball.mass"]
-        p[tc.P_I] = scene["ball.inertia"]
-        p[tc.P_KS] = scene["ball.link_stiffness"]
-        p[tc.P_CS] = scene["ball.link_damping"]
-        p[tc.P_M1] = scene["socket.mass"]
-        p[tc.P_K1] = scene["socket.link_stiffness"]
-        p[tc.P_C1] = scene["socket.link_damping"]
-        p[tc.P_DELTA] = scene["joint.clearance"]
-        p[tc.P_R2] = scene["joint.ball_radius"]
-        p[tc.P_KP] = scene["joint.contact_stiffness"]
-        p[tc.P_CP] = scene["joint.contact_damping"]
-        p[tc.P_EXP] = scene["joint.contact_exponent"]
-        p[tc.P_ALPHA] = scene["joint.hunt_crossley_damping"]
-        p[tc.P_MU] = scene["joint.friction_coefficient"]
-        p[tc.P_VREG] = scene["joint.friction_regularization"]
-        p[tc.P_W1:tc.P_W1 + 3] = scene["socket.angular_velocity"]
-        p[tc.P_W2:tc.P_W2 + 3] = scene["ball.initial_angular_velocity"]
-        p[tc.P_CONTACT] = contact.LAW_CODES[scene["model.contact_law"]]
-        p[tc.P_KVAR] = scene["joint.stiffness_variation"]
-        p[tc.P_KORDER] = scene["joint.stiffness_variation_order"]
-        p[tc.P_KCOS0] = math.cos(scene["joint.stiffness_variation_phase"])
-        p[tc.P_KSIN0] = math.sin(scene["joint.stiffness_variation_phase"])
-        p[tc.P_ZETA] = scene["joint.contact_damping_ratio"]
+    # ---- constants ---------------------------------------------------------------------------
+    def _constants(self, scene: Scene, nd: int, rotation: bool) -> np.ndarray:
+        """P: joint k's row. The ball's link goes to the next socket (KL, CL) or, for the last joint,
+        to the ground (Ks, Cs); the socket's to the previous ball (KL, CL) or, for the first, to the
+        moving base (K1, C1)."""
+        N = self.joints
+        P = np.zeros((N, lt.N_PARAMS))
+        P[:, lt.P_ND] = nd
+        P[:, lt.P_ROT] = float(rotation)
+        P[:, lt.P_DYN] = [float(lay.dynamic) for lay in self.layouts]
+        P[:, lt.P_FRICTION] = friction.LAW_CODES[scene["model.friction"]]
+        P[:, lt.P_M] = scene["ball.mass"]
+        P[:, lt.P_I] = scene["ball.inertia"]
+        P[:, lt.P_KS], P[:, lt.P_CS] = scene["truss.link_stiffness"], scene["truss.link_damping"]
+        P[N - 1, lt.P_KS], P[N - 1, lt.P_CS] = scene["ball.link_stiffness"], scene["ball.link_damping"]
+        P[:, lt.P_M1] = scene["socket.mass"]
+        P[:, lt.P_K1], P[:, lt.P_C1] = scene["truss.link_stiffness"], scene["truss.link_damping"]
+        P[0, lt.P_K1], P[0, lt.P_C1] = scene["socket.link_stiffness"], scene["socket.link_damping"]
+        P[:, lt.P_DELTA] = scene.per_joint("clearance")
+        P[:, lt.P_R2] = scene["joint.ball_radius"]
+        P[:, lt.P_KP] = scene.per_joint("contact_stiffness")
+        P[:, lt.P_CP] = scene.per_joint("contact_damping")
+        P[:, lt.P_EXP] = scene["joint.contact_exponent"]
+        P[:, lt.P_ALPHA] = scene["joint.hunt_crossley_damping"]
+        P[:, lt.P_MU] = scene.per_joint("friction_coefficient")
+        P[:, lt.P_VREG] = scene["joint.friction_regularization"]
+        P[:, lt.P_W1:lt.P_W1 + 3] = scene["socket.angular_velocity"]
+        P[:, lt.P_W2:lt.P_W2 + 3] = scene["ball.initial_angular_velocity"]
+        P[:, lt.P_CONTACT] = contact.LAW_CODES[scene["model.contact_law"]]
+        P[:, lt.P_KVAR] = scene["joint.stiffness_variation"]
+        P[:, lt.P_KORDER] = scene["joint.stiffness_variation_order"]
+        P[:, lt.P_KCOS0] = math.cos(scene["joint.stiffness_variation_phase"])
+        P[:, lt.P_KSIN0] = math.sin(scene["joint.stiffness_variation_phase"])
+        P[:, lt.P_ZETA] = scene["joint.contact_damping_ratio"]
         m, m1 = scene["ball.mass"], scene["socket.mass"]
-        p[tc.P_MC] = m * m1 / (m + m1) if self.layout.dynamic else m     # the contact's mass
+        P[:, lt.P_MC] = np.where(P[:, lt.P_DYN] != 0.0, m * m1 / (m + m1), m)   # the contact's mass
+        return P
 
     @property
-    def friction_coefficient(self) -> float:
-        """mu_c, the nominal friction coefficient (eq. 26)."""
-        return float(self.p[tc.P_MU])
+    def p(self) -> np.ndarray:
+        """Joint 1's constants (the cell's, for a single joint)."""
+        return self.P[0]
+
+    @property
+    def layout(self) -> lt.Layout:
+        """Joint 1's state layout (the cell's, for a single joint)."""
+        return self.layouts[0]
+
+    @property
+    def friction_coefficients(self) -> np.ndarray:
+        """mu_c of each joint, the nominal friction coefficient (eq. 26)."""
+        return self.P[:, lt.P_MU].copy()
 
     def new_data(self) -> np.ndarray:
-        """Per-run data at rest for this model: no excitation, friction coefficient mu_c."""
-        return tc.new_data(self.friction_coefficient)
+        """Per-run data at rest for this model: no excitation, each joint's friction coefficient mu_c."""
+        return lt.new_data(self.P[:, lt.P_MU], self.joints)
 
-    # ---- state -----------------------------------------------------------------------------
+    # ---- state -------------------------------------------------------------------------------
     @property
     def n_states(self) -> int:
-        return self.layout.size
+        return self.layouts[-1].end
 
     def _initial_state(self, scene: Scene) -> np.ndarray:
-        L = self.layout
-        y = np.zeros(L.size)
-        nd = L.nd
-        y[L.r2] = scene["ball.initial_position"][:nd]
-        y[L.v2] = scene["ball.initial_velocity"][:nd]
-        if L.rotation:
-            w = scene["ball.initial_angular_velocity"]
-            y[L.w2] = [w[2]] if nd == 2 else w
-            y[L.orientation] = [0.0] if nd == 2 else [0.0, 0.0, 0.0, 1.0]
+        """Every ball displaced by ball.initial_position from its socket, with ball.initial_velocity and
+        spin; every socket at rest at its rest position (coordinates are displacements from rest)."""
+        y = np.zeros(self.n_states)
+        for lay in self.layouts:
+            nd = lay.nd
+            y[lay.r2] = scene["ball.initial_position"][:nd]
+            y[lay.v2] = scene["ball.initial_velocity"][:nd]
+            if lay.rotation:
+                w = scene["ball.initial_angular_velocity"]
+                y[lay.w2] = [w[2]] if nd == 2 else w
+                y[lay.orientation] = [0.0] if nd == 2 else [0.0, 0.0, 0.0, 1.0]
         return y
 
     def initial_state(self) -> np.ndarray:
-        """Ball at its initial position/velocity/spin; a dynamic socket at rest at the origin (a copy)."""
+        """The initial state (a copy)."""
         return self._y0.copy()
 
     def rhs(self, t: float, y: np.ndarray, data: np.ndarray) -> np.ndarray:
         """dy/dt (allocating; for tests and SciPy)."""
         out = np.empty_like(y)
-        tc.rhs(t, y, self.p, data, out)
+        tr.rhs(t, y, self.P, self.L, data, out)
         return out
 
-    def gap(self, t: float, y: np.ndarray, data: np.ndarray) -> float:
-        return tc.gap(t, y, self.p, data)
+    def gap(self, t: float, y: np.ndarray, data: np.ndarray, joint: int = 0) -> float:
+        """lambda of joint ``joint`` (0-based; eq. 5)."""
+        return tc.gap(t, y, self.P[joint], self.L[joint], data[joint])
 
     def energy(self, t: float, y: np.ndarray, data: np.ndarray) -> float:
-        return tc.energy(t, y, self.p, data)
+        return tr.energy(t, y, self.P, self.L, data)
 
-    # ---- views of a state ------------------------------------------------------------------
+    # ---- views of a state --------------------------------------------------------------------
     def full_vectors(self, Y: np.ndarray, block: slice) -> np.ndarray:
-        """(N, 3) world vectors of a translational block (z = 0 in a planar scene)."""
+        """(n, 3) world vectors of a translational block (z = 0 in a planar scene)."""
         out = np.zeros((Y.shape[0], 3))
         out[:, :self.layout.nd] = Y[:, block]
         return out
 
-    def ball_angular_velocity(self, Y: np.ndarray) -> np.ndarray:
-        L = self.layout
-        if not L.rotation:
-            return np.tile(self.p[tc.P_W2:tc.P_W2 + 3], (Y.shape[0], 1))
-        if L.nd == 2:
+    def ball_angular_velocity(self, Y: np.ndarray, joint: int = 0) -> np.ndarray:
+        lay = self.layouts[joint]
+        if not lay.rotation:
+            return np.tile(self.P[joint, lt.P_W2:lt.P_W2 + 3], (Y.shape[0], 1))
+        if lay.nd == 2:
             out = np.zeros((Y.shape[0], 3))
-            out[:, 2] = Y[:, L.w2][:, 0]
+            out[:, 2] = Y[:, lay.w2][:, 0]
             return out
-        return Y[:, L.w2].copy()
+        return Y[:, lay.w2].copy()
 
-    def ball_orientation(self, ts: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    def ball_orientation(self, ts: np.ndarray, Y: np.ndarray, joint: int = 0) -> np.ndarray:
         """Unit quaternions (x, y, z, w); closed form exp(w2 t) for a frictionless scene."""
-        L = self.layout
-        if not L.rotation:
-            return rotation_quaternions(self.p[tc.P_W2:tc.P_W2 + 3], ts)
-        if L.nd == 2:
-            half = 0.5 * Y[:, L.orientation][:, 0]
+        lay = self.layouts[joint]
+        if not lay.rotation:
+            return rotation_quaternions(self.P[joint, lt.P_W2:lt.P_W2 + 3], ts)
+        if lay.nd == 2:
+            half = 0.5 * Y[:, lay.orientation][:, 0]
             q = np.zeros((Y.shape[0], 4))
             q[:, 2] = np.sin(half)
             q[:, 3] = np.cos(half)
             return q
-        q = Y[:, L.orientation].copy()
+        q = Y[:, lay.orientation].copy()
         return q / np.linalg.norm(q, axis=1, keepdims=True)
 
     def socket_orientation(self, ts: np.ndarray) -> np.ndarray:
-        return rotation_quaternions(self.p[tc.P_W1:tc.P_W1 + 3], ts)
+        """Every socket turns at socket.angular_velocity from identity at t = 0."""
+        return rotation_quaternions(self.P[0, lt.P_W1:lt.P_W1 + 3], ts)
 
 
 def rotation_quaternions(omega, ts: np.ndarray) -> np.ndarray:

@@ -1,15 +1,20 @@
-"""The jointed truss cell of eq. 19 as a first-order state equation (eq. 20-23), reduced per scene.
+"""One joint of the truss (eq. 19 as a first-order state equation, eq. 20-23), reduced per scene.
 
-Bodies: the ball (mass m, inertia I) on link 2 (Ks, Cs) to ground, and the socket, either prescribed
-(its motion is the excitation, eq. 20-24) or dynamic (m1 on K1, C1 to a base moving with the excitation):
+Bodies: the ball (mass m, inertia I) on its link (Ks, Cs) to its anchor, and the socket, either
+prescribed (its motion is the excitation, eq. 20-24) or dynamic (m1 on K1, C1 to its base):
 
-    m r2''  = F_c + F_f - Ks r2 - Cs r2'                              (eq. 13a-c, 19)
+    m r2''  = F_c + F_f - Ks (r2 - a) - Cs (r2' - a')                 (eq. 13a-c, 19)
     I w2'   = R2 n x F_f                                              (eq. 13d-f, sphere: no gyroscopic term)
     m1 r1'' = -(F_c + F_f) - K1 (r1 - b) - C1 (r1' - b')              (dynamic socket)
 
-"Model only what a scene needs": the state holds only what the scene uses.
+For the cell the anchor a is the ground and the base b moves with the excitation; in a truss
+(``physics.layout``) the anchor is the next socket and the base the previous ball. Every kernel here
+takes one joint's constants ``p`` (a row of ``P``), its layout row ``lay`` (of ``L``: where its states
+and its base and anchor are in y) and its per-run data row ``data`` (of ``D``).
 
-    y = [ r2 (nd) | v2 (nd) | r1, v1 (nd each, dynamic socket) | w2 (nr), orientation (no) (friction) ]
+"Model only what a scene needs": a joint's block of the state holds only what the scene uses.
+
+    [ r2 (nd) | v2 (nd) | r1, v1 (nd each, dynamic socket) | w2 (nr), orientation (no) (friction) ]
 
 with nd = 2 (planar) or 3, nr = 1 or 3 spin components, and the orientation a rotation angle about z
 (planar) or a unit quaternion (x, y, z, w) (spatial). A frictionless scene has no rotational states:
@@ -18,113 +23,21 @@ the ball's spin stays at its initial value and its orientation is known in close
 The excitation (socket displacement, or base displacement for a dynamic socket) is
 ``c + v (t - t0) + a sin(w t)`` with vectors c, v, a: harmonic (a = A dir) and piecewise linear
 sampled sources (ARMA, topic) share one kernel. These and the friction coefficient in effect are
-per-run data (``data``, the ``D_*`` fields), written by the excitation source and the run loop (and
-``D_FMODE`` by the event-driven integrators); the scene's constants are the model's ``p`` (``P_*``),
-never written during a run (MuJoCo's mjData / mjModel).
+per-run data (``data``, the ``D_*`` fields), written by the excitation source and the run loop; the
+scene's constants are the model's ``P`` (``P_*``), never written during a run (MuJoCo's mjData /
+mjModel). The integrators' held modes (contact signs, friction mode) are the integrators' own state.
 """
 from __future__ import annotations
 
 import math
 from collections import namedtuple
-from dataclasses import dataclass
-
-import numpy as np
 
 from ..core.jit import njit
 from . import contact, friction
-
-# ---- model constants p (float64; ``TrussCellModel`` writes them from the scene) -------------
-P_M, P_I, P_KS, P_CS, P_M1, P_K1, P_C1 = 0, 1, 2, 3, 4, 5, 6
-P_DELTA, P_R2, P_KP, P_CP, P_EXP, P_ALPHA, P_MU, P_VREG = 7, 8, 9, 10, 11, 12, 13, 14   # P_MU: mu_c
-P_W1 = 15        # 3: socket spin
-P_W2 = 18        # 3: ball spin (frictionless scenes: constant)
-# the model's structure, kept with its constants (one array argument fewer per kernel call, ~3 % of
-# a run): nd = 2 or 3, rotation states (0/1), dynamic socket (0/1), contact and friction law codes
-P_ND, P_ROT, P_DYN, P_CONTACT, P_FRICTION = 21, 22, 23, 24, 25
-# the paper's two contact assumptions ("Simulation Study of a Jointed Truss-Cell Model"), off by default:
-# stiffness varying with the contact direction, Kp(n) = Kp (1 + eps r^k cos k(theta - theta0)) in the
-# socket's axes; and a constant contact damping ratio, Cp = 2 zeta sqrt(Kp(n) m_c) (``contact_coefficients``)
-P_KVAR, P_KORDER, P_KCOS0, P_KSIN0 = 26, 27, 28, 29   # eps, k, cos theta0, sin theta0
-P_ZETA, P_MC = 30, 31                                 # zeta (0: Cp = P_CP), contact mass m_c
-N_PARAMS = 32
-
-# ---- per-run data (float64; written by the excitation source and the run loop, read by the kernels;
-# D_FMODE alone is the event-driven integrators' own, kept here because the force law reads it)
-D_EXC = 0        # 3: c     excitation c + v (t - t0) + a sin(w t)
-D_EXV = 3        # 3: v
-D_EXA = 6        # 3: a
-D_EXW = 9        # w
-D_EXT0 = 10      # t0
-D_PHT, D_PHS, D_PHC = 11, 12, 13   # phase reference t_r and sin, cos(w t_r) (``set_phase_reference``)
-D_MU = 14        # friction coefficient in effect (eq. 26: mu_c + D R(u), drawn per output interval)
-D_FMODE = 15     # stick state: the friction mode the event-driven integrators hold (friction.SLIP ...)
-N_DATA = 16
-
-def new_data(mu: float) -> np.ndarray:
-    """Per-run data at rest: no excitation, phase reference t_r = 0, friction coefficient ``mu``."""
-    data = np.zeros(N_DATA)
-    data[D_PHC] = 1.0
-    data[D_MU] = mu
-    data[D_FMODE] = friction.AUTO
-    return data
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Offsets of each block in the state vector; -1 where a block is absent."""
-
-    nd: int
-    rotation: bool
-    dynamic: bool
-
-    @property
-    def nr(self) -> int:
-        return (1 if self.nd == 2 else 3) if self.rotation else 0
-
-    @property
-    def no(self) -> int:
-        return (1 if self.nd == 2 else 4) if self.rotation else 0
-
-    @property
-    def r2(self) -> slice:
-        return slice(0, self.nd)
-
-    @property
-    def v2(self) -> slice:
-        return slice(self.nd, 2 * self.nd)
-
-    @property
-    def r1(self) -> slice | None:
-        return slice(2 * self.nd, 3 * self.nd) if self.dynamic else None
-
-    @property
-    def v1(self) -> slice | None:
-        return slice(3 * self.nd, 4 * self.nd) if self.dynamic else None
-
-    @property
-    def _rot0(self) -> int:
-        return (4 if self.dynamic else 2) * self.nd
-
-    @property
-    def w2(self) -> slice | None:
-        return slice(self._rot0, self._rot0 + self.nr) if self.rotation else None
-
-    @property
-    def orientation(self) -> slice | None:
-        return slice(self._rot0 + self.nr, self._rot0 + self.nr + self.no) if self.rotation else None
-
-    @property
-    def size(self) -> int:
-        return self._rot0 + self.nr + self.no
-
-    @property
-    def position_indices(self) -> np.ndarray:
-        """Indices of the translational displacements (r2, and r1 for a dynamic socket)."""
-        idx = list(range(self.nd))
-        if self.dynamic:
-            idx += list(range(2 * self.nd, 3 * self.nd))
-        return np.array(idx, dtype=np.int64)
-
+from .layout import (D_EXA, D_EXC, D_EXT0, D_EXV, D_EXW, D_MU, D_PHC, D_PHS, D_PHT, L_ANCHOR, L_BASE,  # noqa: F401
+                     L_OFF, L_W, N_DATA, N_PARAMS, P_ALPHA, P_C1, P_CONTACT, P_CP, P_CS, P_DELTA, P_DYN,
+                     P_EXP, P_FRICTION, P_I, P_K1, P_KCOS0, P_KORDER, P_KP, P_KS, P_KSIN0, P_KVAR, P_M,
+                     P_M1, P_MC, P_MU, P_ND, P_R2, P_ROT, P_VREG, P_W1, P_W2, P_ZETA, Layout, new_data)
 
 PHASE_SPAN = 1.0   # [rad]: |w (t - t_r)| up to which ``harmonic`` uses its polynomials
 _S3, _S5, _S7, _S9, _S11, _S13, _S15, _S17 = (1.0 / math.factorial(k) for k in range(3, 18, 2))
@@ -184,41 +97,57 @@ def _load3(y, start, nd):
 
 
 @njit(inline="always")
-def spins(y, p):
+def spins(y, p, lay):
     """Ball spin w2: from the state, or the constant initial spin of a frictionless scene."""
     nd = int(p[P_ND])
     if (p[P_ROT] != 0.0) == 0:
         return p[P_W2], p[P_W2 + 1], p[P_W2 + 2]
-    k = (4 if (p[P_DYN] != 0.0) else 2) * nd
+    k = lay[L_W]
     if nd == 3:
         return y[k], y[k + 1], y[k + 2]
     return 0.0, 0.0, y[k]
 
 
-#: Relative kinematics of the joint (eq. 2a): d = r2 - r1, dv = v2 - v1, the socket r1, v1 and the
-#: excitation b, db/dt (the base of a dynamic socket; the socket itself when prescribed).
-Relative = namedtuple("Relative", "dx dy dz dvx dvy dvz r1x r1y r1z v1x v1y v1z bx by bz bdx bdy bdz")
+#: Relative kinematics of the joint (eq. 2a): d = r2 - r1, dv = v2 - v1, the socket r1, v1, its base
+#: b, db/dt (the excitation for the first socket: its base's motion when dynamic, its own when
+#: prescribed; the previous ball in a truss) and the ball's anchor a, da/dt (the ground, zero, for the
+#: last joint; the next socket in a truss).
+Relative = namedtuple("Relative", "dx dy dz dvx dvy dvz r1x r1y r1z v1x v1y v1z bx by bz bdx bdy bdz "
+                                  "ax ay az adx ady adz")
 
-#: Everything the derivatives and the outputs need: ``Relative``'s socket and excitation, the
+#: Everything the derivatives and the outputs need: ``Relative``'s socket, base and anchor, the
 #: penetration lambda (eq. 5) and the contact + friction force on the ball (eq. 1, 11) and its torque
 #: about the ball centre (eq. 13).
-JointState = namedtuple("JointState", "r1x r1y r1z v1x v1y v1z bx by bz bdx bdy bdz lam fx fy fz tx ty tz kp")
+JointState = namedtuple("JointState", "r1x r1y r1z v1x v1y v1z bx by bz bdx bdy bdz ax ay az adx ady adz "
+                                      "lam fx fy fz tx ty tz kp")
 
 
 @njit(inline="always")
-def relative_motion(t, y, p, data):
+def relative_motion(t, y, p, lay, data):
     """``Relative`` at (t, y) (eq. 2a)."""
     nd = int(p[P_ND])
-    r2x, r2y, r2z = _load3(y, 0, nd)
-    v2x, v2y, v2z = _load3(y, nd, nd)
-    bx, by, bz, bdx, bdy, bdz = excitation(t, data)
+    o = lay[L_OFF]
+    r2x, r2y, r2z = _load3(y, o, nd)
+    v2x, v2y, v2z = _load3(y, o + nd, nd)
+    base = lay[L_BASE]
+    if base < 0:
+        bx, by, bz, bdx, bdy, bdz = excitation(t, data)
+    else:
+        bx, by, bz = _load3(y, base, nd)
+        bdx, bdy, bdz = _load3(y, base + nd, nd)
     if (p[P_DYN] != 0.0):
-        r1x, r1y, r1z = _load3(y, 2 * nd, nd)
-        v1x, v1y, v1z = _load3(y, 3 * nd, nd)
+        r1x, r1y, r1z = _load3(y, o + 2 * nd, nd)
+        v1x, v1y, v1z = _load3(y, o + 3 * nd, nd)
     else:
         r1x, r1y, r1z, v1x, v1y, v1z = bx, by, bz, bdx, bdy, bdz
+    anchor = lay[L_ANCHOR]
+    if anchor < 0:
+        ax = ay = az = adx = ady = adz = 0.0
+    else:
+        ax, ay, az = _load3(y, anchor, nd)
+        adx, ady, adz = _load3(y, anchor + nd, nd)
     return Relative(r2x - r1x, r2y - r1y, r2z - r1z, v2x - v1x, v2y - v1y, v2z - v1z,
-                    r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz)
+                    r1x, r1y, r1z, v1x, v1y, v1z, bx, by, bz, bdx, bdy, bdz, ax, ay, az, adx, ady, adz)
 
 
 @njit(inline="always")
@@ -281,7 +210,7 @@ def contact_coefficient_rates(t, nx, ny, nz, ndx, ndy, ndz, kp, p):
 
 
 @njit(inline="always")
-def joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, data, mode):
+def joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, lay, data, mode):
     """The joint force law: force and torque on the ball from a normal force F_n along -n (eq. 1)
     and a friction magnitude ``mu_fn`` (eq. 11) by the scene's friction law (eq. 8-12, the
     dissipative default, or exact Coulomb in friction mode ``mode``), torque R2 n x F_f (eq. 13).
@@ -293,9 +222,9 @@ def joint_wrench(t, fn, mu_fn, U, nx, ny, nz, j, y, p, data, mode):
     tx = ty = tz = 0.0
     if (p[P_ROT] != 0.0) and mu_fn != 0.0:
         if has_stick_state(p):
-            ffx, ffy, ffz, _ = coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode)
+            ffx, ffy, ffz, _ = coulomb_mode_force(t, y, p, lay, data, j, U, nx, ny, nz, fn, mu_fn, mode)
         else:
-            w2x, w2y, w2z = spins(y, p)
+            w2x, w2y, w2z = spins(y, p, lay)
             ffx, ffy, ffz = friction.friction_force(
                 p[P_FRICTION], mu_fn, p[P_R2], U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
                 w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2], p[P_VREG])
@@ -327,20 +256,24 @@ def slip_inverse_mass(p):
 
 
 @njit(inline="always")
-def slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn):
+def slip_and_stick_force(t, y, p, lay, data, j, U, nx, ny, nz, fn):
     """(v_t, F_s): the tangential slip v_t and the friction force F_s that keeps it constant.
 
     dv_t/dt = g + kappa F_f for a tangential F_f, with g the slip acceleration without friction
     (normal force, links, socket motion; from eq. 13, 19): F_s = -g / kappa. v_t = P_n s with
     s = dv + w2 x R2 n - w1 x (U + R2) n, so dv_t/dt = P_n ds/dt - (s . n) dn/dt."""
     r = p[P_R2]
-    w2x, w2y, w2z = spins(y, p)
+    w2x, w2y, w2z = spins(y, p, lay)
     w1x, w1y, w1z = p[P_W1], p[P_W1 + 1], p[P_W1 + 2]
     vtx, vty, vtz = friction.slip_velocity(r, U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
                                            w2x, w2y, w2z, w1x, w1y, w1z)
     nd = int(p[P_ND])
-    r2x, r2y, r2z = _load3(y, 0, nd)
-    v2x, v2y, v2z = _load3(y, nd, nd)
+    o = lay[L_OFF]
+    r2x, r2y, r2z = _load3(y, o, nd)
+    v2x, v2y, v2z = _load3(y, o + nd, nd)
+    if lay[L_ANCHOR] >= 0:                                    # the link pulls to a moving anchor
+        r2x, r2y, r2z = r2x - j.ax, r2y - j.ay, r2z - j.az
+        v2x, v2y, v2z = v2x - j.adx, v2y - j.ady, v2z - j.adz
     inv_m = 1.0 / p[P_M]
     ax = (-fn * nx - p[P_KS] * r2x - p[P_CS] * v2x) * inv_m      # the ball without friction
     ay = (-fn * ny - p[P_KS] * r2y - p[P_CS] * v2y) * inv_m
@@ -351,7 +284,7 @@ def slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn):
         ay -= (fn * ny - p[P_K1] * (j.r1y - j.by) - p[P_C1] * (j.v1y - j.bdy)) / m1
         az -= (fn * nz - p[P_K1] * (j.r1z - j.bz) - p[P_C1] * (j.v1z - j.bdz)) / m1
     else:                                # the prescribed socket's acceleration, -w^2 a sin(w t)
-        sn, _ = harmonic(t, data)
+        sn, _ = harmonic(t, data)        # (only the first socket is prescribed: data is its row)
         k = data[D_EXW] * data[D_EXW] * sn
         ax += k * data[D_EXA]
         ay += k * data[D_EXA + 1]
@@ -377,19 +310,19 @@ def slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn):
 
 
 @njit(inline="always")
-def coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode):
+def coulomb_mode_force(t, y, p, lay, data, j, U, nx, ny, nz, fn, mu_fn, mode):
     """(F_f, mode) of the Coulomb law with a stick state in ``mode`` (friction.AUTO: the mode the state
     implies). SLIP is the regularised law itself (exact at v_reg = 0) and needs only the slip v_t;
     STICK and DEPART also the force F_s that keeps it constant."""
     if mode == friction.SLIP or mode == friction.AUTO:
-        w2x, w2y, w2z = spins(y, p)
+        w2x, w2y, w2z = spins(y, p, lay)
         vtx, vty, vtz = friction.slip_velocity(p[P_R2], U, nx, ny, nz, j.dvx, j.dvy, j.dvz,
                                                w2x, w2y, w2z, p[P_W1], p[P_W1 + 1], p[P_W1 + 2])
         speed = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
         if mode == friction.SLIP or speed >= friction.STICK_SPEED:
             ffx, ffy, ffz = friction.coulomb_slip_force(mu_fn, vtx, vty, vtz, p[P_VREG])
             return ffx, ffy, ffz, friction.SLIP
-    _, _, _, fsx, fsy, fsz = slip_and_stick_force(t, y, p, data, j, U, nx, ny, nz, fn)
+    _, _, _, fsx, fsy, fsz = slip_and_stick_force(t, y, p, lay, data, j, U, nx, ny, nz, fn)
     size = math.sqrt(fsx * fsx + fsy * fsy + fsz * fsz)
     if mode == friction.AUTO:
         mode = friction.STICK if size <= mu_fn else friction.DEPART
@@ -402,9 +335,9 @@ def coulomb_mode_force(t, y, p, data, j, U, nx, ny, nz, fn, mu_fn, mode):
 
 
 @njit
-def joint_state(t, y, p, data):
+def joint_state(t, y, p, lay, data):
     """``JointState`` at (t, y): contact decided by the state itself, S(lambda) of eq. 4."""
-    j = relative_motion(t, y, p, data)
+    j = relative_motion(t, y, p, lay, data)
     U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)   # eq. 2b
     lam = U - p[P_DELTA]                                     # eq. 5
     fx = fy = fz = tx = ty = tz = 0.0
@@ -415,37 +348,44 @@ def joint_state(t, y, p, data):
         u_dot = j.dvx * nx + j.dvy * ny + j.dvz * nz         # eq. 2c
         kp, cp = contact_coefficients(t, j.dx, j.dy, j.dz, U, p)
         fn = contact.normal_force(p[P_CONTACT], lam, u_dot, kp, cp, p[P_EXP], p[P_ALPHA])
-        fx, fy, fz, tx, ty, tz = joint_wrench(t, fn, data[D_MU] * abs(fn), U, nx, ny, nz, j, y, p,
+        fx, fy, fz, tx, ty, tz = joint_wrench(t, fn, data[D_MU] * abs(fn), U, nx, ny, nz, j, y, p, lay,
                                               data, friction.AUTO)
     else:
         kp = 0.0
     return JointState(j.r1x, j.r1y, j.r1z, j.v1x, j.v1y, j.v1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz,
-                      lam, fx, fy, fz, tx, ty, tz, kp)
+                      j.ax, j.ay, j.az, j.adx, j.ady, j.adz, lam, fx, fy, fz, tx, ty, tz, kp)
 
 
 @njit(inline="always")
-def assemble(y, p, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
-             fx, fy, fz, tx, ty, tz, out):
-    """Derivatives from the joint force/torque on the ball (eq. 13, 19; dq/dt = 1/2 (0, w) q)."""
+def assemble(y, p, lay, j, fx, fy, fz, tx, ty, tz, out):
+    """Derivatives of the joint's block from the joint force/torque on the ball (eq. 13, 19;
+    dq/dt = 1/2 (0, w) q); j: a ``Relative`` or ``JointState`` (socket, base, anchor)."""
     nd = int(p[P_ND])
+    o = lay[L_OFF]
     inv_m = 1.0 / p[P_M]
     for i in range(nd):
-        out[i] = y[nd + i]
-    out[nd] = (fx - p[P_KS] * y[0] - p[P_CS] * y[nd]) * inv_m
-    out[nd + 1] = (fy - p[P_KS] * y[1] - p[P_CS] * y[nd + 1]) * inv_m
-    if nd == 3:
-        out[5] = (fz - p[P_KS] * y[2] - p[P_CS] * y[5]) * inv_m
-    k = 2 * nd
+        out[o + i] = y[o + nd + i]
+    if lay[L_ANCHOR] < 0:                               # the ground
+        out[o + nd] = (fx - p[P_KS] * y[o] - p[P_CS] * y[o + nd]) * inv_m
+        out[o + nd + 1] = (fy - p[P_KS] * y[o + 1] - p[P_CS] * y[o + nd + 1]) * inv_m
+        if nd == 3:
+            out[o + 5] = (fz - p[P_KS] * y[o + 2] - p[P_CS] * y[o + 5]) * inv_m
+    else:                                               # the next socket
+        out[o + nd] = (fx - p[P_KS] * (y[o] - j.ax) - p[P_CS] * (y[o + nd] - j.adx)) * inv_m
+        out[o + nd + 1] = (fy - p[P_KS] * (y[o + 1] - j.ay) - p[P_CS] * (y[o + nd + 1] - j.ady)) * inv_m
+        if nd == 3:
+            out[o + 5] = (fz - p[P_KS] * (y[o + 2] - j.az) - p[P_CS] * (y[o + 5] - j.adz)) * inv_m
+    k = o + 2 * nd
     if (p[P_DYN] != 0.0):
         m1 = p[P_M1]
         k1 = p[P_K1]
         c1 = p[P_C1]
         for i in range(nd):
             out[k + i] = y[k + nd + i]
-        out[k + nd] = (-fx - k1 * (r1x - bx) - c1 * (v1x - bdx)) / m1
-        out[k + nd + 1] = (-fy - k1 * (r1y - by) - c1 * (v1y - bdy)) / m1
+        out[k + nd] = (-fx - k1 * (j.r1x - j.bx) - c1 * (j.v1x - j.bdx)) / m1
+        out[k + nd + 1] = (-fy - k1 * (j.r1y - j.by) - c1 * (j.v1y - j.bdy)) / m1
         if nd == 3:
-            out[k + nd + 2] = (-fz - k1 * (r1z - bz) - c1 * (v1z - bdz)) / m1
+            out[k + nd + 2] = (-fz - k1 * (j.r1z - j.bz) - c1 * (j.v1z - j.bdz)) / m1
         k += 2 * nd
     if (p[P_ROT] != 0.0):
         inv_i = 1.0 / p[P_I]
@@ -465,77 +405,74 @@ def assemble(y, p, r1x, r1y, r1z, bx, by, bz, bdx, bdy, bdz, v1x, v1y, v1z,
 
 
 @njit
-def rhs(t, y, p, data, out):
-    """dy/dt of the reduced truss-cell state into ``out`` (eq. 19, 23)."""
-    j = joint_state(t, y, p, data)
-    assemble(y, p, j.r1x, j.r1y, j.r1z, j.bx, j.by, j.bz, j.bdx, j.bdy, j.bdz, j.v1x, j.v1y, j.v1z,
-             j.fx, j.fy, j.fz, j.tx, j.ty, j.tz, out)
+def joint_rhs(t, y, p, lay, data, out):
+    """dy/dt of the joint's block of the reduced state into ``out`` (eq. 19, 23)."""
+    j = joint_state(t, y, p, lay, data)
+    assemble(y, p, lay, j, j.fx, j.fy, j.fz, j.tx, j.ty, j.tz, out)
 
 
 @njit
-def gap(t, y, p, data):
-    """lambda(t, y) = |r2 - r1| - delta: contact starts/ends at its zeros (eq. 5)."""
-    return joint_state(t, y, p, data).lam
+def gap(t, y, p, lay, data):
+    """lambda(t, y) = |r2 - r1| - delta of the joint: contact starts/ends at its zeros (eq. 5)."""
+    return joint_state(t, y, p, lay, data).lam
 
 
 @njit
-def friction_relaxation_rate(t, y, p, data):
+def friction_relaxation_rate(t, y, p, lay, data):
     """kappa mu |F_n| / v_reg [1/s]: the rate at which the regularised Coulomb law relaxes a slip
     below v_reg (its stiffness near v_t = 0); 0 without contact or friction, or with a stick state."""
     if p[P_FRICTION] != friction.COULOMB or has_stick_state(p) or p[P_ROT] == 0.0:
         return 0.0                         # (with a stick state the slip law is not used below v_s)
-    s = joint_state(t, y, p, data)
+    s = joint_state(t, y, p, lay, data)
     if s.lam < 0.0:
         return 0.0
-    j = relative_motion(t, y, p, data)
+    j = relative_motion(t, y, p, lay, data)
     U = math.sqrt(j.dx * j.dx + j.dy * j.dy + j.dz * j.dz)
     fn = abs(s.fx * j.dx + s.fy * j.dy + s.fz * j.dz) / U
     return slip_inverse_mass(p) * data[D_MU] * fn / p[P_VREG]
 
 
-@njit
-def energy(t, y, p, data):
-    """Mechanical energy: kinetic + link springs + contact spring (potential of the clearance law)."""
-    return _energy(y, p, joint_state(t, y, p, data))
-
-
 @njit(inline="always")
-def _energy(y, p, j):
-    """``energy`` from the state and its ``JointState`` j."""
+def joint_energy(y, p, lay, j):
+    """The joint's share of the mechanical energy: its ball's and socket's kinetic energy, its ball's
+    link spring (to the anchor), the first socket's base spring (a later socket's base link is the
+    previous ball's) and the contact spring (potential of the clearance law); j its ``JointState``."""
     nd = int(p[P_ND])
+    o = lay[L_OFF]
     e = 0.0
+    anchored = lay[L_ANCHOR] >= 0
     for i in range(nd):
-        e += 0.5 * p[P_M] * y[nd + i] ** 2 + 0.5 * p[P_KS] * y[i] ** 2
+        a = (j.ax, j.ay, j.az)[i] if anchored else 0.0
+        e += 0.5 * p[P_M] * y[o + nd + i] ** 2 + 0.5 * p[P_KS] * (y[o + i] - a) ** 2
     if (p[P_DYN] != 0.0):
-        k = 2 * nd
+        k = o + 2 * nd
         base = (j.bx, j.by, j.bz)
+        first = lay[L_BASE] < 0
         for i in range(nd):
-            e += 0.5 * p[P_M1] * y[k + nd + i] ** 2 + 0.5 * p[P_K1] * (y[k + i] - base[i]) ** 2
-    w2x, w2y, w2z = spins(y, p)
+            if first:
+                e += 0.5 * p[P_M1] * y[k + nd + i] ** 2 + 0.5 * p[P_K1] * (y[k + i] - base[i]) ** 2
+            else:
+                e += 0.5 * p[P_M1] * y[k + nd + i] ** 2
+    w2x, w2y, w2z = spins(y, p, lay)
     e += 0.5 * p[P_I] * (w2x * w2x + w2y * w2y + w2z * w2z)
     e += contact.contact_potential(p[P_CONTACT], j.lam, j.kp, p[P_EXP])   # Kp(n) when it varies
     return e
 
 
-# ---- output columns of ``outputs`` ----------------------------------------------------------
+# ---- output columns of ``outputs`` (per joint) -----------------------------------------------
 O_SOCKET, O_FORCE, O_TORQUE, O_EXCITATION = 0, 3, 6, 9   # 3 columns each
 O_LAMBDA, O_ENERGY = 12, 13
 N_OUT = 14
 
 
-@njit
-def outputs(ts, Y, p, data, out):
-    """Per sample: socket position, force, torque, excitation, lambda, energy -> out (N, N_OUT).
-
-    Each sample is its own phase reference, so an output does not depend on where the last
-    integration interval started (the node's per-sample and ``simulate``'s block outputs agree)."""
-    for i in range(ts.shape[0]):
-        set_phase_reference(ts[i], data)
-        j = joint_state(ts[i], Y[i], p, data)
-        o = out[i]
-        o[O_SOCKET], o[O_SOCKET + 1], o[O_SOCKET + 2] = j.r1x, j.r1y, j.r1z
-        o[O_FORCE], o[O_FORCE + 1], o[O_FORCE + 2] = j.fx, j.fy, j.fz
-        o[O_TORQUE], o[O_TORQUE + 1], o[O_TORQUE + 2] = j.tx, j.ty, j.tz
-        o[O_EXCITATION], o[O_EXCITATION + 1], o[O_EXCITATION + 2] = j.bx, j.by, j.bz
-        o[O_LAMBDA] = j.lam
-        o[O_ENERGY] = _energy(Y[i], p, j)
+@njit(inline="always")
+def joint_outputs(t, y, p, lay, data, row):
+    """One joint's outputs at (t, y) into ``row``: socket position, force, torque, excitation
+    (the socket's base: the excitation, or the previous ball), lambda, its share of the energy."""
+    j = joint_state(t, y, p, lay, data)
+    row[O_SOCKET], row[O_SOCKET + 1], row[O_SOCKET + 2] = j.r1x, j.r1y, j.r1z
+    row[O_FORCE], row[O_FORCE + 1], row[O_FORCE + 2] = j.fx, j.fy, j.fz
+    row[O_TORQUE], row[O_TORQUE + 1], row[O_TORQUE + 2] = j.tx, j.ty, j.tz
+    row[O_EXCITATION], row[O_EXCITATION + 1], row[O_EXCITATION + 2] = j.bx, j.by, j.bz
+    row[O_LAMBDA] = j.lam
+    row[O_ENERGY] = joint_energy(y, p, lay, j)

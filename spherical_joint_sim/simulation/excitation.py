@@ -8,7 +8,7 @@
 
 The source is chosen in one place (:func:`make_source`) and made anew for every run
 (``Simulation.reset``). Each source writes its own kernel inputs into the run's data array
-(``physics.truss_cell.D_EX*``, the excitation ``c + v (t - t0) + a sin(w t)``): ``start`` at the
+(``physics.layout.D_EX*`` of joint 1's row, the excitation ``c + v (t - t0) + a sin(w t)``): ``start`` at the
 beginning of a run and after a run-time parameter change, ``write_interval`` before each output
 interval of a sampled source.
 """
@@ -20,7 +20,10 @@ from ..core.scene import Scene
 from ..physics import truss_cell as tc
 
 
-def _write(data: np.ndarray, c=0.0, v=0.0, t0: float = 0.0, a=0.0, w: float = 0.0) -> None:
+def _write(D: np.ndarray, c=0.0, v=0.0, t0: float = 0.0, a=0.0, w: float = 0.0) -> None:
+    """The excitation c + v (t - t0) + a sin(w t) into the run's data: row 0, joint 1's (the excitation
+    moves the first socket, or its base)."""
+    data = D[0]
     data[tc.D_EXC:tc.D_EXC + 3] = c
     data[tc.D_EXV:tc.D_EXV + 3] = v
     data[tc.D_EXT0] = t0

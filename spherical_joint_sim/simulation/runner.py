@@ -15,16 +15,17 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from ..core.arma import rng_streams
+from ..core.arma import friction_streams, rng_streams
 from .excitation import HeldInput, make_source
 from ..integrators import IntegrationError, SolverOptions, get_method
 from ..integrators.base import past
-from ..physics import TrussCellModel
+from ..physics import TrussModel
+from ..physics import truss as tr
 from ..physics import truss_cell as tc
 from ..core.samples import Samples
 from ..core import jit
 from ..core.parameters import PARAMETERS, ParameterError
-from ..core.scene import PENETRATION_LIMIT_CLEARANCES, Scene, penetration_limit
+from ..core.scene import PENETRATION_LIMIT_CLEARANCES, Scene
 
 
 log = logging.getLogger(__name__)
@@ -43,7 +44,7 @@ class Simulation:
     def __init__(self, scene: Scene, method=None, reduce: bool = True):
         self.scene = scene
         self._reduce = reduce
-        self.model = TrussCellModel(scene, reduce=reduce)
+        self.model = TrussModel(scene, reduce=reduce)
         self.method = get_method(method or scene["solver.method"])(self.model, SolverOptions.from_scene(scene))
         self.dt = scene.sample_interval
         self._compiled = False             # the kernels' first call (compile or cache load) is ahead
@@ -53,9 +54,10 @@ class Simulation:
     def reset(self) -> None:
         """Back to t = 0 and the initial state, with the same random streams and a fresh integrator."""
         self.method.reset()
-        ex_rng, self._friction_rng = rng_streams(self.scene["excitation.seed"])
+        ex_rng, _ = rng_streams(self.scene["excitation.seed"])
+        self._friction_rngs = friction_streams(self.scene["excitation.seed"], self.model.joints)
         self.source = make_source(self.scene, ex_rng)
-        self.data = self.model.new_data()           # per-run kernel inputs (truss_cell.D_*)
+        self.data = self.model.new_data()           # per-run kernel inputs (layout.D_*), a row per joint
         self.source.start(self.data)
         self.source.write_interval(0, self.dt, self.data)   # the t = 0 sample sees the first segment's start
         self.k = 0
@@ -76,6 +78,11 @@ class Simulation:
     @property
     def _random_friction(self) -> bool:
         return self.model.layout.rotation and self.scene["joint.friction_variation"] > 0.0
+
+    @property
+    def joints(self) -> int:
+        """N, the joints of the run's truss (1: the cell)."""
+        return self.model.joints
 
     def set_input(self, displacement) -> None:
         """Excitation topic input (``excitation.source: topic``), held until the next call."""
@@ -108,9 +115,9 @@ class Simulation:
         type(self.method)(self._model_for(scene), SolverOptions.from_scene(scene))   # what it refuses
         return scene
 
-    def _model_for(self, scene: Scene) -> TrussCellModel:
+    def _model_for(self, scene: Scene) -> TrussModel:
         """The model of a changed scene with this run's state layout (its structure cannot change)."""
-        return TrussCellModel(scene, reduce=self._reduce, rotation=self.model.layout.rotation)
+        return TrussModel(scene, reduce=self._reduce, rotation=self.model.layout.rotation)
 
     def update(self, changes: dict) -> Scene:
         """Run-time parameter changes (only those marked runtime), effective from the current time.
@@ -122,17 +129,17 @@ class Simulation:
         self.method.rebind(self.model, SolverOptions.from_scene(scene))
         self.source.configure(scene)
         self.source.start(self.data)
-        self.data[tc.D_MU] = self.model.friction_coefficient
+        self.data[:, tc.D_MU] = self.model.friction_coefficients
         return scene
 
     # ---- stepping ------------------------------------------------------------------------------
     def _begin_interval(self) -> None:
         """The per-interval inputs of interval k: the source's segment, the random friction."""
         self.source.write_interval(self.k, self.dt, self.data)
-        if self._random_friction:        # eq. 26, drawn once per output interval, clipped at 0
-            mu = self.model.friction_coefficient + \
-                self.scene["joint.friction_variation"] * self._friction_rng.standard_normal()
-            self.data[tc.D_MU] = max(mu, 0.0)
+        if self._random_friction:        # eq. 26, drawn once per output interval per joint, clipped at 0
+            spread, mu_c = self.scene["joint.friction_variation"], self.model.P[:, tc.P_MU]
+            for k, rng in enumerate(self._friction_rngs):
+                self.data[k, tc.D_MU] = max(mu_c[k] + spread * rng.standard_normal(), 0.0)
 
     def _finish_interval(self, deadline) -> bool:
         """Advance to t_k+1 from t_k or from where a deadline stopped the last call; False when the
@@ -226,7 +233,7 @@ class Simulation:
         k0 = self.k
         if self.varies_per_interval:   # excitation segment or mu change per interval: outputs per sample
             Y = np.empty((n, self.y.size))
-            out = np.empty((n, tc.N_OUT))
+            out = np.empty((n, self.joints, tc.N_OUT))
             done = 0
             while done < n and not (done and past(deadline)):
                 if self._t_inside is None:
@@ -234,7 +241,8 @@ class Simulation:
                 if not self._finish_interval(deadline):
                     break
                 Y[done] = self.y
-                tc.outputs(np.array([self.t]), Y[done:done + 1], self.model.p, self.data, out[done:done + 1])
+                tr.outputs(np.array([self.t]), Y[done:done + 1], self.model.P, self.model.L, self.data,
+                           out[done:done + 1])
                 done += 1
             Y, out = Y[:done], out[:done]
             ts = (k0 + 1 + np.arange(done)) * self.dt
@@ -261,16 +269,17 @@ class Simulation:
     def _check_bounded(self, ts, out) -> None:
         """Stop a run whose ball left the socket by ``PENETRATION_LIMIT_CLEARANCES`` clearances or whose
         outputs are not finite, instead of producing numbers nobody should read."""
-        lam = out[:, tc.O_LAMBDA]
-        bad = ~np.isfinite(out).all(axis=1)
-        if self.scene["joint.contact_stiffness"] > 0.0:   # without a contact spring the ball may roam
-            bound = penetration_limit(self.scene.values)
-            bad |= ~(lam <= bound)
+        lam = out[:, :, tc.O_LAMBDA]
+        bad = ~np.isfinite(out).all(axis=2)
+        kp, delta = self.model.P[:, tc.P_KP], self.model.P[:, tc.P_DELTA]
+        bound = np.maximum(PENETRATION_LIMIT_CLEARANCES * delta, self.scene["joint.ball_radius"])
+        bad |= (kp > 0.0) & ~(lam <= bound)           # without a contact spring the ball may roam
         if bad.any():
-            i = int(np.argmax(bad))
-            force = np.linalg.norm(out[i, tc.O_FORCE:tc.O_FORCE + 3])
+            i, k = np.unravel_index(int(np.argmax(bad)), bad.shape)
+            force = np.linalg.norm(out[i, k, tc.O_FORCE:tc.O_FORCE + 3])
+            where = f" of joint {k + 1}" if self.joints > 1 else ""
             raise DivergenceError(
-                f"the run diverged at t = {ts[i]:.9g} s: the ball is {lam[i]:.3g} m outside the socket, "
+                f"the run diverged at t = {ts[i]:.9g} s: the ball{where} is {lam[i, k]:.3g} m outside the socket, "
                 f"force {force:.3g} N (bound: {PENETRATION_LIMIT_CLEARANCES:g} clearances and the ball's radius, "
                 "finite numbers). Check the excitation, spins and contact parameters, or use another "
                 "solver.method")
@@ -295,25 +304,33 @@ class Simulation:
 
     # ---- outputs -------------------------------------------------------------------------------
     def _outputs(self, ts, Y) -> np.ndarray:
-        out = np.empty((ts.shape[0], tc.N_OUT))
-        tc.outputs(ts, np.ascontiguousarray(Y), self.model.p, self.data, out)
+        """(n, joints, N_OUT) outputs of the samples (``truss.outputs``)."""
+        out = np.empty((ts.shape[0], self.joints, tc.N_OUT))
+        tr.outputs(ts, np.ascontiguousarray(Y), self.model.P, self.model.L, self.data, out)
         return out
 
     def _samples(self, ts, Y, out) -> Samples:
-        m, L = self.model, self.model.layout
+        """The block's ``Samples``: (n, 3) per vector for a cell, (n, joints, 3) for a truss."""
+        m = self.model
+
+        def per_joint(values) -> np.ndarray:
+            return values[0] if m.joints == 1 else np.stack(values, axis=1)
+
+        joints = range(m.joints)
         return Samples(
             t=ts,
-            ball_position=m.full_vectors(Y, L.r2),
-            ball_orientation=m.ball_orientation(ts, Y),
-            ball_velocity=m.full_vectors(Y, L.v2),
-            ball_angular_velocity=m.ball_angular_velocity(Y),
-            socket_position=out[:, tc.O_SOCKET:tc.O_SOCKET + 3].copy(),
-            socket_orientation=m.socket_orientation(ts),
-            force=out[:, tc.O_FORCE:tc.O_FORCE + 3].copy(),
-            torque=out[:, tc.O_TORQUE:tc.O_TORQUE + 3].copy(),
-            excitation=out[:, tc.O_EXCITATION:tc.O_EXCITATION + 3].copy(),
-            penetration=out[:, tc.O_LAMBDA].copy(),
-            energy=out[:, tc.O_ENERGY].copy(),
+            ball_position=per_joint([m.full_vectors(Y, m.layouts[k].r2) for k in joints]),
+            ball_orientation=per_joint([m.ball_orientation(ts, Y, k) for k in joints]),
+            ball_velocity=per_joint([m.full_vectors(Y, m.layouts[k].v2) for k in joints]),
+            ball_angular_velocity=per_joint([m.ball_angular_velocity(Y, k) for k in joints]),
+            socket_position=per_joint([out[:, k, tc.O_SOCKET:tc.O_SOCKET + 3].copy() for k in joints]),
+            socket_orientation=m.socket_orientation(ts) if m.joints == 1 else
+            np.repeat(m.socket_orientation(ts)[:, None, :], m.joints, axis=1),
+            force=per_joint([out[:, k, tc.O_FORCE:tc.O_FORCE + 3].copy() for k in joints]),
+            torque=per_joint([out[:, k, tc.O_TORQUE:tc.O_TORQUE + 3].copy() for k in joints]),
+            excitation=out[:, 0, tc.O_EXCITATION:tc.O_EXCITATION + 3].copy(),
+            penetration=out[:, 0, tc.O_LAMBDA].copy() if m.joints == 1 else out[:, :, tc.O_LAMBDA].copy(),
+            energy=out[:, 0, tc.O_ENERGY].copy() if m.joints == 1 else out[:, :, tc.O_ENERGY].sum(axis=1),
         )
 
 
