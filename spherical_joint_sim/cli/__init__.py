@@ -15,6 +15,7 @@ SUBCOMMANDS = {
     "sweep": ("spherical_joint_sim.cli.sweep", "stochastic parametric study (Monte Carlo runs per point)"),
     "bench": ("spherical_joint_sim.cli.bench", "speed against error of every method, beside peers"),
     "patterns": ("spherical_joint_sim.cli.patterns", "contact pattern of a run: contacts, frequency components, Fig. 4"),
+    "modes": ("spherical_joint_sim.cli.modes", "natural modes of the truss linearised about rest (joints open, closed)"),
     "warmup": ("spherical_joint_sim.cli.warmup", "compile the kernels into this machine's cache now"),
     "node": ("spherical_joint_sim.cli.node", "the ROS 2 node (as ros2 run spherical_joint_sim node)"),
     "replay": ("spherical_joint_sim.cli.replay", "republish a recording (as ros2 run spherical_joint_sim replay)"),
