@@ -1,11 +1,13 @@
 """``simulate --params FILE --duration S --out run.{csv,mcap}``: the node's run without DDS."""
 from __future__ import annotations
 
+import math
+
 import sys
 from pathlib import Path
 
 from ..core.csvfile import format_rows
-from ..core.samples import CSV_HEADER
+from ..core.samples import csv_header
 from ..core.parameters import ParameterError
 from ..core.scene import Scene
 from ..integrators import IntegrationError
@@ -58,7 +60,10 @@ def open_writer(path: Path, scene: Scene):
     """A writer with ``write(samples)`` and ``close()`` for the file's extension."""
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        return CsvWriter(path)
+        return CsvWriter(path, scene.joints)
+    if suffix == ".mcap" and scene.joints > 1:
+        raise ValueError(f"--out {str(path)!r}: recordings of a truss (truss.cells = {scene.joints}) are not "
+                         "written yet; use a .csv")
     if suffix == ".mcap":
         from ..recording import McapRecorder
         return McapRecorder(path, scene.to_parameters())
@@ -66,15 +71,15 @@ def open_writer(path: Path, scene: Scene):
 
 
 class CsvWriter:
-    """Streams rows ``CSV_HEADER`` (one per output sample), a block per write (formatted first, then
+    """Streams rows under ``csv_header(joints)`` (one per output sample), a block per write (formatted first, then
     written in one call). Each value is decimal digits that read back to the same float64: the shortest
     such digits for ~99.8 % of values, up to 17 significant digits otherwise, never an inexact one
     (:func:`spherical_joint_sim.core.csvfile.format_rows`); Python ``repr``'s layout (``0.00015``,
     ``1.5e-05``, ``0.0``)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, joints: int = 1):
         self._file = open(path, "wb")
-        self._file.write(CSV_HEADER.encode("ascii") + b"\n")
+        self._file.write(csv_header(joints).encode("ascii") + b"\n")
 
     def write(self, samples) -> None:
         self._file.write(format_rows(samples.csv_rows()))
@@ -105,14 +110,16 @@ def run(args) -> int:
     progress = ProgressBar("simulate", enabled=True if args.progress else None)
     keep = [] if args.plot else None
     from ..analysis.patterns import ContactSampling
-    sampling = ContactSampling(scene["joint.clearance"], scene["node.rate"], dict(scene.values))
+    samplings = [ContactSampling(c, scene["node.rate"], dict(scene.values)) for c in scene.per_joint("clearance")]
     written = 0                                 # samples whose write returned (a block is one write)
     try:
         with stop_signals_raise():
             for block in sim.run(args.duration, progress=progress):
                 writer.write(block)
                 written += len(block)
-                sampling.add(block.ball_position, block.socket_position)
+                for k, sampling in enumerate(samplings):      # (each joint of a truss)
+                    joint = block.joint(k)
+                    sampling.add(joint.ball_position, joint.socket_position)
                 if keep is not None:
                     keep.append(block)
     except KeyboardInterrupt:                   # (finally closes the file)
@@ -133,7 +140,7 @@ def run(args) -> int:
         raise OSError(exc.errno, f"writing {out}: {exc.strerror} (the file is incomplete)") from None
     print(f"wrote {written} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
           f"method {scene['solver.method']}) to {out.resolve()}")
-    unresolved = sampling.note
+    unresolved = min(samplings, key=lambda s: s.median if s.median == s.median else math.inf).note
     if keep is not None:
         from ..analysis.plots import contact_pattern
         from ..core.samples import Samples

@@ -56,6 +56,12 @@ def _centre(t, y, P, L, D, k):
     return lam + P[k, tc.P_DELTA] < 1e-9
 
 
+@njit(inline="always")
+def _difference(value):
+    """The forward difference's step for a state component."""
+    return 1.5e-8 * max(abs(value), 1e-3)
+
+
 @njit
 def jacobian(t, y, f0, P, L, D, modes, J, ft, ytmp, ftmp):
     """Forward-difference df/dy (columns, dense) and df/dt; returns the number of evaluations."""
@@ -63,7 +69,7 @@ def jacobian(t, y, f0, P, L, D, modes, J, ft, ytmp, ftmp):
     for j in range(n):
         ytmp[j] = y[j]
     for j in range(n):
-        d = 1.5e-8 * max(abs(y[j]), 1e-3)
+        d = _difference(y[j])
         ytmp[j] = y[j] + d
         rhs_mode(t, ytmp, P, L, D, modes, ftmp)
         ytmp[j] = y[j]
@@ -110,7 +116,7 @@ def band_jacobian(t, y, f0, P, L, D, modes, J, ku, ft, ytmp, ftmp):
             for k in range(group, N, 3):          # perturb column `local` of every block in the group
                 if local < L[k, L_SIZE]:
                     c = L[k, L_OFF] + local
-                    ytmp[c] = y[c] + 1.5e-8 * max(abs(y[c]), 1e-3)
+                    ytmp[c] = y[c] + _difference(y[c])
                     any_column = True
             if not any_column:
                 continue
@@ -119,7 +125,7 @@ def band_jacobian(t, y, f0, P, L, D, modes, J, ku, ft, ytmp, ftmp):
             for k in range(group, N, 3):
                 if local < L[k, L_SIZE]:
                     c = L[k, L_OFF] + local
-                    d = ytmp[c] - y[c]
+                    d = _difference(y[c])
                     ytmp[c] = y[c]
                     for b in range(max(k - 1, 0), min(k + 2, N)):   # the rows it can reach
                         for i in range(L[b, L_OFF], L[b, L_OFF] + L[b, L_SIZE]):
