@@ -62,6 +62,29 @@ FILE_CASES = [
      [], ["joint.friction_regularization", "paper_euler"]),
     ("printed law unregularised", _params("model:\n  friction: paper\njoint:\n  friction_regularization: 0.0"),
      [], ["joint.friction_regularization", "paper"]),
+    ("repeated group", _params("joint:\n  clearance: 2.0e-3\njoint:\n  ball_radius: 0.02"), [],
+     ["'joint'", "twice", "line 5"]),
+    ("repeated name", _params("joint:\n  clearance: 2.0e-3\n  clearance: 1.0e-3"), [], ["'clearance'", "twice"]),
+    ("deep flow nesting", "a: " + "[" * 3000 + "]" * 3000 + "\n", [], ["nested deeper than"]),
+    ("deep block nesting", "".join(" " * i + f"k{i}:\n" for i in range(200)), [], ["nested deeper than"]),
+    ("400-digit integer", _params("joint:\n  clearance: " + "9" * 400), [], ["joint.clearance", "400 digits"]),
+    ("400-digit integer in a vector", _params("ball:\n  initial_velocity: [" + "9" * 400 + ", 0, 0]"), [],
+     ["ball.initial_velocity", "400 digits"]),
+    ("5000-digit integer", _params("excitation:\n  seed: " + "9" * 5000), [], ["digits"]),
+    ("huge MA coefficient", _params("excitation:\n  source: arma\n  arma_ma: [1.0e300]"), [],
+     ["excitation.arma_ma", "float range"]),
+    ("integers and floats in a list", _params("excitation:\n  direction: [0, 0.6, 0.8]"), [],
+     ["excitation.direction", "mixes integers and floats", "[0.0, 0.6, 0.8]"]),
+    ("section of another node only", "/other_node:\n  ros__parameters:\n    joint: {clearance: 2.0e-3}\n", [],
+     ["no 'spherical_joint_sim: ros__parameters:'", "'/other_node'"]),
+]
+
+#: (id, how the parameters file is given: a special file, words the message must contain)
+SPECIAL_FILE_CASES = [
+    ("a FIFO", "fifo", ["FIFO", "not a regular file"]),
+    ("a device that never ends", "/dev/zero", ["/dev/zero", "character device"]),
+    ("standard input", "/dev/stdin", ["/dev/stdin", "not a regular file"]),
+    ("a directory", "dir", ["directory"]),
 ]
 
 #: (id, command-line words after the parameters file, words the message must contain)
@@ -131,6 +154,60 @@ def test_parameters_file_that_is_a_directory(tmp_path, capsys):
     code, err = _run(capsys, ["simulate", "--params", str(tmp_path), "--duration", "0.01",
                               "--out", str(tmp_path / "run.csv")])
     assert code == 2 and len(err) == 1 and "directory" in err[0], err
+
+
+def _special_file(tmp_path, kind: str) -> str:
+    if kind == "fifo":
+        os.mkfifo(tmp_path / "params.yaml")
+        return str(tmp_path / "params.yaml")
+    return str(tmp_path) if kind == "dir" else kind
+
+
+@pytest.mark.parametrize("kind, words", [c[1:] for c in SPECIAL_FILE_CASES], ids=[c[0] for c in SPECIAL_FILE_CASES])
+def test_special_parameters_file_is_refused_at_once(tmp_path, capsys, kind, words):
+    """A FIFO or standard input would block the read, /dev/zero never ends (it was read to a
+    MemoryError at 5.4 GB): refused as not a regular file, without reading."""
+    code, err = _run(capsys, ["simulate", "--params", _special_file(tmp_path, kind), "--duration", "0.01",
+                              "--out", str(tmp_path / "run.csv")])
+    assert code == 2 and len(err) == 1 and all(w in err[0] for w in words), err
+
+
+#: The node on bad input (before it runs: one line, exit 2): (id, parameters file body, a special
+#: file, or None for the good file; -p rules; words the message must contain)
+NODE_CASES = [
+    ("repeated group", _params("joint:\n  clearance: 2.0e-3\njoint:\n  ball_radius: 0.02"), [], ["'joint'", "twice"]),
+    ("FIFO", "fifo", [], ["FIFO"]),
+    ("/dev/zero", "/dev/zero", [], ["character device"]),
+    ("deep nesting", "a: " + "[" * 3000 + "]" * 3000 + "\n", [], ["nested deeper than"]),
+    ("400-digit integer", _params("joint:\n  clearance: " + "9" * 400), [], ["joint.clearance", "400 digits"]),
+    ("huge MA coefficient", None, ["excitation.source:=arma", "excitation.arma_ma:=[1.0e300]"],
+     ["excitation.arma_ma", "float range"]),
+    ("record into a CSV", None, ["node.record:=x.csv"], ["node.record", ".mcap"]),
+    ("unstable paper_euler step", None, ["solver.method:=paper_euler", "solver.time_step:=1e-3"],
+     ["solver.time_step", "stability limit"]),
+]
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("body, rules, words", [c[1:] for c in NODE_CASES], ids=[c[0] for c in NODE_CASES])
+def test_bad_input_to_the_node_is_one_line_exit_2(tmp_path, subprocess_env, default_params_file, body, rules, words):
+    import subprocess
+    import sys
+    if body is None:
+        path = str(default_params_file)
+    elif body in ("fifo", "/dev/zero"):
+        path = _special_file(tmp_path, body)
+    else:
+        path = str(tmp_path / "params.yaml")
+        (tmp_path / "params.yaml").write_text(body)
+    cmd = [sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file", path]
+    for rule in rules:
+        cmd += ["-p", rule]
+    result = subprocess.run(cmd, env=subprocess_env, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    lines = [line for line in (result.stdout + result.stderr).splitlines() if "invalid parameters" in line]
+    assert result.returncode == 2 and len(lines) == 1, result.stdout + result.stderr
+    assert "Traceback" not in result.stderr and all(w in lines[0] for w in words), lines[0]
+    assert not (tmp_path / "x.csv").exists()
 
 
 @pytest.mark.parametrize("args, words", [

@@ -325,9 +325,9 @@ def test_parameters_declared_and_changed_at_run_time(start_node, probe):
     got = probe.wait(probe.params.get_parameters(["excitation.arma_ma"])).values
     assert [(v.type, list(v.double_array_value)) for v in got] == [(Parameter.Type.DOUBLE_ARRAY.value, [])]
     # every declared name has a value (what `ros2 param dump` asks for)
-    from spherical_joint_sim.ros.parameters import TABLE
+    from spherical_joint_sim.core.parameters import PARAMETERS
     names = list(probe.wait(probe.params.list_parameters()).result.names)
-    assert set(TABLE) <= set(names)
+    assert set(PARAMETERS) <= set(names)
     values = probe.wait(probe.params.get_parameters(names)).values
     assert len(values) == len(names) and all(v.type != Parameter.Type.NOT_SET.value for v in values)
     assert probe.wait(probe.params.get_parameters(["node.world_frame"])).values[0].string_value == "world"
@@ -427,6 +427,7 @@ def test_exception_in_a_step_leaves_a_readable_recording(tmp_path, default_param
     from mcap.reader import make_reader
 
     from spherical_joint_sim.ros import node as node_module
+    from spherical_joint_sim.ros.pacing import FREE_RUN_BATCH_SECONDS
     calls = []
     advance = node_module.SphericalJointSimNode._advance
 
@@ -444,7 +445,7 @@ def test_exception_in_a_step_leaves_a_readable_recording(tmp_path, default_param
                           "-p", "node.marker_rate:=0.0"])    # the sample topics only (markers are recorded too)
     with open(path, "rb") as stream:
         summary = make_reader(stream).get_summary()
-    batch = round(node_module.FREE_RUN_BATCH_SECONDS * scene_of(default_params_file)["node.rate"])
+    batch = round(FREE_RUN_BATCH_SECONDS * scene_of(default_params_file)["node.rate"])
     samples = 1 + 4 * batch                   # t = 0, then four batches before the failure
     assert summary.statistics.message_count == len(T.RECORDED_TOPICS) * samples
 
@@ -512,17 +513,17 @@ def test_free_run_publishes_every_sample(default_params_file, context):
     assert not node.realtime and node.pacing is None
     try:
         sent = []
-        node.sample_pubs = tuple((topic, SimpleNamespace(handle=_FakeHandle(topic, sent)))
-                                 for topic, _ in node.sample_pubs)
+        node.out.sample_pubs = tuple((topic, SimpleNamespace(handle=_FakeHandle(topic, sent)))
+                                     for topic, _ in node.out.sample_pubs)
         for _ in range(3):
-            node.on_free_run()                 # batches for 10 ms of wall time each
+            node.driver.on_free_run()          # a batch each (no stepping thread: driven here)
         node._advance(7)                       # and a block of another length
         n = node.samples - 1                   # the t = 0 sample went to the real publishers
     finally:
         node.close()
         node.destroy_node()
     topics = (T.WRENCH, T.BALL_POSE, T.SOCKET_POSE)
-    assert n > 3 * node.batch and len(sent) == 3 * n
+    assert n > 3 * node.driver.batch and len(sent) == 3 * n
     assert [topic for topic, _ in sent] == list(topics) * n
     scene = scene_of(default_params_file, node__realtime=False)
     dt_ns = int(T.stamp_ns(scene.sample_interval))
@@ -547,6 +548,7 @@ def test_package_log_goes_to_the_node_alone_while_it_lives(default_params_file, 
     import logging
 
     from spherical_joint_sim.ros import node as node_module
+    from spherical_joint_sim.ros.log import ToRclpyLog
     log = logging.getLogger("spherical_joint_sim")
     before = (log.handlers[:], log.level, log.propagate)
     argv = ["node", "--ros-args", "--params-file", str(default_params_file), "-p", "node.realtime:=false",
@@ -554,7 +556,7 @@ def test_package_log_goes_to_the_node_alone_while_it_lives(default_params_file, 
     for _ in range(2):
         node = node_module.SphericalJointSimNode(argv, context=context, cli_args=argv[1:])
         try:
-            assert [type(h) for h in log.handlers] == [node_module._ToRclpyLog] and not log.propagate
+            assert [type(h) for h in log.handlers] == [ToRclpyLog] and not log.propagate
         finally:
             node.close()
             node.destroy_node()
@@ -565,7 +567,8 @@ def test_payload_buffers_are_the_recorders_bytes(default_params_file):
     """The node's preallocated serialization gives cdr_payloads' bytes, for every block length and
     when a length's buffers are reused; namespaced frames too."""
     from spherical_joint_sim.recording import cdr_payloads
-    from spherical_joint_sim.ros.node import PayloadBuffers, select_rows
+    from spherical_joint_sim.ros.publishing import PayloadBuffers
+    from spherical_joint_sim.simulation.supervisor import select_rows
     samples = simulate(scene_of(default_params_file), 0.12)
     for frames in (T.sample_frames(), T.sample_frames("cell1/world", "cell1/socket")):
         payloads = PayloadBuffers(frames)
@@ -688,47 +691,24 @@ def test_disk_warning_and_shutdown_report(tmp_path):
 
 
 def test_command_line_parameter_names(tmp_path):
-    """The names the node checks for typos: the params-file sections rcl applies to the node (its
-    fully qualified name, a key from the root, * and ** globs) and every -p."""
-    from spherical_joint_sim.ros.parameters import override_names
+    """The names the node checks for typos: the params-file sections that apply to the node (its
+    fully qualified name, a key from the root, * and ** globs, its plain name under any
+    namespace, as the README promises) and every -p; each file read once."""
+    from spherical_joint_sim.ros.parameters import parse_command_line
     f = tmp_path / "p.yaml"
     f.write_text("spherical_joint_sim:\n  ros__parameters:\n    joint: {clearance: 1.0e-3}\n"
                  "/cell1/spherical_joint_sim:\n  ros__parameters:\n    ball: {mass: 0.1}\n"
                  "/**:\n  ros__parameters:\n    use_sim_time: false\n"
                  "/other:\n  ros__parameters:\n    not_ours: 1\n")
     argv = ["node", "--ros-args", "--params-file", str(f), "-p", "node.rate:=500.0", "--", "plain"]
-    assert set(override_names(argv, "/spherical_joint_sim")) == {"joint.clearance", "use_sim_time", "node.rate"}
-    assert set(override_names(argv, "/cell1/spherical_joint_sim")) == {"ball.mass", "use_sim_time", "node.rate"}
-    assert override_names(["node", "-p", "x:=1"], "/spherical_joint_sim") == {}   # not inside --ros-args
-
-
-def test_node_only_parameters_survive_their_move_into_the_table(python, subprocess_env):
-    """When core.parameters.PARAMETERS gains node.marker_rate, node.qos_reliability and
-    node.world_frame (the lines the report asks for), the bridge takes them from the table and the
-    node still gets their values (a subprocess: the table is patched there only)."""
-    script = '''
-import rclpy
-from rclpy.node import Node
-from spherical_joint_sim.core import parameters as CP
-for spec in [CP._p("node.marker_rate", "float", 10.0, "markers", "Hz", low=0.0, high=1.0e4),
-             CP._p("node.qos_reliability", "str", "reliable", "qos", choices=("reliable", "best_effort")),
-             CP._p("node.world_frame", "str", "", "frame")]:
-    CP.PARAMETERS[spec.name] = spec
-from spherical_joint_sim.ros import parameters as P
-assert P.ROS_ONLY == {}, P.ROS_ONLY
-argv = ["x", "--ros-args", "-p", "node.marker_rate:=25.0", "-r", "__ns:=/cell2"]
-rclpy.init(args=argv)
-node = Node("spherical_joint_sim", allow_undeclared_parameters=True)
-scene, ros = P.declare_all(node, argv)
-assert ros == {"node.marker_rate": 25.0, "node.qos_reliability": "reliable",
-               "node.world_frame": "cell2/world", "node.socket_frame": "cell2/socket"}, ros
-assert scene["node.marker_rate"] == 25.0
-assert node.get_parameter("node.world_frame").value == "cell2/world"
-print("ok")
-'''
-    result = subprocess.run([python, "-c", script], env=subprocess_env, capture_output=True, text=True,
-                            timeout=120)
-    assert result.returncode == 0 and "ok" in result.stdout, result.stdout + result.stderr
+    parsed = parse_command_line(argv)
+    assert set(parsed.given("/spherical_joint_sim")) == {"joint.clearance", "use_sim_time", "node.rate"}
+    # the plain name applies in /cell1 too (rcl would take it from the root only: the README's
+    # `--params-file config/truss_cell.yaml -r __ns:=/cell1` ran on the defaults, issue 22)
+    assert set(parsed.given("/cell1/spherical_joint_sim")) == {"joint.clearance", "ball.mass", "use_sim_time",
+                                                               "node.rate"}
+    assert parsed.rcl_args == ["node", "--ros-args", "-p", "node.rate:=500.0", "--", "plain"]   # no file for rcl
+    assert parse_command_line(["node", "-p", "x:=1"]).given("/spherical_joint_sim") == {}   # not inside --ros-args
 
 
 # ---- faults: nothing kills the node, nothing non-finite is published (issue 15) ------------------
@@ -780,7 +760,7 @@ def test_input_limit_from_the_scene_and_sequence_gaps(default_params_file):
 
 
 def test_non_finite_samples_are_found(default_params_file):
-    from spherical_joint_sim.ros.node import finite_rows, select_rows
+    from spherical_joint_sim.simulation.supervisor import finite_rows, select_rows
     samples = simulate(scene_of(default_params_file), 0.005)
     assert finite_rows(samples).all()
     samples.force[2, 1] = math.nan

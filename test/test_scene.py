@@ -108,3 +108,41 @@ def test_scene_is_frozen():
 def test_parameter_reference_is_current(repo_root):
     from spherical_joint_sim.core.parameters import parameter_table_markdown
     assert (repo_root / "docs" / "parameters.md").read_text() == parameter_table_markdown()
+
+
+@pytest.mark.parametrize("key, fqn, applies", [
+    ("spherical_joint_sim", "/spherical_joint_sim", True),
+    ("spherical_joint_sim", "/cell1/spherical_joint_sim", True),      # the plain name, any namespace
+    ("spherical_joint_sim", "/cellA", False),
+    ("/spherical_joint_sim", "/cell1/spherical_joint_sim", False),    # fully qualified: the root only
+    ("/cell1/spherical_joint_sim", "/cell1/spherical_joint_sim", True),
+    ("cell1/spherical_joint_sim", "/cell1/spherical_joint_sim", True),  # from the root, as rcl reads it
+    ("/**", "/a/b/cellA", True),
+    ("/**/spherical_joint_sim", "/a/b/spherical_joint_sim", True),
+    ("/*", "/cellA", True),
+    ("/*", "/cell1/cellA", False),
+    ("*", "/cellA", True),
+    ("/cell1/*", "/cell1/cellA", True),
+    ("/cell1/*", "/cell2/cellA", False),
+])
+def test_node_keys_of_a_parameters_file(key, fqn, applies):
+    from spherical_joint_sim.core.parameters import node_key_matches
+    assert node_key_matches(key, fqn) is applies
+
+
+def test_every_matching_section_applies_in_file_order(tmp_path):
+    """What the node and simulate both take from a file (one function): every section that applies
+    to the node, a later one winning; nested namespace maps are node keys too."""
+    from spherical_joint_sim.core.parameters import read_parameters_file, ros_parameters_from_file
+    path = tmp_path / "p.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    joint: {clearance: 2.0e-4, ball_radius: 0.02}\n"
+                    "spherical_joint_sim:\n  ros__parameters:\n    joint: {clearance: 5.0e-4}\n"
+                    "cell1:\n  spherical_joint_sim:\n    ros__parameters:\n      ball: {mass: 0.2}\n")
+    file = read_parameters_file(path)
+    assert [key for key, _ in file.sections] == ["/**", "spherical_joint_sim", "cell1/spherical_joint_sim"]
+    assert ros_parameters_from_file(path) == {"joint.clearance": 5e-4, "joint.ball_radius": 0.02}
+    assert file.values_for("/cell1/spherical_joint_sim") == {"joint.clearance": 5e-4, "joint.ball_radius": 0.02,
+                                                             "ball.mass": 0.2}
+    assert file.values_for("/cellA") == {"joint.clearance": 2e-4, "joint.ball_radius": 0.02}
+    assert Scene.from_yaml(path)["joint.clearance"] == 5e-4
+

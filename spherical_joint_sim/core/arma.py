@@ -116,11 +116,23 @@ class ArmaProcess:
         a_mat = np.eye(n, k=1)
         a_mat[:, 0] += phi
         b_vec = phi + theta
-        from scipy.linalg import solve_discrete_lyapunov   # here: scipy's import is ~0.5 s
-        cov = solve_discrete_lyapunov(a_mat, self.sigma ** 2 * np.outer(b_vec, b_vec))
+        cov = self._state_covariance(a_mat, b_vec)
         w, v = np.linalg.eigh(0.5 * (cov + cov.T))
         root = v * np.sqrt(np.clip(w, 0.0, None))
         return root @ self._rng.standard_normal(n)
+
+    def _state_covariance(self, a_mat: np.ndarray, b_vec: np.ndarray) -> np.ndarray:
+        """P = A P A' + s^2 B B'; ParameterError when it is beyond float64 (``arma_ma: [1e300]``,
+        where scipy's solver would raise a ValueError about infs)."""
+        from scipy.linalg import solve_discrete_lyapunov   # here: scipy's import is ~0.5 s
+        with np.errstate(all="ignore"):
+            q = self.sigma ** 2 * np.outer(b_vec, b_vec)
+            cov = solve_discrete_lyapunov(a_mat, q) if np.isfinite(q).all() else None
+        if cov is None or not np.isfinite(cov).all():
+            raise _error(f"excitation.arma_ar = {self.ar.tolist()}, excitation.arma_ma = {self.ma.tolist()}, "
+                         f"excitation.arma_sigma = {self.sigma:g}: the ARMA excitation's variance is beyond "
+                         "the float range (coefficients too large)")
+        return cov
 
     # -- sampling ------------------------------------------------------------------------------
     def draw(self, n: int) -> np.ndarray:

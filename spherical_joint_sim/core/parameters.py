@@ -12,7 +12,10 @@ file (``node_name: ros__parameters:`` with nested maps, i.e. dotted names)::
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -188,13 +191,31 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _shown(value: Any, limit: int = 60) -> str:
+    """``repr`` of a value for a message, cut to ``limit`` characters (a 400-digit integer, a
+    5000-item list)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10 ** limit:
+        return f"an integer of {len(str(abs(value)))} digits"
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + " ..."
+
+
+def _float(name: str, value: int | float) -> float:
+    """A number as a float; ParameterError for an integer beyond the float range (400 digits)."""
+    try:
+        return float(value)
+    except OverflowError:
+        raise ParameterError(f"{name} = {_shown(value)} is out of range: beyond the float range "
+                             f"(+-{sys.float_info.max:.3g})") from None
+
+
 def coerce(spec: ParamSpec, value: Any) -> Any:
     """Check one value against its spec; return it in canonical Python form or raise ParameterError."""
     name = spec.name
     if spec.kind == "float":
         if not _is_number(value):
             raise ParameterError(f"{name}: expected a number [{spec.unit}], got {value!r} ({type(value).__name__})")
-        value = float(value)
+        value = _float(name, value)
         if not math.isfinite(value):
             raise ParameterError(f"{name}: must be finite, got {value!r}")
         too_low = spec.low is not None and (value <= spec.low if spec.low_open else value < spec.low)
@@ -206,7 +227,7 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ParameterError(f"{name}: expected an integer, got {value!r} ({type(value).__name__})")
         if (spec.low is not None and value < spec.low) or (spec.high is not None and value > spec.high):
-            raise ParameterError(f"{name} = {value!r} is out of range: allowed {spec.range_text()}")
+            raise ParameterError(f"{name} = {_shown(value)} is out of range: allowed {spec.range_text()}")
         return int(value)
     if spec.kind == "bool":
         if not isinstance(value, bool):
@@ -220,8 +241,8 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
         return value
     if spec.kind in ("vec3", "floats"):
         if not isinstance(value, (list, tuple)) or not all(_is_number(v) for v in value):
-            raise ParameterError(f"{name}: expected a list of numbers, got {value!r}")
-        out = [float(v) for v in value]
+            raise ParameterError(f"{name}: expected a list of numbers, got {_shown(value)}")
+        out = [_float(name, v) for v in value]
         if not all(math.isfinite(v) for v in out):
             raise ParameterError(f"{name}: all components must be finite, got {value!r}")
         if spec.kind == "vec3" and len(out) != 3:
@@ -276,57 +297,204 @@ _Yaml12Loader.add_implicit_resolver(
     list("-+0123456789."))
 
 
-class _NoAliasLoader(_Yaml12Loader):
-    """Refuses aliases (``*name``): a parameters file has no use for them, and nested aliases expand
-    exponentially (a 426-byte file grew past 1.7 GB)."""
+class _ParametersLoader(_Yaml12Loader):
+    """Refuses what a parameters file has no use for and what would silently drop or hang:
+
+    * aliases (``*name``): nested aliases expand exponentially (a 426-byte file grew past 1.7 GB);
+    * a key given twice in one map (YAML would keep the last one: a second ``joint:`` group would
+      replace the first one's other keys);
+    * nesting deeper than ``MAX_NESTING`` levels (the composer recurses: ~3000 levels ended in a
+      RecursionError)."""
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._depth = 0
 
     def compose_node(self, parent, index):
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
             raise yaml.YAMLError(f"line {event.start_mark.line + 1}: YAML aliases (*{event.anchor}) are "
                                  "not supported in a parameters file")
-        return super().compose_node(parent, index)
+        self._depth += 1
+        try:
+            if self._depth > MAX_NESTING:
+                mark = self.peek_event().start_mark
+                raise yaml.YAMLError(f"line {mark.line + 1}: nested deeper than {MAX_NESTING} levels")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node, deep=False):
+        self.flatten_mapping(node)
+        first_line: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                seen = key in first_line
+            except TypeError:                   # unhashable: the base class names it
+                continue
+            if seen:
+                raise yaml.YAMLError(f"line {key_node.start_mark.line + 1}: key {key!r} is given twice in "
+                                     f"one map (first on line {first_line[key] + 1}); each name may "
+                                     "appear once")
+            first_line[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep)
 
 
 #: Largest parameters file read [bytes]: ours is ~2 kB.
 MAX_PARAMS_FILE_BYTES = 1 << 20
+#: Deepest nesting of maps and lists a parameters file may have (ours has 4).
+MAX_NESTING = 32
+#: What a file of each kind is called when it is refused as a parameters file.
+_NOT_REGULAR = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                (stat.S_ISSOCK, "a socket"))
 
 
 def load_yaml(text: str):
-    """A parameter value or file in YAML 1.2 number syntax, without aliases."""
-    return yaml.load(text, Loader=_NoAliasLoader)
+    """A parameter value or file in YAML 1.2 number syntax, without aliases or repeated keys."""
+    return yaml.load(text, Loader=_ParametersLoader)
 
 
-def ros_parameters_from_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
-    """The ``ros__parameters`` map of ``node_name`` (or ``/**``) in a ROS 2 parameters file."""
-    path = Path(path)
+def _read_regular_file(path: Path, limit: int) -> bytes:
+    """At most ``limit`` + 1 bytes of a regular file; ParameterError for anything else (a FIFO or
+    standard input would block, a device such as /dev/zero never ends, whatever its st_size says)."""
     name = repr(str(path))
     try:
-        if path.is_dir():
-            raise ParameterError(f"parameters file {name} is a directory")
-        if path.stat().st_size > MAX_PARAMS_FILE_BYTES:
-            raise ParameterError(f"parameters file {name} is larger than {MAX_PARAMS_FILE_BYTES} bytes")
-        doc = load_yaml(path.read_text(encoding="utf-8"))
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except FileNotFoundError:
         raise ParameterError(f"parameters file {name} does not exist") from None
-    except UnicodeDecodeError as exc:
-        raise ParameterError(f"parameters file {name} is not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise ParameterError(f"parameters file {name} cannot be read: {exc.strerror}") from None
+    try:
+        mode = os.fstat(fd).st_mode
+        for test, kind in _NOT_REGULAR:
+            if test(mode):
+                raise ParameterError(f"parameters file {name} is {kind}, not a regular file")
+        chunks, size = [], 0
+        while size <= limit:
+            chunk = os.read(fd, limit + 1 - size)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as exc:
+        raise ParameterError(f"parameters file {name} cannot be read: {exc.strerror}") from None
+    finally:
+        os.close(fd)
+    if size > limit:
+        raise ParameterError(f"parameters file {name} is larger than {limit} bytes")
+    return b"".join(chunks)
+
+
+def _list_problem(value) -> str | None:
+    """Why ROS refuses a list value (rcl's parser needs items of one type), for the one mix the
+    table would otherwise take (integers with floats); other lists are left to ``coerce``."""
+    if isinstance(value, list) and {type(v) for v in value} == {int, float}:
+        shown = ", ".join(repr(float(v)) for v in value)
+        return f"mixes integers and floats in a list {_shown(value)}: write [{shown}]"
+    return None
+
+
+def node_key_matches(key: str, fqn: str) -> bool:
+    """Whether a parameters file's node key applies to the node ``fqn`` (``/ns/name``): a plain
+    name (``spherical_joint_sim``) under any namespace; a key with a '/' by its fully qualified
+    name (taken from the root without a leading '/', as rcl does), ``*`` standing for one name
+    token and ``**`` for any number of them (``/**``: every node)."""
+    if "/" not in key and "*" not in key:
+        return fqn.rsplit("/", 1)[-1] == key
+    key = key if key.startswith("/") else "/" + key
+    pattern = "".join("(/[^/]+)*" if part == "**" else "/" + re.escape(part).replace(r"\*", "[^/]+")
+                      for part in key.split("/")[1:])
+    return re.fullmatch(pattern, fqn) is not None
+
+
+@dataclass(frozen=True)
+class ParametersFile:
+    """A ROS 2 parameters file, read and checked once: its node sections in file order (the node
+    key, nested namespace keys joined by '/'), each with its parameters as dotted names."""
+
+    path: str
+    sections: tuple[tuple[str, dict[str, Any]], ...]
+
+    def matching(self, fqn: str) -> list[str]:
+        """The keys of the sections that apply to node ``fqn``, in file order."""
+        return [key for key, _ in self.sections if node_key_matches(key, fqn)]
+
+    def values_for(self, fqn: str) -> dict[str, Any]:
+        """The parameters the file gives node ``fqn``: every matching section, later ones
+        overriding earlier ones (file order, as rcl applies them)."""
+        values: dict[str, Any] = {}
+        for key, params in self.sections:
+            if node_key_matches(key, fqn):
+                values.update(params)
+        return values
+
+    def describe_sections(self) -> str:
+        return ", ".join(repr(key) for key, _ in self.sections)
+
+
+def _node_sections(tree: Mapping, path: str, prefix: str = ""):
+    """(node key, flat parameters) of every ``ros__parameters`` map below ``tree``."""
+    for key, value in tree.items():
+        if not isinstance(key, str):
+            raise ParameterError(f"parameters file {path!r}: key {key!r} is not a name")
+        if key == "ros__parameters":
+            if not isinstance(value, Mapping):
+                raise ParameterError(f"parameters file {path!r}: '{prefix}.ros__parameters' is not a map")
+            params = flatten(value)
+            for name, v in params.items():
+                problem = _list_problem(v)
+                if problem is not None:
+                    raise ParameterError(f"parameters file {path!r}: {prefix}: {name} {problem}")
+            yield prefix, params
+        elif isinstance(value, Mapping):
+            yield from _node_sections(value, path, f"{prefix}/{key}" if prefix else key)
+        elif value is not None:
+            where = f"{prefix}/{key}" if prefix else key
+            raise ParameterError(f"parameters file {path!r}: '{where}' is outside any 'ros__parameters' "
+                                 f"map (expected '{NODE_NAME}: ros__parameters: ...')")
+
+
+def read_parameters_file(path: str | Path) -> ParametersFile:
+    """Read and check a ROS 2 parameters file once (ParameterError naming the file and what is
+    wrong): a regular file of at most ``MAX_PARAMS_FILE_BYTES``, UTF-8, YAML 1.2 numbers, no
+    aliases or repeated keys, at least one ``ros__parameters`` map."""
+    path = Path(path)
+    name = repr(str(path))
+    data = _read_regular_file(path, MAX_PARAMS_FILE_BYTES)
+    try:
+        doc = load_yaml(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"parameters file {name} is not UTF-8 text (byte {exc.start})") from None
     except yaml.YAMLError as exc:
         detail = " ".join(str(exc).split())
         raise ParameterError(f"parameters file {name} is not valid YAML: {detail}") from None
+    except (ValueError, RecursionError) as exc:   # an integer beyond Python's 4300 digits
+        raise ParameterError(f"parameters file {name} cannot be read as YAML: {' '.join(str(exc).split())}") from None
+    expected = f"'{NODE_NAME}: ros__parameters: ...'"
+    if doc is None:
+        raise ParameterError(f"parameters file {name} is empty (expected {expected})")
     if not isinstance(doc, Mapping):
-        raise ParameterError(f"parameters file {str(path)!r}: expected '{node_name}: ros__parameters: ...'")
-    for key in (node_name, "/" + node_name, "/**"):
-        section = doc.get(key)
-        if isinstance(section, Mapping) and "ros__parameters" in section:
-            params = section["ros__parameters"]
-            if not isinstance(params, Mapping):
-                raise ParameterError(f"parameters file {str(path)!r}: '{key}.ros__parameters' is not a map")
-            return dict(params)
-    raise ParameterError(f"parameters file {str(path)!r} has no '{node_name}: ros__parameters:' section "
-                         f"(top-level keys: {sorted(map(str, doc))})")
+        raise ParameterError(f"parameters file {name}: expected {expected}, got a {type(doc).__name__}")
+    sections = tuple(_node_sections(doc, str(path)))
+    if not sections:
+        raise ParameterError(f"parameters file {name} has no 'ros__parameters' section (expected {expected}; "
+                             f"top-level keys: {sorted(map(str, doc))})")
+    return ParametersFile(str(path), sections)
+
+
+def ros_parameters_from_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
+    """The parameters a ROS 2 parameters file gives node ``node_name`` in the root namespace, as
+    dotted names: the sections the node would apply (``ParametersFile.values_for``, so the node and
+    the offline tools read every file alike); ParameterError when none applies."""
+    file = read_parameters_file(path)
+    fqn = node_name if node_name.startswith("/") else "/" + node_name
+    if not file.matching(fqn):
+        raise ParameterError(f"parameters file {str(path)!r} has no '{node_name}: ros__parameters:' section "
+                             f"(nor '/**' or another key that applies to {fqn}); its sections: "
+                             f"{file.describe_sections()}")
+    return file.values_for(fqn)
 
 
 def parameter_table_markdown() -> str:

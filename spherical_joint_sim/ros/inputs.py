@@ -109,6 +109,31 @@ class InputWatch:
         self.last = time.monotonic()
         self.stale = False
 
+    def take(self, info, frame_id: str, u, limit: float, frames: tuple, log) -> bool:
+        """One message (``info``: its message info): the messages lost before it counted
+        (``SequenceGaps``), then checked (``input_problem``); whether it is accepted. Losses,
+        drops (at most once a second) and a resumed input are logged on ``log`` (an rclpy logger)."""
+        lost = self.gaps.seen(info)
+        if lost:
+            log.warning(f"{lost} excitation messages lost before the callback (queue overflow); "
+                        f"{self.lost} so far", throttle_duration_sec=1.0)
+        reason = input_problem(frame_id, u, limit, frames)
+        if reason is not None:
+            self.dropped[reason] += 1
+            log.warning(f"excitation message dropped: {reason} (frame_id {frame_id!r}, vector {u}); "
+                        f"{self.dropped_total} dropped so far", throttle_duration_sec=1.0)
+            return False
+        if self.accepted():
+            log.info("excitation input resumed")
+        return True
+
+    def stale_after(self, timeout: float, warn) -> bool:
+        """Whether the input is stale (no message for ``timeout`` s); ``warn(text)`` the first time."""
+        first = self.went_stale(timeout)
+        if first:
+            warn(f"no excitation message for {timeout:g} s: input decays to zero")
+        return first is not None
+
     def accepted(self) -> bool:
         """Count an accepted message; True when it ends a stale period."""
         self.received += 1

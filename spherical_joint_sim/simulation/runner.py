@@ -259,6 +259,15 @@ class Simulation:
         )
 
 
+    def fork(self) -> "Simulation":
+        """An independent copy of this run as it stands: state, time, per-run data, the method's
+        step-to-step state, the excitation source (an ARMA generator's filter state and random
+        stream) and the friction stream (eq. 26), so the copy steps to the same numbers as this run
+        would; stepping either leaves the other as it was (the node tries run-time changes on one).
+        The scene is frozen and shared."""
+        import copy
+        return copy.deepcopy(self, {id(self.scene): self.scene})
+
 def simulate(scene: Scene, duration: float, method=None, reduce: bool = True) -> Samples:
     """All samples of a run of ``duration`` seconds from t = 0 (t = 0 included)."""
     return Samples.concatenate(list(Simulation(scene, method, reduce=reduce).run(duration)))
