@@ -711,6 +711,57 @@ def test_command_line_parameter_names(tmp_path):
     assert parse_command_line(["node", "-p", "x:=1"]).given("/spherical_joint_sim") == {}   # not inside --ros-args
 
 
+
+@pytest.mark.parametrize("body, remaps, rules, clearance, warned", [
+    ("spherical_joint_sim:\n  ros__parameters:\n    joint: {clearance: 5.0e-4}\n", ["-r", "__ns:=/cell1"], [],
+     5e-4, False),
+    ("/**:\n  ros__parameters:\n    joint: {clearance: 5.0e-4}\n", ["-r", "__node:=cellA"], [], 5e-4, False),
+    ("cell1:\n  spherical_joint_sim:\n    ros__parameters:\n      joint: {clearance: 5.0e-4}\n",
+     ["-r", "__ns:=/cell1"], [], 5e-4, False),
+    ("spherical_joint_sim:\n  ros__parameters:\n    joint: {clearance: 5.0e-4}\n", ["-r", "__node:=cellA"], [],
+     1e-3, True),
+    ("spherical_joint_sim:\n  ros__parameters:\n    joint: {clearance: 5.0e-4}\n", [],
+     ["-p", "joint.clearance:=7.0e-4"], 7e-4, False),
+], ids=["plain name in a namespace", "/** renamed", "nested namespace map", "renamed: warned", "-p after the file"])
+def test_parameters_file_sections_that_apply(tmp_path, context, capfd, body, remaps, rules, clearance, warned):
+    """The file applies by the node's fully qualified name, the wildcards or its plain name in any
+    namespace (issue 22: -r __ns:=/cell1 ran on the defaults); when no section applies the node
+    says so, naming the sections; a later -p wins over the file."""
+    from spherical_joint_sim.ros import node as node_module
+    path = tmp_path / "p.yaml"
+    path.write_text(body)
+    argv = ["node", "--ros-args", "--params-file", str(path), *rules, "-p", "node.realtime:=false"]
+    node = node_module.SphericalJointSimNode(argv, context=context, cli_args=["--ros-args", *remaps])
+    try:
+        assert node.get_parameter("joint.clearance").value == clearance == node.sim.scene["joint.clearance"]
+    finally:
+        node.close()
+        node.destroy_node()
+    err = capfd.readouterr().err
+    assert ("no section applies to node /cellA (its sections: 'spherical_joint_sim')" in err) is warned, err
+
+
+def test_a_reset_reports_the_run_it_ends(default_params_file, context, capfd):
+    """Every reset logs what the run before it did, recording or not (it logged "0 s simulated",
+    and nothing without a recording, issue 21), then starts at t = 0."""
+    from std_srvs.srv import Trigger as T_
+    from spherical_joint_sim.ros import node as node_module
+    argv = ["node", "--ros-args", "--params-file", str(default_params_file), "-p", "node.realtime:=false"]
+    node = node_module.SphericalJointSimNode(argv, context=context)
+    try:
+        for _ in range(4):
+            node.driver.on_free_run()             # no stepping thread: driven here, 4 batches
+        ran = node.sim.t
+        response = node.on_reset(T_.Request(), T_.Response())
+        assert response.success and response.message == "reset to t = 0" and node.sim.t == 0.0
+    finally:
+        node.close()
+        node.destroy_node()
+    err = capfd.readouterr().err
+    assert ran == pytest.approx(0.2)
+    assert f"stopped after {1 + 4 * node.driver.batch} samples, {ran:.6g} s simulated" in err, err
+    assert "not recording" in err
+
 # ---- faults: nothing kills the node, nothing non-finite is published (issue 15) ------------------
 @pytest.mark.parametrize("content, args, expected", [
     (None, (), "does not exist"),

@@ -170,14 +170,13 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
     from spherical_joint_sim.interface import topics as T
     from spherical_joint_sim.recording import cdr_payloads
     from spherical_joint_sim.ros import node as N
+    from spherical_joint_sim.simulation.supervisor import finite_rows
     argv = ["node", "--ros-args", "--params-file", str(CONFIG),
             "-p", "node.realtime:=false", "-p", "node.marker_rate:=0.0"]
     rclpy.init(args=argv)
-    node = N.SphericalJointSimNode(argv)
-    node.destroy_guard_condition(node.free_run)          # driven by hand below
-    node.free_run = None
+    node = N.SphericalJointSimNode(argv)                 # not started: driven by hand below
     node.diag_timer.cancel()
-    batch, sim = node.batch, node.sim
+    batch, sim, out = node.driver.batch, node.sim, node.out
 
     def per_call(f, calls: int = reps) -> float:
         best = float("inf")
@@ -209,15 +208,15 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
 
     def publish():                         # rclpy's Publisher.publish per message (for reference)
         for i in range(batch):
-            for topic, pub in node.sample_pubs:
+            for topic, pub in out.sample_pubs:
                 pub.publish(payloads[topic][i].tobytes())
 
     rows = {"Simulation.step (physics, samples)": per_sample(lambda: sim.step(batch)),
-            "finite_rows (non-finite check)": per_sample(lambda: N.finite_rows(samples)),
+            "finite_rows (non-finite check)": per_sample(lambda: finite_rows(samples)),
             "interface.topics.message_values": per_sample(lambda: T.message_values(samples)),
-            "node._payloads (serialization, kept buffers)": per_sample(lambda: node._payloads(samples)),
+            "publishing._payloads (serialization, kept buffers)": per_sample(lambda: out._payloads(samples)),
             "  same with recording.cdr_payloads": per_sample(lambda: cdr_payloads(samples, node.frames)),
-            "node._send: 3 publishes (no subscriber)": per_sample(lambda: node._send(payloads)),
+            "publishing._send: 3 publishes (no subscriber)": per_sample(lambda: out._send(payloads)),
             "  same with 3 x Publisher.publish": per_sample(publish),
             "whole _advance (all but the reference)": per_sample(lambda: node._advance(batch))}
     single = {"Simulation.step(1)": per_call(lambda: sim.step(1), 200),
@@ -234,11 +233,11 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
         best = min(best, (time.thread_time() - t) / 200)
     print(f"free run, batch of {batch} samples, thread CPU per sample, best of {rounds}:")
     for name, us in rows.items():
-        print(f"  {name:46s} {us:6.2f} us")
-    print(f"  {'executor wait + dispatch, per callback':46s} {best * 1e6:6.1f} us")
+        print(f"  {name:50s} {us:6.2f} us")
+    print(f"  {'executor wait + dispatch, per callback':50s} {best * 1e6:6.1f} us")
     print(f"one sample per call (a real-time tick), thread CPU per call, best of {rounds}:")
     for name, us in single.items():
-        print(f"  {name:46s} {us:6.1f} us")
+        print(f"  {name:50s} {us:6.1f} us")
     print(f"full gc.collect() after start-up: {collect_ms:.1f} ms, after gc.freeze(): {frozen_collect_ms:.2f} ms")
     executor.shutdown()
     node.destroy_node()

@@ -2,14 +2,15 @@
 
 No rclpy here: the node and ``replay`` turn these plain values into rclpy objects, the MCAP recorder
 writes them as rosbag2 metadata. Topic names are relative (remappable) except ``/clock`` and
-``/diagnostics``. Messages are plain nested dicts with the ROS field names; stamps are integer
-nanoseconds of simulation time, so ``t = 0.001 * k`` gives exactly ``k`` ms (no float drift).
+``/diagnostics``. A sample's message contents are its float64 values per topic (``VALUE_FIELDS``,
+``message_values``), which ``recording.cdr`` serializes for the node and the recorder alike; stamps
+are integer nanoseconds of simulation time, so ``t = 0.001 * k`` gives exactly ``k`` ms (no float
+drift).
 """
 from __future__ import annotations
 
 import math
-import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Iterator
 
 import numpy as np
@@ -225,11 +226,8 @@ _BODIES = {
 }
 
 
-def nest(topic: str, stamp: int, values) -> dict:
+def _message_dict(topic: str, stamp: int, values) -> dict:
     """Plain-dict message of a sample topic from its stamp [ns] and ``VALUE_FIELDS`` values."""
-    if len(values) != len(VALUE_FIELDS[topic]):
-        raise ValueError(f"topic {topic} takes {len(VALUE_FIELDS[topic])} values, "
-                         f"got {len(values)}")
     sec, nanosec = stamp_fields(stamp)
     msg = {"header": {"stamp": {"sec": sec, "nanosec": nanosec},
                       "frame_id": TOPICS[topic].frame_id}}
@@ -237,43 +235,22 @@ def nest(topic: str, stamp: int, values) -> dict:
     return msg
 
 
-_block_cache: tuple | None = None     # (weakref to the last block, stamps, rows per topic)
-
-
-def _block_rows(samples: Samples) -> tuple[list[int], dict[str, list]]:
-    """Stamps and per-topic value rows of a block, computed once per block (vectorised)."""
-    global _block_cache
-    cached = _block_cache
-    if cached is not None and cached[0]() is samples:
-        return cached[1], cached[2]
-    stamps = stamp_ns(samples.t).tolist()
-    rows = {topic: values.tolist() for topic, values in message_values(samples).items()}
-    _block_cache = (weakref.ref(samples), stamps, rows)
-    return stamps, rows
-
-
-def iter_messages(samples: Samples) -> Iterator[dict[str, dict]]:
-    """For each sample of a block, ``{topic: message dict}`` (values computed once per block)."""
-    stamps, rows = _block_rows(samples)
-    for i, stamp in enumerate(stamps):
-        yield {topic: nest(topic, stamp, rows[topic][i]) for topic in RECORDED_TOPICS}
-
-
 def sample_messages(samples: Samples, i: int) -> dict[str, dict]:
-    """``{topic: message dict}`` for sample ``i`` of a block: wrench, ball_pose, socket_pose,
-    excitation (the latter from ``samples.excitation``). The block's values are computed on the
-    first call and reused while the same block object is passed (blocks are not mutated)."""
+    """``{topic: message dict}`` for sample ``i`` of a block (wrench, ball_pose, socket_pose,
+    excitation), with the ROS field names: for tools that take plain-dict messages (mcap_ros2's
+    writer); the node and the recorder write CDR (``recording.cdr``)."""
     n = len(samples)
     if not -n <= i < n:
         raise IndexError(f"sample index {i} out of range for a block of {n} samples")
-    stamps, rows = _block_rows(samples)
-    return {topic: nest(topic, stamps[i], rows[topic][i]) for topic in RECORDED_TOPICS}
+    one = Samples(**{f.name: getattr(samples, f.name)[i % n:i % n + 1] for f in fields(Samples)})
+    rows = message_values(one)
+    stamp = int(stamp_ns(one.t)[0])
+    return {topic: _message_dict(topic, stamp, rows[topic][0].tolist()) for topic in RECORDED_TOPICS}
 
 
-def clock_message(stamp: int) -> dict:
-    """rosgraph_msgs/Clock for a time in integer nanoseconds."""
-    sec, nanosec = stamp_fields(stamp)
-    return {"clock": {"sec": sec, "nanosec": nanosec}}
+def iter_messages(samples: Samples) -> Iterator[dict[str, dict]]:
+    """``sample_messages`` of every sample of a block, in order (its one user left is a test)."""
+    return (sample_messages(samples, i) for i in range(len(samples)))
 
 
 # --- markers (visualization_msgs/MarkerArray as plain data) -------------------------------------
