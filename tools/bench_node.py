@@ -5,6 +5,8 @@
     python tools/bench_node.py --breakdown        # free run's cost per sample by part, in-process
     python tools/bench_node.py --windows 0:10,25:35,290:300   # free run's cost per simulated second
                                                               # in windows of simulated time
+    python tools/bench_node.py --latency 30 -p excitation.amplitude:=1.0   # services, diagnostics and
+                                                              # stop while the physics cannot keep up
 
 Starts ``python -m spherical_joint_sim.ros.node`` on config/truss_cell.yaml in a private ROS domain
 (loopback only), subscribes to /diagnostics (or /clock) from this process, and prints the node's own
@@ -330,6 +332,62 @@ def windows_bench(windows: list[tuple[float, float]], args) -> int:
     return 0
 
 
+def latency_bench(args) -> int:
+    """Whether the node answers while it steps: a real-time node (``-p`` as given, e.g. a scene that
+    cannot keep up) and, from this process, a GetParameters request every 0.1 s (each answered
+    before the next is sent; 5 s without an answer counts as a timeout), /diagnostics counted with
+    the largest gap between two, then SIGINT and the time until the node has exited."""
+    private_ros()
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from spherical_joint_sim.interface import topics as T
+
+    node = start_node(args.realtime or "true", args.p)
+    rclpy.init()
+    probe = rclpy.create_node("bench_probe")
+    diags: list[tuple[float, str]] = []
+    probe.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: diags.append(
+        (time.monotonic(), {kv.key: kv.value for kv in m.status[0].values}.get("state", "?"))), 10)
+    client = AsyncParameterClient(probe, "/spherical_joint_sim")
+    latencies, timeouts, pending = [], 0, None
+    try:
+        spin_while(probe, lambda: not client.services_are_ready() and node.poll() is None)
+        start = time.monotonic()
+        next_request = start
+        while time.monotonic() < start + args.latency and node.poll() is None:
+            rclpy.spin_once(probe, timeout_sec=0.005)
+            now = time.monotonic()
+            if pending is None and now >= next_request:
+                pending, next_request = (client.get_parameters(["joint.clearance"]), now), now + 0.1
+            elif pending is not None and pending[0].done():
+                latencies.append(now - pending[1])
+                pending = None
+            elif pending is not None and now - pending[1] > 5.0:
+                timeouts, pending = timeouts + 1, None
+        sent = time.monotonic()
+        node.send_signal(signal.SIGINT)
+        node.wait(timeout=120)
+        stop_s = time.monotonic() - sent
+    finally:
+        if node.poll() is None:
+            node.kill()
+        probe.destroy_node()
+        rclpy.try_shutdown()
+    seen = [t for t, _ in diags if t >= start]
+    gaps = np.diff([start, *seen, sent])
+    ms = 1e3 * np.array(latencies) if latencies else np.array([np.nan])
+    print(f"node {' '.join('-p ' + e for e in args.p) or '(defaults)'}: {args.latency:g} s with a GetParameters "
+          f"request every 0.1 s")
+    print(f"  answered {len(latencies)}, timed out (5 s) {timeouts}; latency p50 {np.percentile(ms, 50):.3g} ms, "
+          f"p99 {np.percentile(ms, 99):.3g} ms, max {ms.max():.3g} ms")
+    print(f"  /diagnostics: {len(seen)} messages in {sent - start:.3g} s, largest gap {gaps.max():.3g} s; states "
+          f"{sorted({state for t, state in diags if t >= start})}")
+    print(f"  SIGINT to exit: {stop_s:.3g} s (exit status {node.returncode})")
+    return 0
+
+
 def main() -> int:
     if "--breakdown" in sys.argv[1:]:
         return breakdown()
@@ -339,6 +397,9 @@ def main() -> int:
     parser.add_argument("--windows", type=parse_windows, default=None, metavar="A:B,C:D",
                         help="instead: the free run's cost per simulated second in windows of simulated "
                              "time, e.g. 0:10,25:35,290:300")
+    parser.add_argument("--latency", type=float, default=None, metavar="SECONDS",
+                        help="instead: the node's GetParameters latency, /diagnostics rate and time to stop "
+                             "over this long (real time unless --realtime false; -p for the scene)")
     parser.add_argument("--subscriber", action="store_true",
                         help="with --windows: a subscriber to the sample topics (without --windows there is one "
                              "unless --no-subscriber)")
@@ -367,6 +428,8 @@ def main() -> int:
     args = parser.parse_args()
     if args.windows is not None:
         return windows_bench(args.windows, args)
+    if args.latency is not None:
+        return latency_bench(args)
     if args.realtime is None:
         parser.error("--realtime true|false is required (or --windows, or --breakdown)")
 
