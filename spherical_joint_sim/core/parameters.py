@@ -387,7 +387,7 @@ def _read_regular_file(path: Path, limit: int) -> bytes:
     return b"".join(chunks)
 
 
-def _list_problem(value) -> str | None:
+def mixed_list_problem(value) -> str | None:
     """Why ROS refuses a list value (rcl's parser needs items of one type), for the one mix the
     table would otherwise take (integers with floats); other lists are left to ``coerce``."""
     if isinstance(value, list) and {type(v) for v in value} == {int, float}:
@@ -444,7 +444,7 @@ def _node_sections(tree: Mapping, path: str, prefix: str = ""):
                 raise ParameterError(f"parameters file {path!r}: '{prefix}.ros__parameters' is not a map")
             params = flatten(value)
             for name, v in params.items():
-                problem = _list_problem(v)
+                problem = mixed_list_problem(v)
                 if problem is not None:
                     raise ParameterError(f"parameters file {path!r}: {prefix}: {name} {problem}")
             yield prefix, params

@@ -46,8 +46,8 @@ from .publishing import SamplePublisher
 from .qos import rclpy_qos
 from .session import RecordingSession
 
-#: What a callback waits at most for the stepping thread to run its call between two steps [s]:
-#: a fork for a trial; a reset, which also closes and opens a recording (~35 ms here).
+#: What a callback waits at most for the stepping thread to run its call between two steps [s]: a
+#: fork for a trial; a reset (it closes and opens a recording, ~35 ms here)
 CALL_TIMEOUT, RESET_TIMEOUT = 0.06, 1.0
 
 
@@ -151,10 +151,8 @@ class SphericalJointSimNode(Node):
         if changes:
             self.input_limit = input_limit(self.sim.scene)
             self.session.write_parameter_change(int(T.stamp_ns(self.sim.t)), changes)
-        # the stiff method may cost far more than real time: one period a call (real time: the
-        # rest of the tick's periods lost, simulated time falls behind)
-        samples = self.supervisor.step(1 if self.supervisor.on_stiff_fallback else n,
-                                       time.monotonic() + STEP_BUDGET)
+        stiff = self.supervisor.on_stiff_fallback       # it may cost far more: one period a call
+        samples = self.supervisor.step(1 if stiff else n, time.monotonic() + STEP_BUDGET)
         done = 0 if samples is None else len(samples)
         if done:
             self._publish(samples)

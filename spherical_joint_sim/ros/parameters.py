@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ..core.parameters import (PARAMETERS, ParameterError, ParametersFile, ParamSpec, load_yaml,
-                               read_parameters_file)
+                               mixed_list_problem, read_parameters_file)
 from ..core.scene import Scene
 
 _ROS_TYPE = {"float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER,
@@ -92,17 +92,15 @@ def is_rclpy_parameter(name: str) -> bool:
     return name in RCLPY_PARAMETERS or name.startswith(RCLPY_PREFIXES)
 
 
-def _list_problem(value) -> str | None:
+def _rcl_list_problem(value) -> str | None:
     """Why rcl refuses a ``-p`` list (it needs items of one type: bool, int, float or str), or None."""
     if not isinstance(value, list) or not value:
         return None
     kinds = {type(v) for v in value}
     if len(kinds) == 1 and kinds <= {bool, int, float, str}:
         return None
-    if kinds == {int, float}:
-        shown = ", ".join(repr(float(v)) for v in value)
-        return f"mixes integers and floats in a list {value!r}: write [{shown}]"
-    return f"list {value!r} has items of different or unsupported types (rcl needs one of bool, int, float, str)"
+    return mixed_list_problem(value) or (f"list {value!r} has items of different or unsupported types "
+                                         "(rcl needs one of bool, int, float, str)")
 
 
 def _parse_rule(rule: str | None) -> tuple[str, Any]:
@@ -114,7 +112,7 @@ def _parse_rule(rule: str | None) -> tuple[str, Any]:
         value = load_yaml(text)
     except yaml.YAMLError as exc:
         raise ParameterError(f"-p {rule}: the value is not valid YAML: {' '.join(str(exc).split())}") from None
-    problem = _list_problem(value)
+    problem = _rcl_list_problem(value)
     if problem is not None:
         raise ParameterError(f"-p {rule}: {name} {problem}")
     return name, "" if value is None else value
