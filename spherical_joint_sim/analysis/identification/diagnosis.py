@@ -1,33 +1,27 @@
 """When nothing is found: why, and what to do (``why_no_modes``, which ``analyze`` reports).
 
-The checks, in order: a narrow-band input or response (``band_concentration`` of its Welch PSD at
-least ``NARROW_BAND``), a record shorter than ``SHORT_RECORD`` samples after decimation, fewer than
-``FEW_CONTACTS`` contacts or permanent contact, and otherwise the candidate poles (eq. 29) that moved
-with the model order.
+The checks, in order: a narrow-band input (the results' ``forcing``, or ``band_concentration`` of
+the input's or the response's Welch PSD at least ``NARROW_BAND``), a record shorter than
+``SHORT_RECORD`` samples after decimation, fewer than ``FEW_CONTACTS`` contacts or permanent contact,
+and otherwise the candidate poles (eq. 29) that moved with the model order.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from .forcing import NARROW_BAND, band_concentration
 from .model import ModalResults
 from .series import welch_psd
 
 
-NARROW_BAND = 0.8          # share of the power within +-10 % of the peak frequency
-SHORT_RECORD = 5000        # samples after decimation (on the default scene with ARMA input, 1 s and
-                           # 3 s at 1 kHz found no stable mode, 10 s did)
+#: What to run for natural modes instead: the random-excitation scene (its first mode at ~359 rad/s).
+RUN_INSTEAD = ("run the random-excitation scene: spherical-joint-sim simulate --params config/truss_cell_arma.yaml "
+               "--duration 10 --out arma.mcap, then spherical-joint-sim analyze arma.mcap (the file is also in the "
+               "package's share/spherical_joint_sim/config: a dynamic socket under ARMA base excitation), or "
+               "analyse a free decay (excitation.source: none with ball.initial_velocity).")
+SHORT_RECORD = 5000        # samples after decimation (the ARMA scene's 10 s at 10 kHz leave 11112; its
+                           # mode was found in 5 s, not in 1 s)
 FEW_CONTACTS = 20
-
-
-def band_concentration(f: np.ndarray, p: np.ndarray) -> tuple[float, float]:
-    """(share of the power of the Welch PSD p(f) within +-10 % of its peak frequency, the power centroid
-    of that band [rad/s], finer than the Welch bins)."""
-    if p.size < 3 or not np.any(p[1:] > 0):
-        return 0.0, float("nan")
-    k = int(np.argmax(p[1:]) + 1)
-    near = np.abs(f - f[k]) <= 0.1 * f[k]
-    centre = float(np.sum(f[near] * p[near]) / np.sum(p[near]))     # power centroid of the peak
-    return float(p[near].sum() / p[1:].sum()), 2 * np.pi * centre
 
 
 def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float | None = None,
@@ -48,7 +42,13 @@ def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float |
         spectrum, what = welch_psd(input_series, dt), "input: the excitation"
     elif ch is not None:
         spectrum, what = ch.output_spectrum, "response (output only): the ball displacement"
-    if spectrum is not None:
+    forcing = getattr(results, "forcing", None)
+    if forcing is not None:
+        out.append(f"narrow-band input: {forcing.describe()}. "
+                   "A sine-driven response is periodic: its stable poles sit on the forcing frequency and its "
+                   "harmonics (the forced lines), and the input has no power anywhere else, so a harmonic run "
+                   f"identifies no natural mode. Do: {RUN_INSTEAD}")
+    elif spectrum is not None:
         share, w = band_concentration(*spectrum)
         if share >= NARROW_BAND:
             src = p.get("excitation.source")
@@ -56,9 +56,8 @@ def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float |
             out.append(f"narrow-band {what}{source} has {share:.0%} of its power within +-10 % of "
                        f"{w:.4g} rad/s. A sine-driven response is periodic: the fitted poles sit at the "
                        "forcing frequency and its harmonics and move with the order, so no natural "
-                       "frequency stands out. Do: excite broadband (--set excitation.source=arma when "
-                       "simulating, or an ARMA/noise input on the node's excitation topic), or analyse "
-                       "a free decay (excitation.source: none with ball.initial_velocity).")
+                       "frequency stands out. Do: excite broadband (an ARMA/noise input on the node's "
+                       f"excitation topic), or {RUN_INSTEAD}")
     if results is not None and results.n_samples < SHORT_RECORD:
         span = f"{duration:.3g} s, " if duration else ""
         out.append(f"short record: {span}{results.n_samples} samples after decimation (the order scan "
@@ -77,6 +76,11 @@ def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float |
     elif parameters is None:
         out.append("contacts unknown: the file carries no joint.clearance (a CSV); pass --params FILE "
                    "to count them.")
+    if not out and results is not None and p.get("socket.mode") == "prescribed":
+        out.append("prescribed socket: the input (the socket's displacement) reaches the ball only through its "
+                   "impacts, a strongly nonlinear path, and the fitted poles move with the "
+                   "order (the default scene under ARMA input found none at 1, 3, 10 and 30 s). Do: a dynamic "
+                   f"socket, whose base excitation moves ball and socket together: {RUN_INSTEAD}")
     if not out and results is not None:
         rej = [r for c in results.channels for r in c.rejected]
         near = ", ".join(f"{r.frequency:.4g} rad/s ({r.stable_orders} orders)" for r in rej[:4]) or "none"
