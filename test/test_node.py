@@ -921,6 +921,47 @@ def test_burst_of_input_messages_lost_are_counted(start_node, probe):
     assert node.stop(signal.SIGINT) == 0
 
 
+
+@pytest.mark.parametrize("overrides, named", [
+    ({"excitation.amplitude": "1.0"}, "excitation.amplitude = 1"),
+    ({"joint.clearance": "1.0e-9", "joint.contact_stiffness": "1.0e13"}, "joint.contact_stiffness = 1e+13"),
+], ids=["amplitude 1 m", "clearance 1 nm, Kp 1e13"])
+def test_a_scene_that_cannot_keep_up_leaves_the_node_answering(subprocess_env, default_params_file, probe,
+                                                               overrides, named):
+    """Issue 22's reproducers (a 33.7 s blackout of samples and /diagnostics; a parameter service
+    that timed out and 12 s to stop): the physics steps on its own thread under a wall-clock budget,
+    so parameter requests are answered, /diagnostics comes at its rate at ERROR naming the parameter
+    that makes the scene stiff (the run is degraded, or stopped in the ERROR state once the steps
+    collapse), and SIGINT ends the node at once. (Bounds loose for a loaded test machine;
+    ``python tools/bench_node.py --latency`` gives the p99.)"""
+    node = NodeProcess(subprocess_env, default_params_file, {"node.realtime": "true", **overrides})
+    try:
+        probe.spin_until(lambda: probe.params.services_are_ready(), 60, "the node's parameter services", node)
+        probe.spin_until(lambda: any(d.status[0].level == b"\x02" and named in d.status[0].message
+                                     for d in probe.got["diag"]), 60, f"ERROR diagnostics naming {named}", node)
+        probe.got["diag"].clear()
+        latencies, start = [], time.monotonic()
+        while time.monotonic() - start < 6.0:
+            sent = time.monotonic()
+            future = probe.params.get_parameters(["joint.clearance"])
+            probe.spin_until(future.done, 5.0, "a GetParameters answer", node)
+            latencies.append(time.monotonic() - sent)
+            probe.spin_for(0.1)
+        assert max(latencies) < 1.0, latencies
+        assert len(probe.got["diag"]) >= 4, len(probe.got["diag"])
+        status = probe.got["diag"][-1].status[0]
+        values = {kv.key: kv.value for kv in status.values}
+        assert status.level == b"\x02" and values["state"] in ("degraded", "error"), status.message
+        assert named in status.message, status.message
+        sent = time.monotonic()
+        assert node.stop(signal.SIGINT, timeout=10.0) == 0, node.output
+        assert time.monotonic() - sent < 5.0
+    finally:
+        if node.proc.poll() is None:
+            node.proc.kill()
+            node.proc.communicate()
+    assert "Traceback" not in node.output
+
 def test_disk_full_while_recording_keeps_publishing(tmp_path, default_params_file, monkeypatch):
     """main() in this process; the recorder's 3rd write raises OSError (disk full): the node closes
     the recording, reports ERROR and goes on publishing without it; exit 0."""

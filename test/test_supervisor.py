@@ -114,8 +114,8 @@ def test_non_finite_samples_are_never_handed_out(default_params_file, monkeypatc
     sup = Supervisor(sim, on_fault=lambda text: None)
     step = sim.step
 
-    def poisoned(n, **kwargs):
-        block = step(n, **kwargs)
+    def poisoned(n, deadline=None):
+        block = step(n, deadline)
         block.force[1, 0] = math.nan
         return block
 

@@ -151,8 +151,7 @@ class SphericalJointSimNode(Node):
         if changes:
             self.input_limit = input_limit(self.sim.scene)
             self.session.write_parameter_change(int(T.stamp_ns(self.sim.t)), changes)
-        stiff = self.supervisor.on_stiff_fallback       # it may cost far more: one period a call
-        samples = self.supervisor.step(1 if stiff else n, time.monotonic() + STEP_BUDGET)
+        samples = self.supervisor.step(n, time.monotonic() + STEP_BUDGET)
         done = 0 if samples is None else len(samples)
         if done:
             self._publish(samples)

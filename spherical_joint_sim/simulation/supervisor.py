@@ -25,7 +25,6 @@ two steps (``apply_pending``), never during one.
 """
 from __future__ import annotations
 
-import inspect
 import math
 import threading
 import time
@@ -60,14 +59,6 @@ def finite_rows(samples: Samples) -> np.ndarray:
 
 def select_rows(samples: Samples, keep: np.ndarray) -> Samples:
     return Samples(**{name: getattr(samples, name)[keep] for name in _FIELDS})
-
-
-_DEADLINES = "deadline" in inspect.signature(Simulation.step).parameters
-
-
-def step_within(sim: Simulation, n: int, deadline: float | None) -> Samples:
-    """``sim.step(n)``, stopping at ``deadline`` (``time.monotonic()``) where the run can."""
-    return sim.step(n, deadline=deadline) if _DEADLINES else sim.step(n)
 
 
 def stiff_parameters(scene) -> str:
@@ -148,14 +139,14 @@ class Supervisor:
         try:
             done = 0
             while done < periods and time.monotonic() < deadline:
-                done += len(step_within(fork, 1, deadline))
+                done += len(fork.step(periods - done, deadline))
             return
         except IntegrationError as exc:
             error = exc
         if _stiff(error, fork, evals):
             fork.use_method(STIFF_METHOD)
             try:
-                step_within(fork, 1, time.monotonic() + seconds)
+                fork.step(1, time.monotonic() + seconds)
                 return
             except IntegrationError as exc:
                 error = exc
@@ -170,7 +161,7 @@ class Supervisor:
         fork = self.sim.fork()
         evals = fork.method.rhs_evals
         try:
-            step_within(fork, 1, time.monotonic() + seconds)
+            fork.step(1, time.monotonic() + seconds)
         except IntegrationError as exc:
             if fork.method.rhs_evals == evals:
                 raise ParameterError(str(exc)) from None
@@ -236,7 +227,7 @@ class Supervisor:
     def _ladder(self, n: int, deadline: float | None) -> Samples | None:
         evals = self.sim.method.rhs_evals
         try:
-            return self._stepped(step_within(self.sim, n, deadline))
+            return self._stepped(self.sim.step(n, deadline))
         except IntegrationError as exc:
             error = exc
         t = f"t = {self.sim.t:.6g} s"
@@ -247,7 +238,7 @@ class Supervisor:
                         f"{self.sim.scene['solver.method']})")
             self.sim.use_method(STIFF_METHOD)
             try:
-                return self._stepped(step_within(self.sim, n, deadline))
+                return self._stepped(self.sim.step(n, deadline))
             except IntegrationError as exc:
                 error = exc
         if self.topic_input and self.input != self.good_input:
@@ -257,7 +248,7 @@ class Supervisor:
                             f"({error}); input back to {fallback}")
                 self.set_input(fallback)
                 try:
-                    return self._stepped(step_within(self.sim, n, deadline))
+                    return self._stepped(self.sim.step(n, deadline))
                 except IntegrationError as exc:
                     error = exc
         if self.rollback:
@@ -268,7 +259,7 @@ class Supervisor:
             self.sim.update(old)
             self.on_rollback(old)
             try:
-                return self._stepped(step_within(self.sim, n, deadline))
+                return self._stepped(self.sim.step(n, deadline))
             except IntegrationError as exc:
                 error = exc
         good = []                        # the periods of the block that do integrate, one by one
@@ -276,7 +267,7 @@ class Supervisor:
             failed = False
             for _ in range(n):
                 try:
-                    good.append(step_within(self.sim, 1, deadline))
+                    good.append(self.sim.step(1, deadline))
                 except IntegrationError as exc:
                     error, failed = exc, True
                     break
