@@ -129,3 +129,17 @@ def test_stiff_parameters_name_the_fastest_time_scale(default_params_file):
     assert stiff.startswith("contact period") and "joint.contact_stiffness = 1e+13" in stiff
     shaken = stiff_parameters(_scene(default_params_file, excitation__amplitude=1.0))
     assert shaken.startswith("friction relaxation") and "excitation.amplitude = 1" in shaken
+
+
+def test_a_failure_is_not_lost_when_the_deadline_cuts_the_retry(default_params_file):
+    """Steps collapse (clearance 1 nm, Kp 1e13: rodas4 after ~2e5 steps of 1e-11 s): the block of 50
+    fails and is retried period by period; that retry stopping at the deadline must leave the
+    failure standing (taken as integrated, it restarted the method's loop every call and the run
+    crawled on for good, > 1.8e6 steps in 12 s without an error)."""
+    import time
+    scene = _scene(default_params_file, joint__clearance=1e-9, joint__contact_stiffness=1e13, solver__method="rodas4")
+    sup = Supervisor(Simulation(scene))
+    end = time.monotonic() + 60.0
+    while sup.error is None and time.monotonic() < end:
+        sup.step(50, time.monotonic() + 0.025)
+    assert sup.error is not None and "steps collapsed" in sup.error

@@ -52,9 +52,13 @@ def on_cpu(cpu: int | None):
     return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
 
 
+#: The checkout whose node is measured (``--checkout``; default this one).
+NODE_ROOT = ROOT
+
+
 def child_env(profile: str | None = None) -> dict:
-    """A child's environment: this checkout importable; a Fast DDS XML profile if given."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    """A child's environment: the measured checkout importable; a Fast DDS XML profile if given."""
+    env = dict(os.environ, PYTHONPATH=str(NODE_ROOT))
     if profile:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(profile).resolve())
     return env
@@ -66,10 +70,10 @@ def start_node(realtime: str, extra: list[str], fifo: int | None = None, cpu: in
     ``cpu`` alone if given, with a Fast DDS profile if given)."""
     cmd = (["chrt", "-f", str(fifo)] if fifo else []) + [
         sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file",
-        str(CONFIG), "-p", f"node.realtime:={realtime}"]
+        str(NODE_ROOT / "config" / "truss_cell.yaml"), "-p", f"node.realtime:={realtime}"]
     for e in extra:
         cmd += ["-p", e]
-    return subprocess.Popen(cmd, env=child_env(profile), preexec_fn=on_cpu(cpu))
+    return subprocess.Popen(cmd, env=child_env(profile), preexec_fn=on_cpu(cpu), cwd=NODE_ROOT)
 
 
 def node_rate(extra: list[str]) -> float:
@@ -400,6 +404,8 @@ def main() -> int:
     parser.add_argument("--latency", type=float, default=None, metavar="SECONDS",
                         help="instead: the node's GetParameters latency, /diagnostics rate and time to stop "
                              "over this long (real time unless --realtime false; -p for the scene)")
+    parser.add_argument("--checkout", type=Path, default=None, metavar="DIR",
+                        help="run the node of another checkout (e.g. a git worktree of an older commit)")
     parser.add_argument("--subscriber", action="store_true",
                         help="with --windows: a subscriber to the sample topics (without --windows there is one "
                              "unless --no-subscriber)")
@@ -426,6 +432,9 @@ def main() -> int:
                         help="run the node under SCHED_FIFO at this priority (chrt -f PRIO; needs the right)")
     parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="extra parameter")
     args = parser.parse_args()
+    if args.checkout is not None:
+        global NODE_ROOT
+        NODE_ROOT = args.checkout.resolve()
     if args.windows is not None:
         return windows_bench(args.windows, args)
     if args.latency is not None:

@@ -264,16 +264,16 @@ class Supervisor:
                 error = exc
         good = []                        # the periods of the block that do integrate, one by one
         if n > 1:
-            failed = False
             for _ in range(n):
                 try:
-                    good.append(self.sim.step(1, deadline))
+                    block = self.sim.step(1, deadline)
                 except IntegrationError as exc:
-                    error, failed = exc, True
+                    error = exc
                     break
-                if deadline is not None and time.monotonic() >= deadline:
-                    break
-            if not failed:               # (the block failed as a whole, its periods did not)
+                if not len(block):       # stopped by the deadline: the block's failure stands (it
+                    break                # would restart here, fresh, every call, never reaching it)
+                good.append(block)
+            if len(good) == n:           # (the block failed as a whole, its periods did not)
                 return self._stepped(Samples.concatenate(good))
             t = f"t = {self.sim.t:.6g} s"
         self.error = (f"{'diverged' if isinstance(error, DivergenceError) else 'integration failed'} "
