@@ -372,8 +372,11 @@ def latency_bench(args) -> int:
                 timeouts, pending = timeouts + 1, None
         sent = time.monotonic()
         node.send_signal(signal.SIGINT)
-        node.wait(timeout=120)
-        stop_s = time.monotonic() - sent
+        try:
+            node.wait(timeout=120)
+            stop_s = time.monotonic() - sent
+        except subprocess.TimeoutExpired:
+            stop_s = None                    # killed below
     finally:
         if node.poll() is None:
             node.kill()
@@ -388,7 +391,8 @@ def latency_bench(args) -> int:
           f"p99 {np.percentile(ms, 99):.3g} ms, max {ms.max():.3g} ms")
     print(f"  /diagnostics: {len(seen)} messages in {sent - start:.3g} s, largest gap {gaps.max():.3g} s; states "
           f"{sorted({state for t, state in diags if t >= start})}")
-    print(f"  SIGINT to exit: {stop_s:.3g} s (exit status {node.returncode})")
+    print(f"  SIGINT to exit: {stop_s:.3g} s (exit status {node.returncode})" if stop_s is not None
+          else "  SIGINT to exit: more than 120 s (killed)")
     return 0
 
 
