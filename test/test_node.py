@@ -762,6 +762,35 @@ def test_a_reset_reports_the_run_it_ends(default_params_file, context, capfd):
     assert f"stopped after {1 + 4 * node.driver.batch} samples, {ran:.6g} s simulated" in err, err
     assert "not recording" in err
 
+
+def test_applied_and_rolled_back_changes_go_to_the_recording(default_params_file, context, tmp_path, monkeypatch):
+    """Each run-time change the run applies, and each rollback, is handed to the recorder with the
+    simulated time it takes effect at (McapRecorder.write_parameter_change, issue 21)."""
+    from rclpy.parameter import Parameter as P_
+    from spherical_joint_sim.recording import McapRecorder
+    from spherical_joint_sim.ros import node as node_module
+    written = []
+    monkeypatch.setattr(McapRecorder, "write_parameter_change",
+                        lambda self, log_time_ns, changes: written.append((log_time_ns, dict(changes))), raising=False)
+    argv = ["node", "--ros-args", "--params-file", str(default_params_file), "-p", "node.realtime:=false",
+            "-p", f"node.record:={tmp_path / 'run.mcap'}", "-p", "joint.contact_stiffness:=10.0",
+            "-p", "joint.contact_damping:=0.0", "-p", "ball.link_stiffness:=1.0"]
+    monkeypatch.setattr(node_module, "TRIAL_PERIODS", 0)     # the diverging change below is not tried
+    node = node_module.SphericalJointSimNode(argv, context=context)
+    try:
+        node.driver.on_free_run()
+        assert node.set_parameters([P_("joint.clearance", value=2e-3)])[0].successful
+        node.driver.on_free_run()
+        assert written == [(50_000_000, {"joint.clearance": 2e-3})]       # applied at the next batch
+        assert node.set_parameters([P_("excitation.amplitude", value=0.5)])[0].successful
+        while node.faults["rolled_back_changes"] == 0 and node.sim.t < 5.0:
+            node.driver.on_free_run()
+        assert [c for _, c in written[1:]] == [{"excitation.amplitude": 0.5}, {"excitation.amplitude": 1.5e-3}]
+        assert written[1][0] == 100_000_000 and written[2][0] >= written[1][0]   # (the block it failed in)
+    finally:
+        node.close()
+        node.destroy_node()
+
 # ---- faults: nothing kills the node, nothing non-finite is published (issue 15) ------------------
 @pytest.mark.parametrize("content, args, expected", [
     (None, (), "does not exist"),

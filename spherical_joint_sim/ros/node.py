@@ -193,6 +193,7 @@ class SphericalJointSimNode(Node):
 
     def _rolled_back(self, old: dict) -> None:
         self.input_limit = input_limit(self.sim.scene)
+        self.session.write_parameter_change(int(T.stamp_ns(self.sim.t)), old)
         self._rollbacks.append(old)
 
     def _physics_failed(self, exc: BaseException) -> None:
