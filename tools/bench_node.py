@@ -5,6 +5,8 @@
     python tools/bench_node.py --breakdown        # free run's cost per sample by part, in-process
     python tools/bench_node.py --windows 0:10,25:35,290:300   # free run's cost per simulated second
                                                               # in windows of simulated time
+    python tools/bench_node.py --latency 30 -p excitation.amplitude:=1.0   # services, diagnostics and
+                                                              # stop while the physics cannot keep up
 
 Starts ``python -m spherical_joint_sim.ros.node`` on config/truss_cell.yaml in a private ROS domain
 (loopback only), subscribes to /diagnostics (or /clock) from this process, and prints the node's own
@@ -50,9 +52,13 @@ def on_cpu(cpu: int | None):
     return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
 
 
+#: The checkout whose node is measured (``--checkout``; default this one).
+NODE_ROOT = ROOT
+
+
 def child_env(profile: str | None = None) -> dict:
-    """A child's environment: this checkout importable; a Fast DDS XML profile if given."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    """A child's environment: the measured checkout importable; a Fast DDS XML profile if given."""
+    env = dict(os.environ, PYTHONPATH=str(NODE_ROOT))
     if profile:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(profile).resolve())
     return env
@@ -64,10 +70,10 @@ def start_node(realtime: str, extra: list[str], fifo: int | None = None, cpu: in
     ``cpu`` alone if given, with a Fast DDS profile if given)."""
     cmd = (["chrt", "-f", str(fifo)] if fifo else []) + [
         sys.executable, "-m", "spherical_joint_sim.ros.node", "--ros-args", "--params-file",
-        str(CONFIG), "-p", f"node.realtime:={realtime}"]
+        str(NODE_ROOT / "config" / "truss_cell.yaml"), "-p", f"node.realtime:={realtime}"]
     for e in extra:
         cmd += ["-p", e]
-    return subprocess.Popen(cmd, env=child_env(profile), preexec_fn=on_cpu(cpu))
+    return subprocess.Popen(cmd, env=child_env(profile), preexec_fn=on_cpu(cpu), cwd=NODE_ROOT)
 
 
 def node_rate(extra: list[str]) -> float:
@@ -170,14 +176,13 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
     from spherical_joint_sim.interface import topics as T
     from spherical_joint_sim.recording import cdr_payloads
     from spherical_joint_sim.ros import node as N
+    from spherical_joint_sim.simulation.supervisor import finite_rows
     argv = ["node", "--ros-args", "--params-file", str(CONFIG),
             "-p", "node.realtime:=false", "-p", "node.marker_rate:=0.0"]
     rclpy.init(args=argv)
-    node = N.SphericalJointSimNode(argv)
-    node.destroy_guard_condition(node.free_run)          # driven by hand below
-    node.free_run = None
+    node = N.SphericalJointSimNode(argv)                 # not started: driven by hand below
     node.diag_timer.cancel()
-    batch, sim = node.batch, node.sim
+    batch, sim, out = node.driver.batch, node.sim, node.out
 
     def per_call(f, calls: int = reps) -> float:
         best = float("inf")
@@ -209,15 +214,15 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
 
     def publish():                         # rclpy's Publisher.publish per message (for reference)
         for i in range(batch):
-            for topic, pub in node.sample_pubs:
+            for topic, pub in out.sample_pubs:
                 pub.publish(payloads[topic][i].tobytes())
 
     rows = {"Simulation.step (physics, samples)": per_sample(lambda: sim.step(batch)),
-            "finite_rows (non-finite check)": per_sample(lambda: N.finite_rows(samples)),
+            "finite_rows (non-finite check)": per_sample(lambda: finite_rows(samples)),
             "interface.topics.message_values": per_sample(lambda: T.message_values(samples)),
-            "node._payloads (serialization, kept buffers)": per_sample(lambda: node._payloads(samples)),
+            "publishing._payloads (serialization, kept buffers)": per_sample(lambda: out._payloads(samples)),
             "  same with recording.cdr_payloads": per_sample(lambda: cdr_payloads(samples, node.frames)),
-            "node._send: 3 publishes (no subscriber)": per_sample(lambda: node._send(payloads)),
+            "publishing._send: 3 publishes (no subscriber)": per_sample(lambda: out._send(payloads)),
             "  same with 3 x Publisher.publish": per_sample(publish),
             "whole _advance (all but the reference)": per_sample(lambda: node._advance(batch))}
     single = {"Simulation.step(1)": per_call(lambda: sim.step(1), 200),
@@ -234,11 +239,11 @@ def breakdown(rounds: int = 7, reps: int = 20) -> int:
         best = min(best, (time.thread_time() - t) / 200)
     print(f"free run, batch of {batch} samples, thread CPU per sample, best of {rounds}:")
     for name, us in rows.items():
-        print(f"  {name:46s} {us:6.2f} us")
-    print(f"  {'executor wait + dispatch, per callback':46s} {best * 1e6:6.1f} us")
+        print(f"  {name:50s} {us:6.2f} us")
+    print(f"  {'executor wait + dispatch, per callback':50s} {best * 1e6:6.1f} us")
     print(f"one sample per call (a real-time tick), thread CPU per call, best of {rounds}:")
     for name, us in single.items():
-        print(f"  {name:46s} {us:6.1f} us")
+        print(f"  {name:50s} {us:6.1f} us")
     print(f"full gc.collect() after start-up: {collect_ms:.1f} ms, after gc.freeze(): {frozen_collect_ms:.2f} ms")
     executor.shutdown()
     node.destroy_node()
@@ -331,6 +336,66 @@ def windows_bench(windows: list[tuple[float, float]], args) -> int:
     return 0
 
 
+def latency_bench(args) -> int:
+    """Whether the node answers while it steps: a real-time node (``-p`` as given, e.g. a scene that
+    cannot keep up) and, from this process, a GetParameters request every 0.1 s (each answered
+    before the next is sent; 5 s without an answer counts as a timeout), /diagnostics counted with
+    the largest gap between two, then SIGINT and the time until the node has exited."""
+    private_ros()
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from spherical_joint_sim.interface import topics as T
+
+    node = start_node(args.realtime or "true", args.p)
+    rclpy.init()
+    probe = rclpy.create_node("bench_probe")
+    diags: list[tuple[float, str]] = []
+    probe.create_subscription(DiagnosticArray, T.DIAGNOSTICS, lambda m: diags.append(
+        (time.monotonic(), {kv.key: kv.value for kv in m.status[0].values}.get("state", "?"))), 10)
+    client = AsyncParameterClient(probe, "/spherical_joint_sim")
+    latencies, timeouts, pending = [], 0, None
+    try:
+        spin_while(probe, lambda: not client.services_are_ready() and node.poll() is None)
+        start = time.monotonic()
+        next_request = start
+        while time.monotonic() < start + args.latency and node.poll() is None:
+            rclpy.spin_once(probe, timeout_sec=0.005)
+            now = time.monotonic()
+            if pending is None and now >= next_request:
+                pending, next_request = (client.get_parameters(["joint.clearance"]), now), now + 0.1
+            elif pending is not None and pending[0].done():
+                latencies.append(now - pending[1])
+                pending = None
+            elif pending is not None and now - pending[1] > 5.0:
+                timeouts, pending = timeouts + 1, None
+        sent = time.monotonic()
+        node.send_signal(signal.SIGINT)
+        try:
+            node.wait(timeout=120)
+            stop_s = time.monotonic() - sent
+        except subprocess.TimeoutExpired:
+            stop_s = None                    # killed below
+    finally:
+        if node.poll() is None:
+            node.kill()
+        probe.destroy_node()
+        rclpy.try_shutdown()
+    seen = [t for t, _ in diags if t >= start]
+    gaps = np.diff([start, *seen, sent])
+    ms = 1e3 * np.array(latencies) if latencies else np.array([np.nan])
+    print(f"node {' '.join('-p ' + e for e in args.p) or '(defaults)'}: {args.latency:g} s with a GetParameters "
+          f"request every 0.1 s")
+    print(f"  answered {len(latencies)}, timed out (5 s) {timeouts}; latency p50 {np.percentile(ms, 50):.3g} ms, "
+          f"p99 {np.percentile(ms, 99):.3g} ms, max {ms.max():.3g} ms")
+    print(f"  /diagnostics: {len(seen)} messages in {sent - start:.3g} s, largest gap {gaps.max():.3g} s; states "
+          f"{sorted({state for t, state in diags if t >= start})}")
+    print(f"  SIGINT to exit: {stop_s:.3g} s (exit status {node.returncode})" if stop_s is not None
+          else "  SIGINT to exit: more than 120 s (killed)")
+    return 0
+
+
 def main() -> int:
     if "--breakdown" in sys.argv[1:]:
         return breakdown()
@@ -340,6 +405,11 @@ def main() -> int:
     parser.add_argument("--windows", type=parse_windows, default=None, metavar="A:B,C:D",
                         help="instead: the free run's cost per simulated second in windows of simulated "
                              "time, e.g. 0:10,25:35,290:300")
+    parser.add_argument("--latency", type=float, default=None, metavar="SECONDS",
+                        help="instead: the node's GetParameters latency, /diagnostics rate and time to stop "
+                             "over this long (real time unless --realtime false; -p for the scene)")
+    parser.add_argument("--checkout", type=Path, default=None, metavar="DIR",
+                        help="run the node of another checkout (e.g. a git worktree of an older commit)")
     parser.add_argument("--subscriber", action="store_true",
                         help="with --windows: a subscriber to the sample topics (without --windows there is one "
                              "unless --no-subscriber)")
@@ -366,8 +436,13 @@ def main() -> int:
                         help="run the node under SCHED_FIFO at this priority (chrt -f PRIO; needs the right)")
     parser.add_argument("-p", action="append", default=[], metavar="NAME:=VALUE", help="extra parameter")
     args = parser.parse_args()
+    if args.checkout is not None:
+        global NODE_ROOT
+        NODE_ROOT = args.checkout.resolve()
     if args.windows is not None:
         return windows_bench(args.windows, args)
+    if args.latency is not None:
+        return latency_bench(args)
     if args.realtime is None:
         parser.error("--realtime true|false is required (or --windows, or --breakdown)")
 
