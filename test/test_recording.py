@@ -31,9 +31,10 @@ from spherical_joint_sim.recording.synthetic import synthetic_samples
 
 JAZZY = get_typestore(Stores.ROS2_JAZZY)
 TYPE_HASHES = type_hashes()
-PARAMS = {"model": {"dimension": "spatial", "contact_law": "kelvin_voigt"},
-          "joint": {"clearance": 1.0e-3, "friction_coefficient": 0.1},
-          "excitation": {"direction": [1.0, 0.0, 0.0], "frequency": 800.0}}
+#: Parameters in their one shape (flat dotted names), as recordings store them.
+PARAMS = {"model.dimension": "spatial", "model.contact_law": "kelvin_voigt",
+          "joint.clearance": 1.0e-3, "joint.friction_coefficient": 0.1,
+          "excitation.direction": [1.0, 0.0, 0.0], "excitation.frequency": 800.0}
 NAMES = ["/wrench", "/ball_pose", "/socket_pose", "/excitation"]
 
 
@@ -683,9 +684,9 @@ def test_windowed_read_skips_chunks(recorded, monkeypatch):
     read = []
     original = reader.Scan._indexed_chunk
 
-    def counting(self, f, index, before):
+    def counting(self, fd, size, index, before):
         read.append(index.chunk_start_offset)
-        return original(self, f, index, before)
+        return original(self, fd, size, index, before)
 
     monkeypatch.setattr(reader.Scan, "_indexed_chunk", counting)
     R.read_run(path)
@@ -708,10 +709,10 @@ def test_read_run_decodes_only_the_topics_asked_for(recorded):
 
 def test_summary_parsed_once_for_pieces_and_again_when_the_file_changes(tmp_path, monkeypatch):
     """Reading a file in windows parses its summary once; a file written anew is parsed anew."""
-    from spherical_joint_sim.recording import reader
+    from spherical_joint_sim.recording import summary
     parsed = []
-    original = reader._parse_summary
-    monkeypatch.setattr(reader, "_parse_summary", lambda f, size: parsed.append(size) or original(f, size))
+    original = summary._parse_summary
+    monkeypatch.setattr(summary, "_parse_summary", lambda f, size: parsed.append(size) or original(f, size))
     path = tmp_path / "run.mcap"
     for n in (1000, 1500):
         with R.McapRecorder(path, PARAMS) as rec:

@@ -236,22 +236,33 @@ def coerce(spec: ParamSpec, value: Any) -> Any:
     raise AssertionError(f"unknown kind {spec.kind} of {name}")
 
 
-def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested maps -> dotted names (``{'joint': {'clearance': x}}`` -> ``{'joint.clearance': x}``)."""
+#: One parameter's value, as the table types it: float, int, bool, str, or a list of floats (vec3, floats).
+ParameterValue = float | int | bool | str | list[float]
+#: The one shape a scene's parameters travel in (files once read, MCAP metadata, CLI, sweeps, analysis):
+#: a flat map of dotted names, ``{'joint.clearance': 0.001, ...}``.
+Parameters = dict[str, ParameterValue]
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> Parameters:
+    """Nested maps -> dotted names (``{'joint': {'clearance': x}}`` -> ``{'joint.clearance': x}``).
+
+    A map that is flat already comes back equal; a name given twice (``joint: {clearance: ..}`` beside
+    ``joint.clearance``) is a ParameterError, not a silent choice."""
     flat: dict[str, Any] = {}
     for key, value in tree.items():
         if not isinstance(key, str):
             raise ParameterError(f"parameter name {key!r} under {prefix or 'the top level'!r} is not a string")
         name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(flatten(value, name + "."))
-        else:
-            flat[name] = value
+        items = flatten(value, name + ".").items() if isinstance(value, Mapping) else [(name, value)]
+        for leaf, v in items:
+            if leaf in flat:
+                raise ParameterError(f"parameter {leaf} is given twice")
+            flat[leaf] = v
     return flat
 
 
 def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
-    """Dotted names -> nested maps (inverse of :func:`flatten`)."""
+    """Dotted names -> nested maps (inverse of :func:`flatten`; the layout of a parameters file)."""
     tree: dict[str, Any] = {}
     for name, value in flat.items():
         node = tree

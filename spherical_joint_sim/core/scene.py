@@ -16,8 +16,8 @@ import yaml
 
 from .. import NODE_NAME
 from .arma import check_arma_coefficients
-from .parameters import (PARAMETERS, STICK_SPEED, ParameterError, coerce, flatten, nest,
-                         ros_parameters_from_file)
+from .parameters import (PARAMETERS, STICK_SPEED, ParameterError, Parameters, coerce, flatten,
+                         nest, ros_parameters_from_file)
 
 
 def _check_unit(name: str, vec: list[float]) -> None:
@@ -103,12 +103,14 @@ class Scene:
         return Scene(merged)
 
     # ---- views -----------------------------------------------------------------------------
-    def to_parameters(self) -> dict[str, Any]:
-        """Nested ``ros__parameters`` map of every parameter."""
-        return nest(self.values)
+    def to_parameters(self) -> Parameters:
+        """Every parameter as the one flat map of dotted names (``core.parameters.Parameters``), values in
+        the table's types (lists copied): what recordings, sweeps and the analysis carry."""
+        return {name: _copy(value) for name, value in self.values.items()}
 
     def to_yaml(self, node_name: str = NODE_NAME) -> str:
-        return yaml.safe_dump({node_name: {"ros__parameters": self.to_parameters()}}, sort_keys=False)
+        """The scene as a ROS 2 parameters file (nested maps under ``ros__parameters``)."""
+        return yaml.safe_dump({node_name: {"ros__parameters": nest(self.values)}}, sort_keys=False)
 
     @property
     def planar(self) -> bool:

@@ -7,19 +7,20 @@ One job per module, dependencies pointing down:
 - ``mcapfile``: the chunked MCAP container, written record by record (crash safe);
 - ``layout``: the metadata names and versions writer and reader share;
 - ``writer``: ``McapRecorder``, samples -> rosbag2-layout MCAP;
-- ``reader``: scanning a file's records (``iter_messages``, ``read_channels``);
+- ``framing``: records framed and checked by hand (chunks, message indexes, resynchronising);
+- ``reader``: scanning a file's records, indexes as hints only (``iter_messages``, ``read_channels``);
 - ``run``: ``read_run`` -> ``RecordedRun`` arrays;
 - ``synthetic``: deterministic synthetic samples for tests and benchmarks.
 """
 from .cdr import cdr_payloads
 from .qos import qos_from_yaml, qos_to_data, qos_to_yaml
 from .reader import ChannelInfo, LostChunk, NotMcapError, RawMessage, iter_messages, read_channels
-from .run import RecordedRun, read_run
+from .run import ParameterChange, RecordedRun, read_run
 from .layout import LIBRARY, METADATA_NAME
 from .writer import (DEFAULT_CHUNK_DURATION, DEFAULT_CHUNK_SIZE, DEFAULT_FIRST_CHUNK_SIZE,
                      INFINITE_NS, McapRecorder)
 
-__all__ = ["McapRecorder", "RecordedRun", "read_run", "read_channels", "iter_messages",
+__all__ = ["McapRecorder", "RecordedRun", "ParameterChange", "read_run", "read_channels", "iter_messages",
            "ChannelInfo", "RawMessage", "LostChunk", "NotMcapError", "cdr_payloads", "qos_to_yaml", "qos_from_yaml",
            "qos_to_data", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_DURATION",
            "DEFAULT_FIRST_CHUNK_SIZE", "METADATA_NAME", "INFINITE_NS", "LIBRARY"]

@@ -15,17 +15,17 @@ import functools
 import json
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..interface import topics as T
 from ..interface.msgdefs import DEFINITIONS, jazzy_typestore
 from .cdr import FRAME_LEN_OFFSET, RECORD_HEADER, record_dtype
-from .layout import METADATA_NAME
+from .layout import METADATA_NAME, PARAMETER_CHANGE
 from .reader import ChannelInfo, ChunkData, LostChunk, Scan
 
-__all__ = ["RecordedRun", "read_run"]
+__all__ = ["RecordedRun", "ParameterChange", "read_run"]
 
 _EXPECTED = {T.WRENCH: T.WRENCH_STAMPED, T.BALL_POSE: T.POSE_STAMPED,
              T.SOCKET_POSE: T.POSE_STAMPED, T.EXCITATION: T.VECTOR3_STAMPED}
@@ -34,14 +34,26 @@ _RECORD = struct.Struct("<BQHIQQ")          # opcode, length, channel, sequence,
 
 
 @dataclass(frozen=True)
+class ParameterChange:
+    """Parameters changed while the run went on: in force from ``log_time`` [ns] (``time`` [s]) on."""
+
+    time: float
+    log_time: int
+    values: dict                        # flat dotted names -> new values
+
+
+@dataclass(frozen=True)
 class RecordedRun:
     """A recording as arrays on the timeline of ``ball_pose`` (world axes, SI).
 
     Other series are matched to ``ball_pose`` by header stamp (samples published together share
     it); a topic stamped otherwise (an external excitation input) is held from its last message by
-    log time. Missing values are NaN. ``force``/``torque`` are rotated from the wrench frame
-    (``socket``) to world axes when ``socket_pose`` is present (``force_frame`` says which).
-    ``lost`` lists the damaged chunks that were skipped (their samples are absent).
+    log time. A sample whose message of a sample topic is not in the file is NaN there and counted in
+    ``missing`` (never silently). ``force``/``torque`` are rotated from the wrench frame (``socket``)
+    to world axes when ``socket_pose`` is present (``force_frame`` says which). ``lost`` lists the
+    damaged chunks that were skipped (their samples are absent), ``repairs`` what the reader did not
+    trust. ``parameters`` are those of the start, ``parameter_changes`` those changed while it ran
+    (``parameters_at``, ``parameter_values``: the values in force).
     """
 
     t: np.ndarray                       # (N,) log time of ball_pose [s]
@@ -58,9 +70,42 @@ class RecordedRun:
     topics: dict[str, int]              # recorded topic name -> message count (as read)
     truncated: bool                     # True when the file had no summary/footer
     lost: tuple[LostChunk, ...] = ()    # damaged chunks skipped, in file order
+    #: run-time parameter changes (``McapRecorder.write_parameter_change``), in time order
+    parameter_changes: tuple[ParameterChange, ...] = ()
+    #: per sample topic (basename): samples of the ball_pose timeline without its message (NaN there)
+    missing: dict[str, int] = field(default_factory=dict)
+    #: per sample topic: messages whose stamp matches no ball_pose sample (not in the arrays)
+    unmatched: dict[str, int] = field(default_factory=dict)
+    #: what the reader did not trust in the file and how it read on (e.g. an index that did not match)
+    repairs: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
+
+    def parameters_at(self, time: float) -> dict:
+        """The parameters in force at ``time`` [s, the scale of ``t``]: those of the start with every
+        change recorded at or before it applied (flat dotted names; {} when the file has none)."""
+        values = dict(self.parameters or {})
+        for change in self.parameter_changes:
+            if change.time > time:
+                break
+            values.update(change.values)
+        return values
+
+    def parameter_values(self, name: str) -> np.ndarray | None:
+        """The value of a numeric parameter in force at each sample (``(N,)``, or ``(N, k)`` for a
+        vector); None when neither the start nor any change gives it."""
+        steps = [(-math.inf, (self.parameters or {}).get(name))]
+        steps += [(c.time, c.values[name]) for c in self.parameter_changes if name in c.values]
+        steps = [(t, v) for t, v in steps if v is not None]
+        if not steps:
+            return None
+        times = np.array([t for t, _ in steps])
+        values = np.array([v for _, v in steps], dtype=float)
+        at = np.searchsorted(times, self.t, side="right") - 1
+        out = np.full((len(self.t),) + values.shape[1:], np.nan)
+        out[at >= 0] = values[at[at >= 0]]
+        return out
 
     @property
     def lost_chunks(self) -> int:
@@ -84,13 +129,19 @@ def _schema_store(type_name: str, schema: bytes):
 
 
 def _typestore(scan: Scan, channel: ChannelInfo):
-    """A rosbags typestore with the channel's type as its schema defines it (Jazzy if none)."""
+    """A rosbags typestore with the channel's type as its schema defines it (Jazzy's if it has
+    none, or if its schema text of a Jazzy type does not parse: damaged, said in ``repairs``)."""
     if channel.schema_encoding == "ros2msg" and channel.schema_data:
         try:
             return _schema_store(channel.type, channel.schema_data)
         except Exception as exc:                # rosbags raises its own parser errors
-            raise ValueError(f"{scan.path}: topic {channel.topic}: cannot parse the ros2msg "
-                             f"schema of {channel.type}: {exc}") from None
+            if channel.type not in DEFINITIONS:
+                raise ValueError(f"{scan.path}: topic {channel.topic}: cannot parse the ros2msg "
+                                 f"schema of {channel.type}: {exc}") from None
+            note = (f"the schema of {channel.type} does not parse (damaged?); read as Jazzy "
+                    "defines it")
+            if note not in scan.repairs:
+                scan.repairs.append(note)
     return jazzy_typestore()
 
 
@@ -170,6 +221,11 @@ class _Series:
         self.scan, self.info, self.expected, self.role = scan, info, expected, role
         self.width = _WIDTH[expected]
         self.error = None
+        if not info.type and not info.schema_data:      # its schema record is missing (damaged)
+            scan.repairs.append(f"topic {info.topic} has no schema record; read as {expected}")
+            info = replace(info, type=expected, schema_encoding="ros2msg",
+                           schema_data=DEFINITIONS[expected].encode())
+            self.info = info
         if info.type != expected:
             self.error = (f"{scan.path}: topic {info.topic} has type {info.type!r}, "
                           f"expected {expected}")
@@ -189,16 +245,34 @@ class _Series:
                          np.empty(capacity, dtype=np.int64) if self.keep_stamps else None,
                          np.empty((capacity, self.width)))
 
-    def add(self, data, offsets: np.ndarray, lo: float | None, hi: float | None) -> None:
+    def decode(self, data, offsets: np.ndarray):
+        """(log times, stamps, values, frame id) of the records at ``offsets``; None when the
+        channel is not of the expected type (``arrays`` says so); ValueError when a message does
+        not decode."""
         if self.error is not None or len(offsets) == 0:
-            return
+            return None
         got = _fast(data, offsets, self.info.id, self.width) if self.standard else None
-        if got is not None:
-            rec, frame = got
-            logs, values = rec["log_time"], rec["values"]
-            stamps = rec["sec"], rec["nanosec"]
-        else:
-            logs, stamps, values, frame = self._slow(data, offsets)
+        if got is None:
+            try:
+                return self._slow(data, offsets)
+            except ValueError:
+                # a Jazzy type whose recorded schema text is damaged: its messages may still be
+                # Jazzy's layout (the same check as for any message of it)
+                got = (_fast(data, offsets, self.info.id, self.width)
+                       if not self.standard and self.info.type in DEFINITIONS else None)
+                if got is None:
+                    raise
+                self.standard = True
+                self.scan.repairs.append(f"topic {self.info.topic}: its messages do not decode by "
+                                         "its recorded schema but do by Jazzy's (a damaged schema?)")
+        rec, frame = got
+        return rec["log_time"], (rec["sec"], rec["nanosec"]), rec["values"], frame
+
+    def add(self, decoded, lo: float | None, hi: float | None) -> None:
+        """Keep the ``decode``d messages with log times in [lo, hi] [s] (an open side: None)."""
+        if decoded is None:
+            return
+        logs, stamps, values, frame = decoded
         self.count += len(logs)
         keep = None
         if lo is not None or hi is not None:
@@ -253,9 +327,8 @@ class _Series:
                 msg = deserialize(bytes(data[offset + RECORD_HEADER:offset + 9 + length]),
                                   expected)
             except Exception as exc:                # rosbags raises plain errors on bad CDR
-                raise ValueError(f"{self.scan.path}: topic {self.info.topic}: message "
-                                 f"{self.count + k} at log time {log} ns does not decode as "
-                                 f"{expected}: {exc}") from None
+                raise ValueError(f"topic {self.info.topic}: the message at log time {log} ns "
+                                 f"does not decode as {expected}: {exc}") from None
             stamps[k] = T.join_stamp(msg.header.stamp)
             frame = msg.header.frame_id
             if expected == T.POSE_STAMPED:
@@ -286,29 +359,33 @@ class _Series:
         return logs, stamps, values, self.frame
 
 
-def _align(base_log, base_stamp, logs, stamps, values, per_sample: bool) -> np.ndarray:
-    """``values`` on the base timeline: a per-sample topic by exact header-stamp match (NaN where
-    its message is missing); an input topic (sparse, its own timing) held by log time."""
+def _align(base_log, base_stamp, logs, stamps, values, per_sample: bool):
+    """(``values`` on the base timeline, which samples have their message (None: all), messages
+    matching no sample): a per-sample topic by exact header-stamp match (NaN where its message is
+    missing); an input topic (sparse, its own timing) held by log time (NaN before its first
+    message, which is no missing message)."""
     strictly_increasing = len(base_log) < 2 or bool(np.all(base_log[1:] > base_log[:-1]))
     if per_sample and np.array_equal(stamps, base_stamp) and (
             len(stamps) < 2 or np.all(stamps[1:] > stamps[:-1])):
-        return values                           # the common case: one message per sample
+        return values, None, 0                  # the common case: one message per sample
     if not per_sample and strictly_increasing and np.array_equal(logs, base_log):
-        return values
+        return values, None, 0
     out = np.full((len(base_log), values.shape[1]), np.nan)
+    if not per_sample:
+        if len(values):
+            idx = np.searchsorted(logs, base_log, side="right") - 1
+            ok = idx >= 0
+            out[ok] = values[idx[ok]]
+        return out, None, 0
     if len(values) == 0:
-        return out
-    if per_sample:
-        order = np.argsort(stamps, kind="stable")
-        s_sorted = stamps[order]
-        pos = np.clip(np.searchsorted(s_sorted, base_stamp), 0, len(s_sorted) - 1)
-        hit = s_sorted[pos] == base_stamp
-        out[hit] = values[order[pos[hit]]]
-        return out
-    idx = np.searchsorted(logs, base_log, side="right") - 1
-    ok = idx >= 0
-    out[ok] = values[idx[ok]]
-    return out
+        return out, np.zeros(len(base_log), dtype=bool), 0
+    order = np.argsort(stamps, kind="stable")
+    s_sorted = stamps[order]
+    pos = np.clip(np.searchsorted(s_sorted, base_stamp), 0, len(s_sorted) - 1)
+    hit = s_sorted[pos] == base_stamp
+    out[hit] = values[order[pos[hit]]]
+    matched = np.isin(stamps, base_stamp[hit])
+    return out, hit, int(np.count_nonzero(~matched))
 
 
 def _window(path, start, end) -> tuple[float | None, float | None]:
@@ -353,35 +430,28 @@ def read_run(path, start: float | None = None, end: float | None = None, *,
         _take_chunk(scan, chunk, series, counts, start, end, windowed, wanted)
     by_id = scan.channels
     topic_counts = {info.topic: counts.get(cid, 0) for cid, info in by_id.items()}
-    candidates: dict[str, list[ChannelInfo]] = {}
-    for info in by_id.values():
-        if T.basename(info.topic) in wanted:
-            candidates.setdefault(T.basename(info.topic), []).append(info)
-    found: dict[str, ChannelInfo] = {}
-    for base, infos in candidates.items():
-        used = [info for info in infos if info.id in series and series[info.id].count]
-        if len(used) > 1:
-            raise ValueError(f"{scan.path}: topics {', '.join(i.topic for i in used)} all end "
-                             f"in /{base}; cannot tell which one to read")
-        found[base] = (used or infos)[0]
-    if T.BALL_POSE not in found:
-        raise ValueError(f"{scan.path}: no */{T.BALL_POSE} topic; "
-                         f"topics: {sorted(i.topic for i in by_id.values()) or 'none'}")
+    found = _choose_topics(scan, series, wanted)
     arrays = {}
     for base, info in found.items():
         s = series.get(info.id) or _Series(scan, info, _EXPECTED[base], _role(base), None)
         arrays[base] = s.arrays()
     series.clear()
     base_log, base_stamp, ball, _ = arrays[T.BALL_POSE]
-    aligned = {base: _align(base_log, base_stamp, *arrays[base][:3], base in T.SAMPLE_TOPICS)
-               for base in arrays if base != T.BALL_POSE}
+    aligned, hits, unmatched = {}, {}, {}
+    for base in arrays:
+        if base != T.BALL_POSE:
+            aligned[base], hit, extra = _align(base_log, base_stamp, *arrays[base][:3],
+                                               base in T.SAMPLE_TOPICS)
+            if hit is not None:
+                hits[base] = hit
+            if extra:
+                unmatched[base] = extra
     n = len(base_log)
-    per_sample = [a for base, a in aligned.items() if base in T.SAMPLE_TOPICS]
-    if not scan.complete and per_sample:        # drop a tail sample cut off between chunks
-        complete = np.ones(n, dtype=bool)
-        for a in per_sample:
-            complete &= ~np.isnan(a).any(axis=1)
-        n = int(np.nonzero(complete)[0][-1]) + 1 if complete.any() else 0
+    if not scan.complete and hits:              # drop a tail sample cut off between chunks
+        whole = np.logical_and.reduce(list(hits.values()))
+        n = int(np.nonzero(whole)[0][-1]) + 1 if whole.any() else 0
+    missing = {base: int(np.count_nonzero(~hit[:n])) for base, hit in hits.items()
+               if not hit[:n].all()}
     socket = aligned.get(T.SOCKET_POSE)
     wrench = aligned.get(T.WRENCH)
     force = torque = force_frame = None
@@ -391,13 +461,10 @@ def read_run(path, start: float | None = None, end: float | None = None, *,
         if force_frame == T.SOCKET_FRAME and socket is not None:
             _to_world_in_place(wrench[:n], socket[:n, 3:])
             force_frame = T.WORLD_FRAME
-    project = scan.metadata.get(METADATA_NAME, {})
-    try:
-        parameters = json.loads(project["parameters"]) if "parameters" in project else None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{scan.path}: metadata {METADATA_NAME}/parameters is not JSON: "
-                         f"{exc}") from None
+    parameters, changes = _parameters(scan)
     excitation = aligned.get(T.EXCITATION)
+    repairs = list(scan.repairs) + [f"{n} messages on channel {c}, which no channel record describes, "
+                                    "were skipped" for c, n in scan.unknown.items()]
     return RecordedRun(
         t=base_log[:n] / 1e9, ball_position=ball[:n, :3], ball_orientation=ball[:n, 3:],
         socket_position=None if socket is None else socket[:n, :3],
@@ -405,7 +472,61 @@ def read_run(path, start: float | None = None, end: float | None = None, *,
         excitation=None if excitation is None else excitation[:n],
         force=force, torque=torque, force_frame=force_frame, stamp=base_stamp[:n],
         parameters=parameters, topics=topic_counts, truncated=not scan.complete,
-        lost=tuple(scan.lost))
+        lost=tuple(scan.lost), parameter_changes=changes, missing=missing, unmatched=unmatched,
+        repairs=tuple(repairs))
+
+
+def _choose_topics(scan: Scan, series: dict[int, "_Series"], wanted: set[str]) -> dict[str, ChannelInfo]:
+    """The channel read for each wanted basename: the one with messages (in the whole file when its
+    statistics are known, so that every window of a file reads the same topics)."""
+    counts = scan.statistics.channel_message_counts if scan.complete and scan.statistics else None
+    candidates: dict[str, list[ChannelInfo]] = {}
+    for info in scan.channels.values():
+        if T.basename(info.topic) in wanted:
+            candidates.setdefault(T.basename(info.topic), []).append(info)
+    found: dict[str, ChannelInfo] = {}
+    for base, infos in candidates.items():
+        used = [info for info in infos if (counts.get(info.id, 0) if counts is not None else
+                                           info.id in series and series[info.id].count)]
+        if len(used) > 1:
+            raise ValueError(f"{scan.path}: topics {', '.join(i.topic for i in used)} all end "
+                             f"in /{base}; cannot tell which one to read")
+        found[base] = (used or infos)[0]
+    if T.BALL_POSE not in found:
+        raise ValueError(f"{scan.path}: no */{T.BALL_POSE} topic; "
+                         f"topics: {sorted(i.topic for i in scan.channels.values()) or 'none'}")
+    return found
+
+
+def _parameters(scan: Scan) -> tuple[dict | None, tuple[ParameterChange, ...]]:
+    """The run's parameters at its start (flat dotted names; a recording of an older version stored
+    them nested) and the changes recorded while it ran, in time order."""
+    from ..core.parameters import ParameterError, flatten
+    project = scan.metadata.get(METADATA_NAME, {})
+    try:
+        parameters = json.loads(project["parameters"]) if "parameters" in project else None
+        if parameters is not None:
+            parameters = flatten(parameters)
+    except (ValueError, TypeError, AttributeError, ParameterError) as exc:
+        scan.repairs.append(f"metadata {METADATA_NAME}/parameters is not a JSON map of parameters "
+                            f"(damaged?): the run's parameters are unknown ({exc})")
+        parameters = None
+    if METADATA_NAME not in scan.metadata and any("damaged" in r for r in scan.repairs):
+        scan.repairs.append(f"no {METADATA_NAME} metadata record was read (it may be one of the damaged "
+                            "records): the run's parameters are unknown")
+    changes = []
+    for name, values in scan.metadata_records:
+        if name != PARAMETER_CHANGE:
+            continue
+        try:
+            log_time = int(values["log_time"])
+            changed = flatten(json.loads(values["parameters"]))
+        except (KeyError, ValueError, TypeError, AttributeError, ParameterError) as exc:
+            scan.repairs.append(f"a {PARAMETER_CHANGE} record that does not parse was skipped ({exc})")
+            continue
+        changes.append(ParameterChange(log_time / 1e9, log_time, changed))
+    changes.sort(key=lambda c: c.log_time)
+    return parameters, tuple(changes)
 
 
 def _take_chunk(scan: Scan, chunk: ChunkData, series: dict[int, _Series], counts: dict[int, int],
@@ -413,13 +534,14 @@ def _take_chunk(scan: Scan, chunk: ChunkData, series: dict[int, _Series], counts
     """Decode a chunk's messages of the ``wanted`` sample topics into ``series``; count every topic."""
     inside = not windowed or ((start is None or chunk.start_time / 1e9 >= start)
                               and (end is None or chunk.end_time / 1e9 <= end))
-    for cid, offsets in chunk.messages.items():
-        info = scan.channels[cid]
-        base = T.basename(info.topic)
-        is_held = base in _EXPECTED and base not in T.SAMPLE_TOPICS
-        if chunk.before_window and not is_held:
-            continue
-        if base in wanted:
+    decoded = []                                # all of the chunk, or none of it
+    try:
+        for cid, offsets in chunk.messages.items():
+            info = scan.channels[cid]
+            base = T.basename(info.topic)
+            is_held = base in _EXPECTED and base not in T.SAMPLE_TOPICS
+            if (chunk.before_window and not is_held) or base not in wanted:
+                continue
             s = series.get(cid)
             if s is None:
                 s = series[cid] = _Series(scan, info, _EXPECTED[base], _role(base),
@@ -427,10 +549,18 @@ def _take_chunk(scan: Scan, chunk: ChunkData, series: dict[int, _Series], counts
             # the base topic is cut to the window; the others are matched to it by stamp
             lo = start if base == T.BALL_POSE and not inside else None
             hi = end if (base == T.BALL_POSE or is_held) and not inside else None
-            s.add(chunk.data, offsets, lo, hi)
-        if not chunk.before_window:             # (its messages all precede the window)
-            counts[cid] = counts.get(cid, 0) + (
-                len(offsets) if inside else int(_in_window(_log_times(chunk.data, offsets), start, end).sum()))
+            decoded.append((s, s.decode(chunk.data, offsets), lo, hi))
+    except ValueError as exc:                   # a message that does not decode: the chunk is lost
+        scan.lost.append(LostChunk(chunk.file_offset, chunk.start_time, chunk.end_time,
+                                   sum(len(o) for o in chunk.messages.values()), str(exc)))
+        return
+    for s, got, lo, hi in decoded:
+        s.add(got, lo, hi)
+    if chunk.before_window:                     # (its messages all precede the window)
+        return
+    for cid, offsets in chunk.messages.items():
+        counts[cid] = counts.get(cid, 0) + (
+            len(offsets) if inside else int(_in_window(_log_times(chunk.data, offsets), start, end).sum()))
 
 
 def _to_world_in_place(wrench: np.ndarray, socket_orientation: np.ndarray,

@@ -5,7 +5,8 @@ The record layout follows rosbag2: profile ``ros2``, schemas ``ros2msg`` with th
 text, ``cdr`` messages with log time = publish time = simulation time, channel metadata
 ``offered_qos_profiles`` (rosbag2 metadata version 9 YAML) and ``topic_type_hash``, ``rosbag2``
 metadata records at open and close, then summary, statistics and chunk indexes (``mcapfile``).
-The run's parameters go into the metadata record ``spherical_joint_sim`` (key ``parameters``, JSON).
+The run's parameters go into the metadata record ``spherical_joint_sim`` (key ``parameters``, JSON of
+the flat dotted-name map).
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import numpy as np
 from mcap.opcode import Opcode
 import yaml
 
+from ..core.parameters import flatten
 from ..core.samples import Samples
 from ..interface import topics as T
 from ..interface.msgdefs import definition, type_hash
@@ -109,8 +111,8 @@ class McapRecorder:
                                  first_chunk_size=first_chunk_size, stream=stream)
         try:
             project = {"format_version": "1", "package_version": PACKAGE_VERSION}
-            if parameters is not None:
-                project["parameters"] = json.dumps(parameters, default=_json_default)
+            if parameters is not None:                  # the one shape: flat dotted names
+                project["parameters"] = json.dumps(flatten(parameters), default=_json_default)
             self._file.add_metadata(METADATA_NAME, project)
             schema_ids: dict[str, int] = {}
             self._channels: dict[str, int] = {}
