@@ -121,6 +121,10 @@ def test_reads_the_csv_of_simulate_and_a_window(default_run, default_params_file
     with_params = json.loads(cli(["analyze", out / "run.csv", "--json", "--params", default_params_file],
                                  env).stdout)
     assert not any("contacts unknown" in r for r in with_params["why_no_modes"])
+    # the file's clearance counts the CSV's contacts as the recording's own counts the MCAP's (the
+    # note above was hidden because the parameters came nested and no contact was counted)
+    whole = json.loads(cli(["analyze", out / "run.mcap", "--json"], env).stdout)
+    assert with_params["contacts"] == whole["contacts"] and whole["contacts"] > 100
     mcap = json.loads(cli(["analyze", out / "run.mcap", "--json", "--start", "0.2", "--end", "0.7"], env).stdout)
     assert mcap["n_samples_raw"] == 501
 
@@ -179,3 +183,30 @@ def test_long_run_read_in_pieces_equals_one_read(synthetic_recording, monkeypatc
     assert run.force is None and run.parameters == {"joint.clearance": 1e-3}
     full = runs.load_run(synthetic_recording, start, end)            # force kept by default
     np.testing.assert_array_equal(full.force, whole.force)
+
+
+def test_params_file_gives_a_csv_its_clearance(tmp_path, default_params_file):
+    """analyze --params FILE: the file's parameters come as the one flat map, so the contacts of a CSV
+    are counted (they were not: a nested map has no 'joint.clearance', and the note that says the
+    contacts are unknown was suppressed because parameters were given)."""
+    from spherical_joint_sim.analysis.identification.diagnosis import why_no_modes
+    from spherical_joint_sim.analysis.runs import RunPieces
+    from spherical_joint_sim.cli.analyze import _Contacts, load_parameters
+    from spherical_joint_sim.cli.simulate import CsvWriter
+    from spherical_joint_sim.recording.synthetic import synthetic_samples
+    params = load_parameters(default_params_file)
+    assert params["joint.clearance"] == 1e-3 and "joint" not in params
+    path = tmp_path / "run.csv"
+    writer = CsvWriter(path)
+    s = synthetic_samples(400)
+    s.ball_position[:] = 0.0
+    s.socket_position[:] = 0.0
+    s.ball_position[100:110, 0] = 2e-3                    # two contacts: 10 samples, then 5
+    s.ball_position[300:305, 1] = -1.5e-3
+    writer.write(s)
+    writer.close()
+    contacts = _Contacts(params)
+    for piece in RunPieces(path, socket_as_input=True):
+        contacts(piece)
+    assert contacts.onsets == 2 and contacts.fraction == 15 / 400
+    assert any("contacts unknown" in r for r in why_no_modes(None, parameters={"joint": {"clearance": 1e-3}}))

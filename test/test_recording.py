@@ -1052,3 +1052,68 @@ def test_stamped_layout_check_agrees_with_rclpy_deserializer():
             assert stamped_payload_ok(data, STAMPED_VALUES[type_name]) == (name in decoded), (topic, name)
         assert decoded == {"as written", "empty frame id", "big endian", "trailing bytes",
                            "frame id not UTF-8", "frame id not terminated"}, topic
+
+
+def test_parameter_changes_are_recorded_with_their_time(tmp_path):
+    """write_parameter_change: a Metadata record per change; read_run gives the changes, the values
+    in force at any time and per sample, in full and windowed reads, and from a cut-off file; rosbags
+    (an independent reader) still reads the file, and mcap's reader lists the records."""
+    path = tmp_path / "changes.mcap"
+    with R.McapRecorder(path, PARAMS) as rec:
+        rec.write(synthetic_samples(500))
+        rec.write_parameter_change(500_000_000, {"joint.clearance": 5e-4})
+        rec.write(synthetic_samples(500, start=500))
+        rec.write_parameter_change(800_000_000, {"joint": {"friction_coefficient": 0.2},
+                                                 "joint.clearance": 2e-4})
+        rec.write(synthetic_samples(500, start=1000))
+        with pytest.raises(ValueError, match="negative log time"):
+            rec.write_parameter_change(-1, {"joint.clearance": 1e-3})
+    run = R.read_run(path)
+    assert [(c.log_time, c.values) for c in run.parameter_changes] == [
+        (500_000_000, {"joint.clearance": 5e-4}),
+        (800_000_000, {"joint.friction_coefficient": 0.2, "joint.clearance": 2e-4})]
+    assert run.parameters == PARAMS                                   # the start's, unchanged
+    assert run.parameters_at(0.499)["joint.clearance"] == 1e-3
+    assert run.parameters_at(0.5)["joint.clearance"] == 5e-4
+    assert run.parameters_at(1.0) == {**PARAMS, "joint.clearance": 2e-4, "joint.friction_coefficient": 0.2}
+    clearance = run.parameter_values("joint.clearance")
+    expect = np.where(run.t < 0.5, 1e-3, np.where(run.t < 0.8, 5e-4, 2e-4))
+    np.testing.assert_array_equal(clearance, expect)
+    assert run.parameter_values("no.such") is None
+    window = R.read_run(path, start=0.9, end=1.0)                     # changes before the window too
+    assert window.parameter_changes == run.parameter_changes
+    np.testing.assert_array_equal(window.parameter_values("joint.clearance"), 2e-4)
+    data = path.read_bytes()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        names = [m.name for m in make_reader(f).iter_metadata()]
+    assert names.count("spherical_joint_sim.parameter_change") == 2
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:summary.chunk_indexes[-1].chunk_start_offset])
+    assert R.read_run(cut).parameter_changes == run.parameter_changes
+    with AnyReader([path]) as reader:
+        assert sum(1 for _ in reader.messages()) == 4 * 1500
+
+
+def test_old_recordings_with_nested_parameters_still_read(tmp_path):
+    """Before the one parameter shape, recordings stored the parameters nested; they read as the
+    flat map."""
+    path = tmp_path / "old.mcap"
+    nested = {"joint": {"clearance": 5e-4}, "ball": {"mass": 0.05}}
+    with R.McapRecorder(path, nested) as rec:                  # the recorder flattens it ...
+        rec.write(synthetic_samples(20))
+    assert R.read_run(path).parameters == {"joint.clearance": 5e-4, "ball.mass": 0.05}
+    # ... and a file whose metadata holds the nested JSON (as 939b1c8 wrote) reads flat
+    from mcap.writer import Writer
+    old_file = tmp_path / "nested.mcap"
+    with open(old_file, "wb") as f:
+        w = Writer(f)
+        w.start("ros2", "test")
+        w.add_metadata("spherical_joint_sim", {"parameters": json.dumps(nested)})
+        schema = w.register_schema(T.POSE_STAMPED, "ros2msg", DEFINITIONS[T.POSE_STAMPED].encode())
+        channel = w.register_channel("/ball_pose", "cdr", schema)
+        for k in range(5):
+            w.add_message(channel, k * 1000, jazzy_cdr(T.POSE_STAMPED, k * 1000, "world",
+                                                       [0, 0, 0, 0, 0, 0, 1]), k * 1000)
+        w.finish()
+    assert R.read_run(old_file).parameters == {"joint.clearance": 5e-4, "ball.mass": 0.05}

@@ -391,3 +391,97 @@ def test_csv_blocks_are_the_whole_csv(csv_run):
     assert len(parts) == -(-40_000 // 1733) and whole.t.size == 40_000
     for name in ("t", "ball_position", "socket_position", "force"):
         np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name))
+
+
+@pytest.fixture(scope="module")
+def late_channel_recording(tmp_path_factory):
+    """30 000 samples at 1 kHz written by mcap's own Writer without repeating the channels in the
+    summary (``repeat_channels=False``: a channel record is only in the chunk that first uses it),
+    the excitation channel registered at sample 12 000: a window read of a later piece met messages
+    of channels it had never seen, and the pieces did not fit together."""
+    from dataclasses import replace
+    from mcap.writer import Writer
+    from spherical_joint_sim.interface import topics as T
+    from spherical_joint_sim.interface.msgdefs import DEFINITIONS
+    from spherical_joint_sim.recording.cdr import RECORD_HEADER, cdr_payloads, message_records
+    from spherical_joint_sim.recording.synthetic import synthetic_samples
+    path = tmp_path_factory.mktemp("late") / "run.mcap"
+    y, u = two_dof_response(30_000, seed=3)
+    direction = np.array([0.6, 0.8, 0.0])
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=64 * 1024, repeat_channels=False)
+        w.start("ros2", "test")
+        schemas = {ty: w.register_schema(ty, "ros2msg", DEFINITIONS[ty].encode())
+                   for ty in (T.WRENCH_STAMPED, T.POSE_STAMPED, T.VECTOR3_STAMPED)}
+        channels = {base: w.register_channel("/" + base, "cdr", schemas[T.TOPICS[base].type])
+                    for base in T.SAMPLE_TOPICS}
+        for a in range(0, 30_000, 3000):
+            s = replace(synthetic_samples(3000, start=a), ball_position=0.01 + np.outer(y[a:a + 3000], direction),
+                        socket_position=np.outer(u[a:a + 3000], direction))
+            payloads = cdr_payloads(s)
+            stamps = T.stamp_ns(s.t)
+            if a == 12_000:
+                channels[T.EXCITATION] = w.register_channel("/excitation", "cdr", schemas[T.VECTOR3_STAMPED])
+            excitation = (message_records(0, "world", stamps, stamps, s.socket_position)[:, RECORD_HEADER:]
+                          if T.EXCITATION in channels else None)
+            for i, stamp in enumerate(stamps.tolist()):
+                for base in T.SAMPLE_TOPICS:
+                    w.add_message(channels[base], stamp, payloads[base][i].tobytes(), stamp)
+                if excitation is not None:
+                    w.add_message(channels[T.EXCITATION], stamp, excitation[i].tobytes(), stamp)
+        w.finish()
+    return path
+
+
+def test_pieces_of_a_file_whose_channels_come_late_fit_together(late_channel_recording, monkeypatch, capsys,
+                                                                default_params_file):
+    """RunPieces over such a file: every piece knows every channel (the reader takes the channels the
+    summary lacks from the chunks that hold them, so the summary's counts now cut the file into
+    pieces; before, it knew none and read the file in one piece), the pieces put together are the one
+    read of the window, and analyze and patterns read it."""
+    from spherical_joint_sim.analysis import runs
+    from spherical_joint_sim.cli import main
+    from spherical_joint_sim.recording import read_run
+    whole = read_run(late_channel_recording)
+    assert np.isnan(whole.excitation[:12_000]).all() and not np.isnan(whole.excitation[12_000:]).any()
+    monkeypatch.setattr(runs, "PIECE_SAMPLES", 4000)
+    pieces = list(runs.RunPieces(late_channel_recording))
+    assert len(pieces) >= 7
+    for name in ("t", "ball_position", "socket_position", "excitation"):
+        np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in pieces]), getattr(whole, name))
+    assert main(["analyze", str(late_channel_recording), "--json"]) == 0
+    assert main(["patterns", str(late_channel_recording), "--json", "--params", str(default_params_file)]) == 0
+
+
+def test_pieces_that_do_not_fit_are_made_to_fit(recording, monkeypatch):
+    """RunPieces' own fallback: a piece that lacks a series the first one has (no message of it in
+    that window) comes with NaN there, as one read of the window has it, and a piece whose samples
+    are not in time order is put in order; before, both stopped analyze (_Uneven: 'a series in some
+    pieces of the read only', 'log times out of order across the pieces')."""
+    from spherical_joint_sim.analysis import runs
+    from spherical_joint_sim.recording import read_run
+    whole = read_run(recording)
+    real = runs._read_whole
+    seen = []
+
+    def uneven(path, start, end, names):
+        got = real(path, start, end, names)
+        seen.append(start)
+        if len(seen) == 2:                             # the second piece: no excitation, order swapped
+            got.series["excitation"] = None
+            got.series = {k: None if v is None else v[::-1].copy() for k, v in got.series.items()}
+        return got
+
+    monkeypatch.setattr(runs, "PIECE_SAMPLES", 6000)
+    monkeypatch.setattr(runs, "_read_whole", uneven)
+    pieces = list(runs.RunPieces(recording))
+    assert len(pieces) >= 3
+    t = np.concatenate([p.t for p in pieces])
+    np.testing.assert_array_equal(t, whole.t / 1.0)
+    np.testing.assert_array_equal(np.concatenate([p.ball_position for p in pieces]), whole.ball_position)
+    excitation = np.concatenate([p.excitation for p in pieces])
+    second = slice(len(pieces[0].t), len(pieces[0].t) + len(pieces[1].t))
+    assert np.isnan(excitation[second]).all()
+    rest = np.ones(len(t), dtype=bool)
+    rest[second] = False
+    np.testing.assert_array_equal(excitation[rest], whole.excitation[rest])

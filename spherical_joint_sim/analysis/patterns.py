@@ -115,16 +115,17 @@ def _batch_stat(values_per_batch, level=0.95) -> tuple:
     return (float(v.mean()), lo, hi)
 
 
-def contact_pattern(t, ball, socket, clearance: float, parameters: dict | None = None,
+def contact_pattern(t, ball, socket, clearance, parameters: dict | None = None,
                     batches: int = 10) -> ContactPattern:
-    """Measures of a run from its times [s], ball and socket positions (N, 3) [m] and the clearance [m]."""
+    """Measures of a run from its times [s], ball and socket positions (N, 3) [m] and the clearance [m]
+    (one, or the one in force at each sample when the run changed it); ``parameters``: flat dotted
+    names."""
     t = np.asarray(t, dtype=float)
     ball = np.asarray(ball, dtype=float)
     socket = np.zeros_like(ball) if socket is None else np.asarray(socket, dtype=float)
     if t.size < 4 * batches:
         raise ValueError(f"too few samples: {t.size}, need at least {4 * batches} for {batches} batches")
-    from ..core.parameters import flatten
-    p = flatten(dict(parameters)) if parameters else {}
+    p = dict(parameters) if parameters else {}
     dt = float(np.median(np.diff(t)))
     d = ball - socket
     u = np.linalg.norm(d, axis=1)
@@ -133,6 +134,10 @@ def contact_pattern(t, ball, socket, clearance: float, parameters: dict | None =
     starts, ends = contact_intervals(inside)      # starts: the contact onsets (eq. 4)
     lengths = (ends - starts) * dt                 # [s] (samples in contact x dt)
     notes = []
+    if np.ndim(clearance):
+        notes.append(f"the clearance changed during the run ({np.min(clearance) * 1e3:.4g} to "
+                     f"{np.max(clearance) * 1e3:.4g} mm): contacts are counted against the one in force")
+        clearance = float(np.asarray(clearance)[0])
     parts = np.array_split(np.arange(t.size), batches)
     span = [(k.size * dt) for k in parts]
     begun = [(starts >= k[0]) & (starts <= k[-1]) for k in parts]     # the contacts begun in each batch

@@ -19,7 +19,8 @@ from ..interface import topics as T
 
 TIME_TOLERANCE = 1e-9        # [s]: the stamps' resolution (integer nanoseconds)
 
-__all__ = ["Run", "RunPieces", "load_run", "read_csv", "window", "clearance_of"]
+__all__ = ["Run", "RunPieces", "CsvError", "load_run", "read_csv", "window", "clearance_of",
+           "clearance_in_force", "values_in_force"]
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,9 @@ class Run:
     parameters: dict | None                # the run's flat dotted-name parameters, if the file has them
     source: str                            # 'mcap' or 'csv'
     truncated: bool = False
-    notes: list = field(default_factory=list)   # what the reader had to assume or cut
+    notes: list = field(default_factory=list)   # what the reader had to assume, cut or skip
+    #: run-time parameter changes of a recording (``recording.ParameterChange``), in time order
+    parameter_changes: tuple = ()
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -42,6 +45,10 @@ class Run:
 
 CSV_NOTE = ("CSV: no excitation column; the socket position stands in for the input "
             "(it is the excitation for a prescribed socket)")
+
+
+class CsvError(ValueError):
+    """The file is no CSV of ``simulate``: its header, a row, or a value that is not a finite number."""
 
 
 def read_csv(path) -> Run:
@@ -52,7 +59,9 @@ def read_csv(path) -> Run:
 def csv_blocks(path, rows: int | None, force: bool = False) -> Iterator[Run]:
     """The CSV of ``simulate`` as :class:`Run` s of ``rows`` rows each (None: one), in file order.
     Only the columns a :class:`Run` keeps are parsed: t, ball and socket, and the force with ``force``
-    (the rest of a row is not checked then)."""
+    (the rest of a row is not checked then). A last row without its line end (a write cut off, e.g. by
+    a full disk) is left out, and said: that block is ``truncated`` with a note. CsvError names the
+    line of a row that does not parse or holds a value that is not finite."""
     from itertools import islice
     path = Path(path)
     with open(path) as f:
@@ -60,28 +69,55 @@ def csv_blocks(path, rows: int | None, force: bool = False) -> Iterator[Run]:
         need = CSV_HEADER.split(",")
         missing = [c for c in need[:7] if c not in header]
         if missing:
-            raise ValueError(f"not a simulate CSV: columns {', '.join(missing)} missing "
-                             f"(expected the header {CSV_HEADER})")
+            raise CsvError(f"not a simulate CSV: columns {', '.join(missing)} missing "
+                           f"(expected the header {CSV_HEADER})")
         names = need[:7] + (["fx", "fy", "fz"] if force and {"fx", "fy", "fz"} <= set(header) else [])
         use = [header.index(n) for n in names]
-        first = True
+        first, line = True, 2                       # the file's line number of the block's first row
         while True:
             lines = list(islice(f, rows)) if rows else f.readlines()
             if not lines and not first:
                 return
             first = False
-            try:
-                data = (np.loadtxt(lines, delimiter=",", ndmin=2, usecols=use) if lines
-                        else np.empty((0, len(use))))
-            except ValueError as exc:
-                raise ValueError(f"cannot parse the CSV rows: {exc}") from None
+            notes, cut = [CSV_NOTE], False
+            if lines and not lines[-1].endswith("\n"):       # only the file's last line can lack it
+                cut = True
+                notes.append(f"CSV cut off in line {line + len(lines) - 1} (a row without its line end, "
+                             f"e.g. a full disk): read up to line {line + len(lines) - 2}, its last "
+                             "complete row")
+                lines = lines[:-1]
+            data = _parse_rows(lines, use, names, line)
+            line += len(lines) + cut
             col = {name: data[:, i] for i, name in enumerate(names)}
             vec = lambda a, b, c: np.column_stack([col[a], col[b], col[c]])   # noqa: E731
             force_series = vec("fx", "fy", "fz") if "fx" in col else None
             yield Run(col["t"], vec("ball_x", "ball_y", "ball_z"), vec("socket_x", "socket_y", "socket_z"),
-                      None, force_series, None, "csv", notes=[CSV_NOTE])
-            if not rows:
+                      None, force_series, None, "csv", truncated=cut, notes=notes)
+            if not rows or cut:
                 return
+
+
+def _parse_rows(lines: list[str], use: list[int], names: list[str], line: int) -> np.ndarray:
+    """The columns ``use`` of CSV rows as floats; CsvError names the first line that does not parse
+    or holds a value that is not a finite number (``line``: the file's line of the first row)."""
+    if not lines:
+        return np.empty((0, len(use)))
+    try:
+        data = np.loadtxt(lines, delimiter=",", ndmin=2, usecols=use)
+    except ValueError:
+        for k, text in enumerate(lines):
+            try:
+                np.loadtxt([text], delimiter=",", ndmin=2, usecols=use)
+            except ValueError as exc:
+                raise CsvError(f"line {line + k} does not parse as a row of numbers ({exc}): "
+                               f"{text.strip()[:80]!r}") from None
+        raise
+    bad = ~np.isfinite(data)
+    if bad.any():
+        k, c = (int(i[0]) for i in np.nonzero(bad))
+        raise CsvError(f"line {line + k}: {names[c]} is {data[k, c]!r}, not a finite number "
+                       "(simulate writes finite samples only)")
+    return data
 
 
 PIECE_SAMPLES = 50_000       # a long recording is read in time pieces of about this many ball_pose samples
@@ -128,69 +164,101 @@ _TOPICS = {"ball_position": T.BALL_POSE, "socket_position": T.SOCKET_POSE, "exci
            "force": T.WRENCH}        # the topic each series comes from
 
 
-def _read_whole(path, start, end, names) -> tuple[dict, dict | None, bool]:
+@dataclass
+class _Read:
+    """One ``read_run`` of a window: its series (arrays of their own), what it says of the file."""
+
+    series: dict
+    parameters: dict | None
+    changes: tuple
+    truncated: bool
+    notes: list
+
+
+def _read_whole(path, start, end, names) -> _Read:
     """One read_run of the topics of ``names``, its series copied one at a time with the reader's run
     already dropped: its positions are column views of (N, 7) pose arrays (force of an (N, 6) wrench)
     that a view would keep alive, and a copy of each at once would double them."""
     from ..recording import read_run
     rec = read_run(path, start=start, end=end, topics=tuple(_TOPICS[n] for n in names if n in _TOPICS))
     views = {name: getattr(rec, name, None) for name in names}
-    params, truncated = rec.parameters, bool(getattr(rec, "truncated", False))
+    got = _Read({}, rec.parameters, rec.parameter_changes, bool(rec.truncated), reader_notes(rec))
     del rec
-    own = {}
     for name in names:
         view = views.pop(name)
-        own[name] = None if view is None else np.array(view, dtype=float, order="C")
+        got.series[name] = None if view is None else np.array(view, dtype=float, order="C")
         del view
-    return own, params, truncated
+    return got
 
 
-class _Uneven(ValueError):
-    """Pieces that cannot be put together in order: log times out of order across them, or a series
-    present in some pieces only."""
+def reader_notes(rec) -> list[str]:
+    """What a ``RecordedRun`` says it skipped, repaired, could not match or saw change, as notes."""
+    notes = [f"recording: {r}" for r in rec.repairs]
+    for c in rec.lost:
+        span = (f"{c.start_time / 1e9:.6g}..{c.end_time / 1e9:.6g} s" if c.start_time >= 0 and c.end_time >= 0
+                else "its span unknown")
+        count = "" if c.messages is None else f", {c.messages} messages"
+        notes.append(f"recording: a damaged chunk was skipped (byte {c.file_offset}, {span}{count}): {c.reason}")
+    notes += [f"recording: {n} samples have no {topic} message (NaN there)" for topic, n in rec.missing.items()]
+    notes += [f"recording: {n} {topic} messages match no ball_pose sample (left out)"
+              for topic, n in rec.unmatched.items()]
+    for change in rec.parameter_changes:
+        values = ", ".join(f"{k} = {v!r}" for k, v in change.values.items())
+        notes.append(f"recording: parameters changed at t = {change.time:.6g} s: {values} (the values in "
+                     "force are used)")
+    return notes
 
 
-def _own_pieces(path, pieces, names) -> Iterator[tuple[dict, dict | None, bool]]:
-    """(series, parameters, truncated) of each time piece, read by ``_read_whole``; a piece's window
-    includes both its ends, so a sample on a cut is taken with the piece before it only."""
-    last, present = -np.inf, None
+def _own_pieces(path, pieces, names) -> Iterator[_Read]:
+    """Each time piece read by ``_read_whole``, made to fit the pieces before it: a piece's window
+    includes both its ends, so a sample on a cut is taken with the piece before it only (and any
+    sample at or before the last one given, were a file to hold such); a series the first piece has
+    and a later one lacks comes as NaN (what one read of the whole window gives there: no message),
+    one the first piece lacked is left out with a note. So the pieces put together are one read."""
+    last, widths = -np.inf, None
     for lo, hi in pieces:
-        own, params, truncated = _read_whole(path, lo, hi, names)
-        t = own["t"]
-        if np.any(np.diff(t) < 0) or (t.size and t[0] < last):
-            raise _Uneven(f"{path}: log times out of order across the pieces of a read")
-        if present is None:
-            present = {name: own[name] is not None for name in names}
-        if any((own[name] is not None) != present[name] for name in names):
-            raise _Uneven(f"{path}: a series in some pieces of the read only")
-        k = int(np.searchsorted(t, last, side="right"))     # the sample on the cut came with the piece before
-        last = float(t[-1]) if t.size else last
-        yield {name: None if v is None else v[k:] for name, v in own.items()}, params, truncated
+        got = _read_whole(path, lo, hi, names)
+        own, t = got.series, got.series["t"]
+        if t.size > 1 and np.any(np.diff(t) < 0):
+            order = np.argsort(t, kind="stable")
+            own = {k: None if v is None else v[order] for k, v in own.items()}
+        if widths is None:
+            widths = {k: None if v is None else v.shape[1:] for k, v in own.items()}
+        for name, shape in widths.items():
+            if shape is not None and own[name] is None:
+                own[name] = np.full((len(own["t"]),) + shape, np.nan)
+            elif shape is None and own[name] is not None:
+                got.notes.append(f"recording: {name} appears only after the first piece of the read: "
+                                 "left out")
+                own[name] = None
+        k = int(np.searchsorted(own["t"], last, side="right"))   # the sample on the cut came before
+        last = float(own["t"][-1]) if own["t"].size else last
+        got.series = {name: None if v is None else v[k:] for name, v in own.items()}
+        yield got
 
 
-def _read_pieces(path, pieces, capacity, names) -> tuple[dict, dict | None, bool] | None:
+def _read_pieces(path, pieces, capacity, names) -> _Read:
     """The pieces' samples in arrays allocated once for ``capacity`` samples (pages never written are
-    not resident); None when the pieces are uneven (``_Uneven``): the caller then reads the window in
-    one piece."""
-    own, params, truncated, n = None, None, False, 0
-    try:
-        for got, p, cut in _own_pieces(path, pieces, names):
-            m = len(got["t"])
-            if own is None:
-                params = p
-                own = {k: None if v is None else np.empty((capacity,) + v.shape[1:]) for k, v in got.items()}
-            if n + m > capacity:                           # more samples than the summary counted
-                capacity = 2 * (n + m)
-                own = {k: None if v is None else np.concatenate([v[:n], np.empty((capacity - n,) + v.shape[1:])])
-                       for k, v in own.items()}
-            for k, v in got.items():
-                if v is not None:
-                    own[k][n:n + m] = v
-            truncated = truncated or cut
-            n += m
-    except _Uneven:
-        return None
-    return {k: None if v is None else v[:n] for k, v in own.items()}, params, truncated
+    not resident)."""
+    own, first, n, notes = None, None, 0, []
+    for got in _own_pieces(path, pieces, names):
+        m = len(got.series["t"])
+        if own is None:
+            first = got
+            own = {k: None if v is None else np.empty((capacity,) + v.shape[1:]) for k, v in got.series.items()}
+        if n + m > capacity:                           # more samples than the summary counted
+            capacity = 2 * (n + m)
+            own = {k: None if v is None else np.concatenate([v[:n], np.empty((capacity - n,) + v.shape[1:])])
+                   for k, v in own.items()}
+        for k, v in got.series.items():
+            if v is not None:
+                own[k][n:n + m] = v
+        first.truncated = first.truncated or got.truncated
+        notes += [x for x in got.notes if x not in notes]
+        n += m
+    first.series = {k: None if v is None else v[:n] for k, v in own.items()}
+    first.notes = notes
+    return first
 
 
 def _read_mcap(path, start, end, force: bool = True) -> Run:
@@ -199,15 +267,12 @@ def _read_mcap(path, start, end, force: bool = True) -> Run:
     A long window is read piece by piece (``_pieces``, ``_read_pieces``): a piece's window includes
     both its ends, a sample on a cut is taken once, and ``read_run`` returns a window equal to the same
     slice of a full read, so the pieces put together are the full read (test_analyze_cli.py checks)."""
-    from ..core.parameters import flatten
     names = ("t", "ball_position", "socket_position", "excitation") + (("force",) if force else ())
     pieces, capacity = _pieces(path, start, end)
-    got = _read_pieces(path, pieces, capacity, names) if len(pieces) > 1 else None
-    if got is None:
-        got = _read_whole(path, start, end, names)
-    own, params, truncated = got
+    got = _read_pieces(path, pieces, capacity, names) if len(pieces) > 1 else _read_whole(path, start, end, names)
+    own = got.series
     return Run(own["t"], own["ball_position"], own["socket_position"], own["excitation"], own.get("force"),
-               flatten(dict(params)) if params else None, "mcap", truncated)
+               got.parameters, "mcap", got.truncated, got.notes, got.changes)
 
 
 def window(run: Run, start: float | None = None, end: float | None = None) -> Run:
@@ -265,7 +330,8 @@ class RunPieces:
     first of them only), so that whoever iterates holds one piece at a time whatever the run's length.
     A CSV is read in blocks of ``PIECE_SAMPLES`` rows; a run that comes in one piece (an MCAP without a
     summary: nothing tells where to cut it, or a short one) is read once and kept. ``parameters``,
-    ``truncated`` and ``notes`` are set by the first iteration. No force series (the analysis needs none).
+    ``parameter_changes``, ``truncated`` and ``notes`` (what the reader skipped, repaired or saw change)
+    are set by the first iteration. No force series (the analysis needs none).
 
     ``socket_as_input``: where the file has no excitation series (a CSV), the socket position stands in
     for it (it is the excitation for a prescribed socket)."""
@@ -279,6 +345,7 @@ class RunPieces:
         self.start, self.end = start, end
         self.socket_as_input = socket_as_input
         self.parameters, self.truncated, self.notes = None, False, []
+        self.parameter_changes = ()
         self._names = self.NAMES
         self._windows = self._whole = None
         self._excitation = None                      # does the file have an excitation series?
@@ -301,34 +368,41 @@ class RunPieces:
         if self.path.suffix.lower() == ".csv":
             yield from self._csv_pieces()
             return
-        from ..core.parameters import flatten
         if self._windows is None:
             self._windows = _pieces(self.path, self.start, self.end)[0]
-        for own, params, truncated in _own_pieces(self.path, self._windows, self._names):
-            self.parameters = flatten(dict(params)) if params else None
-            self.truncated = self.truncated or truncated
+        notes = []
+        for got in _own_pieces(self.path, self._windows, self._names):
+            own = got.series
+            self.parameters, self.parameter_changes = got.parameters, got.changes
+            self.truncated = self.truncated or got.truncated
+            notes += [x for x in got.notes if x not in notes]
             if "excitation" in self._names:
                 self._excitation = own["excitation"] is not None
             piece = self._input(Run(own["t"], own["ball_position"], own.get("socket_position"),
-                                    own.get("excitation"), None, self.parameters, "mcap", truncated))
+                                    own.get("excitation"), None, self.parameters, "mcap", got.truncated,
+                                    [], got.changes))
             if len(self._windows) == 1:
                 self._whole = piece
             yield piece
+        self.notes = notes
 
     def _csv_pieces(self) -> Iterator[Run]:
         """A CSV in blocks of ``PIECE_SAMPLES`` rows, windowed; the notes ``window`` would give."""
         first = last = np.empty(0)
-        kept = 0
+        kept, cut = 0, []
         for block in csv_blocks(self.path, PIECE_SAMPLES):
             if block.t.size:
                 first = first if first.size else block.t[:1]
                 last = block.t[-1:]
+            if block.truncated:
+                self.truncated = True
+                cut = [n for n in block.notes if n != CSV_NOTE]
             piece, n = _cut(block, self.start, self.end)
             kept += n
             if n:
                 yield self._input(piece)
-        self.notes = [CSV_NOTE] + ([] if self.start is None and self.end is None else
-                                   [window_note(self.start, self.end, first, last, kept)])
+        self.notes = [CSV_NOTE] + cut + ([] if self.start is None and self.end is None else
+                                         [window_note(self.start, self.end, first, last, kept)])
 
     def _input(self, run: Run) -> Run:
         if self.socket_as_input and run.excitation is None:
@@ -337,8 +411,29 @@ class RunPieces:
 
 
 def clearance_of(run: Run, parameters: dict | None = None) -> float | None:
-    """joint.clearance [m] from the given parameters, else from the recording's, else None."""
+    """joint.clearance [m] at the start: from the given parameters, else from the recording's, else None."""
     for p in (parameters, run.parameters):
         if p and "joint.clearance" in p:
             return float(p["joint.clearance"])
     return None
+
+
+def values_in_force(run: Run, name: str, start_value: float | None):
+    """The value of parameter ``name`` in force at each sample of ``run``: ``start_value`` until the
+    recording's first change of it, then each change from its time on. A float when it does not change within the run, else an (N,) array; None without a start value."""
+    changes = [(c.time, float(c.values[name])) for c in run.parameter_changes if name in c.values]
+    if start_value is None:
+        return None
+    if not changes or (run.t.size and changes[0][0] > run.t[-1]):
+        return float(start_value)
+    times = np.array([-np.inf] + [t for t, _ in changes])
+    values = np.array([float(start_value)] + [v for _, v in changes])
+    at = np.searchsorted(times, run.t, side="right") - 1
+    out = values[at]
+    return float(out[0]) if out.size and np.all(out == out[0]) else out
+
+
+def clearance_in_force(run: Run, parameters: dict | None = None):
+    """joint.clearance [m] in force at each sample: ``clearance_of`` at the start, changed where the
+    recording says the run changed it (``values_in_force``); None when unknown."""
+    return values_in_force(run, "joint.clearance", clearance_of(run, parameters))

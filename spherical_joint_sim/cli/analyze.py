@@ -77,12 +77,13 @@ def run(args: argparse.Namespace) -> int:
     from ..analysis.identification import RecordSurvey, why_no_modes
     from ..analysis.runs import RunPieces
 
+    from ..analysis.runs import CsvError
     from ..recording import NotMcapError
     source = RunPieces(path, args.start, args.end, socket_as_input=True)
     contacts = _Contacts(params)
     try:
         survey = RecordSurvey(source, watch=contacts)      # the first read: pieces, never the whole run
-    except NotMcapError as exc:                    # not a recording at all: the user's mistake
+    except (NotMcapError, CsvError) as exc:        # not a recording at all: the user's mistake
         return _fail(f"{path}: cannot read the recording: {exc}", 2)
     except Exception as exc:                       # a damaged or foreign file: say which and why
         return _fail(f"{path}: cannot read the recording: {exc}")
@@ -111,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         plot_spectrum(res, args.plot, reasons)
     if args.json:
-        doc = {"file": str(path), **res.to_dict(), "why_no_modes": reasons}
+        doc = {"file": str(path), **res.to_dict(), "why_no_modes": reasons, "contacts": contacts.onsets}
         if args.plot:
             doc["plot"] = str(args.plot)
         print(json.dumps(doc, indent=2))
@@ -130,25 +131,25 @@ def run(args: argparse.Namespace) -> int:
 class _Contacts:
     """Contacts of a run, counted piece by piece as the first read goes (``RecordSurvey``'s watch):
     ``onsets`` and ``fraction`` (of the samples in contact), None without a clearance (from ``params``
-    or the recording's) or a socket position."""
+    or the recording's) or a socket position. The clearance is the one in force at each sample (a
+    recording may hold run-time changes of it)."""
 
     def __init__(self, params: dict | None):
         self.params = params
         self.onsets = None
-        self._clearance, self._before, self._inside, self._samples = False, False, 0, 0
+        self._before, self._inside, self._samples = False, 0, 0
 
     @property
     def fraction(self) -> float | None:
         return None if self.onsets is None else self._inside / self._samples
 
     def __call__(self, piece) -> None:
-        from ..analysis.runs import clearance_of
+        from ..analysis.runs import clearance_in_force
         from ..core.samples import contact_onsets
-        if self._clearance is False:
-            self._clearance = clearance_of(piece, self.params)
-        if self._clearance is None or piece.socket_position is None or not len(piece.t):
+        clearance = clearance_in_force(piece, self.params)
+        if clearance is None or piece.socket_position is None or not len(piece.t):
             return
-        pen = _penetration(piece.ball_position, piece.socket_position, self._clearance)
+        pen = _penetration(piece.ball_position, piece.socket_position, clearance)
         self.onsets = (self.onsets or 0) + int(contact_onsets(pen, self._before).size)
         self._inside += int(np.count_nonzero(pen >= 0.0))
         self._samples += pen.size
@@ -156,10 +157,12 @@ class _Contacts:
 
 
 def _penetration(ball, socket, clearance, block: int = 65536) -> np.ndarray:
-    """|r2 - r1| - clearance [m], in blocks (no (N, 3) temporaries on a long run)."""
+    """|r2 - r1| - clearance [m] (a clearance per sample, or one), in blocks (no (N, 3) temporaries on a
+    long run)."""
     pen = np.empty(len(ball))
     for a in range(0, len(ball), block):
-        pen[a:a + block] = np.linalg.norm(ball[a:a + block] - socket[a:a + block], axis=1) - clearance
+        c = clearance[a:a + block] if np.ndim(clearance) else clearance
+        pen[a:a + block] = np.linalg.norm(ball[a:a + block] - socket[a:a + block], axis=1) - c
     return pen
 
 

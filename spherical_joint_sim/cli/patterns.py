@@ -75,18 +75,17 @@ def run(args: argparse.Namespace) -> int:
         path = Path(args.path)
         if not path.is_file():
             return _fail(f"{path}: no such file")
-        from ..analysis.runs import load_run
+        from ..analysis.runs import CsvError, load_run
         from ..recording import NotMcapError
         try:
             run_ = load_run(path, args.start, args.end)
         except Exception as exc:                    # a damaged or foreign file: say which and why
-            return _fail(f"{path}: cannot read the recording: {exc}", 2 if isinstance(exc, NotMcapError) else 1)
+            bad_input = isinstance(exc, (NotMcapError, CsvError))
+            return _fail(f"{path}: cannot read the recording: {exc}", 2 if bad_input else 1)
         label = str(path)
     params = scene.to_parameters() if scene is not None else run_.parameters
-    from ..analysis.runs import clearance_of
-    from ..core.parameters import flatten
-    params = flatten(dict(params)) if params else None
-    clearance = clearance_of(run_, params)
+    from ..analysis.runs import clearance_in_force, clearance_of
+    clearance = clearance_in_force(run_, params)
     if clearance is None:
         return _fail(f"{label}: the file carries no joint.clearance (a CSV): pass --params FILE")
     if run_.socket_position is None:
@@ -95,11 +94,13 @@ def run(args: argparse.Namespace) -> int:
         cp = contact_pattern(run_.t, run_.ball_position, run_.socket_position, clearance, params)
     except ValueError as exc:
         return _fail(f"{label}: {exc}", 1)
+    cp.notes[:0] = list(run_.notes)
     if args.plot:
         p = params or {}
-        title = (f"contact pattern: clearance {clearance * 1e3:g} mm, {p.get('excitation.source', '?')} "
+        start = clearance_of(run_, params)           # (the figure draws the start's clearance)
+        title = (f"contact pattern: clearance {start * 1e3:g} mm, {p.get('excitation.source', '?')} "
                  f"excitation, mu {p.get('joint.friction_coefficient', float('nan')):g}")
-        draw_contact_pattern(run_.t, run_.ball_position, run_.socket_position, run_.force, clearance,
+        draw_contact_pattern(run_.t, run_.ball_position, run_.socket_position, run_.force, start,
                              args.plot, title, args.zoom)
     if args.json:
         doc = {"source": label, **cp.to_dict()}

@@ -359,7 +359,7 @@ class _Series:
         return logs, stamps, values, self.frame
 
 
-def _align(base_log, base_stamp, logs, stamps, values, per_sample: bool):
+def _align(base_log, base_stamp, logs, stamps, values, per_sample: bool, windowed: bool = False):
     """(``values`` on the base timeline, which samples have their message (None: all), messages
     matching no sample): a per-sample topic by exact header-stamp match (NaN where its message is
     missing); an input topic (sparse, its own timing) held by log time (NaN before its first
@@ -384,8 +384,10 @@ def _align(base_log, base_stamp, logs, stamps, values, per_sample: bool):
     pos = np.clip(np.searchsorted(s_sorted, base_stamp), 0, len(s_sorted) - 1)
     hit = s_sorted[pos] == base_stamp
     out[hit] = values[order[pos[hit]]]
-    matched = np.isin(stamps, base_stamp[hit])
-    return out, hit, int(np.count_nonzero(~matched))
+    unmatched = ~np.isin(stamps, base_stamp[hit])
+    if windowed and len(base_stamp):            # a window's edge chunks hold messages beyond it
+        unmatched &= (stamps >= base_stamp.min()) & (stamps <= base_stamp.max())
+    return out, hit, int(np.count_nonzero(unmatched))
 
 
 def _window(path, start, end) -> tuple[float | None, float | None]:
@@ -441,7 +443,7 @@ def read_run(path, start: float | None = None, end: float | None = None, *,
     for base in arrays:
         if base != T.BALL_POSE:
             aligned[base], hit, extra = _align(base_log, base_stamp, *arrays[base][:3],
-                                               base in T.SAMPLE_TOPICS)
+                                               base in T.SAMPLE_TOPICS, windowed)
             if hit is not None:
                 hits[base] = hit
             if extra:

@@ -26,7 +26,7 @@ from ..core.samples import Samples
 from ..interface import topics as T
 from ..interface.msgdefs import definition, type_hash
 from .cdr import MESSAGE_HEAD, RECORD_HEADER, cdr_payloads, message_records
-from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, ROS_DISTRO,
+from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, PARAMETER_CHANGE, ROS_DISTRO,
                      ROSBAG2_METADATA_VERSION)
 from .mcapfile import ChunkedFile
 from .qos import qos_to_data, qos_to_yaml
@@ -211,6 +211,23 @@ class McapRecorder:
         block = message_records(self._channels[T.EXCITATION], frame_id or self._frames[T.EXCITATION],
                                 stamp, log, value)
         self._append(block, log, [(self._channels[T.EXCITATION], 0)])
+
+    def write_parameter_change(self, log_time_ns: int, changes: Mapping) -> None:
+        """Record parameters changed while the run goes on, in force from ``log_time_ns`` (integer
+        ns of the recording's log time) on: one Metadata record ``spherical_joint_sim.parameter_change``
+        (keys ``log_time``, ``parameters``: JSON of the flat dotted names), written to the file at once
+        (a killed run keeps it). rosbag2 and Foxglove skip metadata records they do not know;
+        ``read_run`` returns them (``RecordedRun.parameter_changes``, ``parameters_at``)."""
+        self._check_open()
+        log = int(log_time_ns)
+        if log < 0:
+            raise ValueError(f"{self.path}: negative log time {log_time_ns} ns")
+        flat = flatten(changes)
+        if not flat:
+            raise ValueError(f"{self.path}: a parameter change names no parameter")
+        text = json.dumps(flat, default=_json_default)
+        with self._writing():
+            self._file.add_metadata(PARAMETER_CHANGE, {"log_time": str(log), "parameters": text})
 
     @contextlib.contextmanager
     def _writing(self):

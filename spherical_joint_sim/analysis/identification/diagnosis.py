@@ -74,7 +74,7 @@ def why_no_modes(results: ModalResults | None, *, input_series=None, dt: float |
         elif contact_fraction is not None and contact_fraction >= 0.9:
             out.append(f"permanent contact: in contact {contact_fraction:.0%} of the time; ball and socket "
                        "move together, the response follows the input.")
-    elif parameters is None:
+    elif parameters is None or "joint.clearance" not in parameters:
         out.append("contacts unknown: the file carries no joint.clearance (a CSV); pass --params FILE "
                    "to count them.")
     if not out and results is not None:
