@@ -173,3 +173,95 @@ def test_the_compile_notice_follows_a_replaced_stderr(capsys):
     finally:
         sys.stderr = first
     assert "spherical-joint-sim: compiling the dop853" in replaced.getvalue()
+
+
+#: (id, command line ({params}: a good parameters file, {csv}: a CSV of simulate, {mcap}: a recording,
+#: {tmp}: the test's directory), exit code, words the one line must contain, words it must not)
+COMMAND_CASES = [
+    ("simulate plot of no image type", ["simulate", "--params", "{params}", "--duration", "0.01", "--out",
+                                         "{tmp}/r.csv", "--plot", "{tmp}/x.txt"], 2, ["--plot", ".txt"], []),
+    ("simulate out is the params file", ["simulate", "--params", "{params}", "--duration", "0.01",
+                                         "--out", "{params}"], 2, ["--out", "--params", "overwritten"], []),
+    ("simulate without --out", ["simulate", "--params", "{params}", "--duration", "0.01"], 2,
+     ["--out", "required"], ["usage"]),
+    ("unknown subcommand", ["simulat"], 2, ["invalid choice"], ["usage"]),
+    ("sweep axis of 1e9 values", ["sweep", "--params", "{params}", "--vary", "joint.clearance=1e-4:1e-3:1000000000",
+                                  "--out", "{tmp}/sw"], 2, ["--vary", "10000"], []),
+    ("sweep grid of 1e8 runs", ["sweep", "--params", "{params}", "--vary", "joint.clearance=1e-4:1e-3:10000",
+                                "--vary", "ball.mass=0.01:0.1:10000", "--out", "{tmp}/sw"], 2, ["at most 1000000"], []),
+    ("sweep seed axis", ["sweep", "--params", "{params}", "--vary", "excitation.seed=1.5:2:3", "--out", "{tmp}/sw"],
+     2, ["excitation.seed", "--seed"], []),
+    ("sweep integer axis of halves", ["sweep", "--params", "{params}", "--vary",
+                                      "joint.stiffness_variation_order=1:4:3", "--out", "{tmp}/sw"], 2,
+     ["integers", "2.5"], []),
+    ("sweep string axis", ["sweep", "--params", "{params}", "--vary", "model.friction=1:2:2", "--out", "{tmp}/sw"],
+     2, ["model.friction", "numbers"], []),
+    ("sweep no workers", ["sweep", "--params", "{params}", "--vary", "joint.clearance=1e-4:1e-3:2", "--workers", "0",
+                          "--out", "{tmp}/sw"], 2, ["--workers"], []),
+    ("sweep negative seed", ["sweep", "--params", "{params}", "--vary", "joint.clearance=1e-4:1e-3:2", "--seed", "-1",
+                             "--out", "{tmp}/sw"], 2, ["--seed -1"], ["derive_seed"]),
+    ("sweep endless runs", ["sweep", "--params", "{params}", "--vary", "joint.clearance=1e-4:1e-3:2", "--duration",
+                            "inf", "--out", "{tmp}/sw"], 2, ["--duration"], []),
+    ("replay rate 1e-300", ["replay", "{mcap}", "--rate", "1e-300"], 2, ["--rate"], ["usage"]),
+    ("replay negative delay", ["replay", "{mcap}", "--delay", "-1"], 2, ["--delay"], []),
+    ("replay nan delay", ["replay", "{mcap}", "--delay", "nan"], 2, ["--delay"], []),
+    ("replay nan wait", ["replay", "{mcap}", "--wait-subscribers", "nan"], 2, ["--wait-subscribers"], []),
+    ("replay no such file", ["replay", "{tmp}/nothere.mcap"], 2, ["nothere.mcap", "no such file"], []),
+    ("replay a directory", ["replay", "{tmp}"], 2, ["not a regular file"], []),
+    ("replay no recording", ["replay", "{csv}"], 2, ["not an MCAP file"], []),
+    ("replay no such topic", ["replay", "{mcap}", "--topics", "nope"], 2, ["--topics nope", "/ball_pose"], []),
+    ("analyze plot to a full disk", ["analyze", "{csv}", "--plot", "{tmp}/full.png"], 2, ["--plot", "full.png",
+                                                                                          "No space"], []),
+    ("analyze plot of no image type", ["analyze", "{csv}", "--plot", "{tmp}/x.txt"], 2, ["--plot", ".txt"], []),
+    ("analyze csv holding inf", ["analyze", "{inf}"], 2, ["line 5", "ball_x", "finite"], ["Warning"]),
+    ("analyze without a file", ["analyze"], 2, ["path", "required"], ["usage"]),
+    ("patterns plot of no image type", ["patterns", "{csv}", "--params", "{params}", "--plot", "{tmp}/x.txt"], 2,
+     ["--plot", ".txt"], []),
+    ("patterns csv holding inf", ["patterns", "{inf}", "--params", "{params}"], 2, ["line 5", "finite"], []),
+]
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory, default_params_file):
+    """A parameters file, a short CSV of simulate (and one with an inf in line 5) and a recording."""
+    from spherical_joint_sim.recording import McapRecorder
+    from spherical_joint_sim.recording.synthetic import synthetic_samples
+    d = tmp_path_factory.mktemp("inputs")
+    params = d / "params.yaml"
+    params.write_text(default_params_file.read_text())
+    assert main(["simulate", "--params", str(params), "--duration", "0.2", "--out", str(d / "run.csv")]) == 0
+    lines = (d / "run.csv").read_text().splitlines(keepends=True)
+    row = lines[4].split(",")
+    lines[4] = ",".join([row[0], "inf"] + row[2:])
+    (d / "inf.csv").write_text("".join(lines))
+    with McapRecorder(d / "run.mcap") as rec:
+        rec.write(synthetic_samples(100))
+    return {"params": str(params), "csv": str(d / "run.csv"), "mcap": str(d / "run.mcap"), "inf": str(d / "inf.csv")}
+
+
+@pytest.mark.parametrize("argv, code, words, absent", [c[1:] for c in COMMAND_CASES],
+                         ids=[c[0] for c in COMMAND_CASES])
+def test_bad_command_is_one_line(tmp_path, capsys, inputs, argv, code, words, absent):
+    """Every subcommand: bad options, paths and values get one line naming them (no usage block, no
+    traceback, no warnings), with the exit code given; a file named as input is left as it was."""
+    os.symlink("/dev/full", tmp_path / "full.png")
+    before = {k: open(v, "rb").read() for k, v in inputs.items()}
+    argv = [a.format(tmp=tmp_path, **inputs) for a in argv]
+    try:
+        got = main(argv)
+    except SystemExit as exc:                   # argparse's exit
+        got = exc.code
+    err = [line for line in capsys.readouterr().err.strip().splitlines()
+           if not (line.startswith("spherical-joint-sim: ") and "compil" in line)]   # minus notices
+    assert got == code and len(err) == 1, err
+    assert all(w in err[0] for w in words) and not any(w in err[0] for w in absent), err[0]
+    assert before == {k: open(v, "rb").read() for k, v in inputs.items()}
+
+
+def test_replay_help_states_the_rate_contract(capsys):
+    """replay --help says what --rate promises (it pointed to a docstring)."""
+    with pytest.raises(SystemExit) as exit_:
+        main(["replay", "--help"])
+    text = capsys.readouterr().out
+    assert exit_.value.code == 0 and "docstring" not in text
+    assert "never earlier, never skipped" in text and "1000 F messages per second" in text

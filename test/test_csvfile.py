@@ -179,3 +179,34 @@ def test_plain_python_gives_the_same_bytes(tmp_path, python, subprocess_env):
                          capture_output=True, timeout=300)
     assert res.returncode == 0, res.stderr.decode()
     assert res.stdout == format_rows(values.reshape(-1, 1))
+
+
+def test_a_csv_cut_mid_row_is_read_to_its_last_complete_row(tmp_path, default_params_file, capsys):
+    """A full disk cuts a CSV in the middle of a row: the reader keeps every complete row and says
+    where it was cut (analyze and patterns refused the file whole: 'invalid column index 6 at row
+    1434'); a bad row elsewhere is named by its line."""
+    from spherical_joint_sim.analysis.runs import CsvError, RunPieces, csv_blocks
+    from spherical_joint_sim.cli import main
+    rows = np.random.default_rng(5).normal(size=(1500, COLUMNS)) * 1e-3
+    rows[:, 0] = np.arange(len(rows)) * 1e-3
+    text = write(tmp_path / "run.csv", [rows])
+    cut = tmp_path / "cut.csv"
+    cut.write_bytes(text[:text.index(b"\n", len(text) // 2) + 40])     # 39 bytes into a row
+    run = read_csv(cut)
+    n = len(run.t)
+    assert n == cut.read_bytes().count(b"\n") - 1 and 100 < n < 1400       # complete rows, no header
+    assert run.truncated and same_bits(run.ball_position, rows[:n, 1:4])
+    assert any(f"read up to line {n + 1}, its last complete row" in note for note in run.notes)
+    blocks = list(csv_blocks(cut, 100))
+    assert sum(len(b.t) for b in blocks) == n and blocks[-1].truncated and not blocks[0].truncated
+    pieces = RunPieces(cut, socket_as_input=True)
+    assert sum(len(p.t) for p in pieces) == n and pieces.truncated
+    assert any("CSV cut off" in note for note in pieces.notes)
+    assert main(["patterns", str(cut), "--params", str(default_params_file), "--json"]) == 0
+    assert "CSV cut off" in capsys.readouterr().out
+    bad = tmp_path / "bad.csv"
+    lines = text.splitlines(keepends=True)
+    lines[7] = b"0.1,2,3\n"
+    bad.write_bytes(b"".join(lines))
+    with pytest.raises(CsvError, match=r"line 8 does not parse"):
+        read_csv(bad)

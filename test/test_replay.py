@@ -137,7 +137,7 @@ def test_replay_reports_bad_file(tmp_path, python, subprocess_env):
     bad.write_bytes(b"nothing")
     result = subprocess.run([python, "-m", "spherical_joint_sim.ros.replay", str(bad)],
                             env=subprocess_env, capture_output=True, text=True, timeout=30)
-    assert result.returncode == 1 and "bad.mcap is not an MCAP file" in result.stderr
+    assert result.returncode == 2 and "bad.mcap is not an MCAP file" in result.stderr     # a bad path: 2
 
 
 def test_replay_waits_only_for_sample_topics(bag, ros, python, subprocess_env):

@@ -1,9 +1,11 @@
 """``spherical-joint-sim simulate``: CSV output, overrides and clear errors."""
 from __future__ import annotations
 
+import re
 import subprocess
 
 import numpy as np
+import pytest
 
 from spherical_joint_sim.cli import main
 from spherical_joint_sim.core.samples import CSV_HEADER
@@ -74,3 +76,28 @@ def test_sigterm_leaves_a_complete_file(tmp_path, default_params_file, python, s
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     assert data.shape[1] == 13 and data.shape[0] > 100
     assert np.all(np.diff(data[:, 0]) > 0)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".mcap"])
+def test_full_disk_says_how_many_samples_the_file_keeps(tmp_path, default_params_file, python, subprocess_env,
+                                                        suffix):
+    """A write error in the middle of a run (here the file-size limit, as a full disk would): one line
+    that names the file and the samples it keeps, the number a read of it gives back (it said
+    '(1 samples written)' while 276 were kept)."""
+    import resource
+    from spherical_joint_sim.analysis.runs import load_run
+    out = tmp_path / f"small{suffix}"
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))     # (Python ignores SIGXFSZ)
+
+    res = subprocess.run([python, "-m", "spherical_joint_sim", "simulate", "--params", str(default_params_file),
+                          "--duration", "2", "--out", str(out)], env=subprocess_env, capture_output=True,
+                         text=True, timeout=300, preexec_fn=limit)
+    err = [line for line in res.stderr.splitlines() if "compil" not in line]
+    assert res.returncode == 2 and len(err) == 1, res.stderr
+    kept = int(re.search(r"\((\d+) samples kept in ", err[0]).group(1))
+    assert str(out) in err[0] and "File too large" in err[0]
+    run = load_run(out)
+    assert kept == len(run.t) > 100
+    assert run.truncated == (suffix == ".csv")           # the MCAP got its summary; the CSV a cut row

@@ -115,7 +115,7 @@ def _parse_rows(lines: list[str], use: list[int], names: list[str], line: int) -
     bad = ~np.isfinite(data)
     if bad.any():
         k, c = (int(i[0]) for i in np.nonzero(bad))
-        raise CsvError(f"line {line + k}: {names[c]} is {data[k, c]!r}, not a finite number "
+        raise CsvError(f"line {line + k}: {names[c]} is {float(data[k, c])!r}, not a finite number "
                        "(simulate writes finite samples only)")
     return data
 

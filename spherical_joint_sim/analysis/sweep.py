@@ -31,7 +31,7 @@ import numpy as np
 from ..core.progress import ProgressBar
 from ..core.samples import contact_force, contact_onsets
 
-__all__ = ["Axis", "parse_vary", "derive_seed", "Task", "make_tasks", "run_metrics", "run_task",
+__all__ = ["Axis", "parse_vary", "derive_seed", "MAX_AXIS_VALUES", "MAX_RUNS", "Task", "make_tasks", "run_metrics", "run_task",
            "Sweep", "SweepResult", "METRICS"]
 
 # the identified modes: NaN in a run without that mode, so a point also counts the runs with it (``_n``)
@@ -51,12 +51,27 @@ class Axis:
     log: bool = False
 
 
+#: Values one ``--vary`` axis may take (a bound: a typo of n must not allocate gigabytes).
+MAX_AXIS_VALUES = 10_000
+#: Runs one sweep may hold (grid points x runs per point).
+MAX_RUNS = 1_000_000
+
+
 def parse_vary(text: str, log: bool = False) -> Axis:
-    """``NAME=a:b:n`` (n values from a to b, geometric with ``log``) or ``NAME=v1,v2,...``."""
+    """``NAME=a:b:n`` (n values from a to b, geometric with ``log``) or ``NAME=v1,v2,...``; the name
+    must be a numeric parameter of the table, an integer one takes integers only, and
+    ``excitation.seed`` is not an axis (each run's seed is derived: ``derive_seed``)."""
+    from ..core.parameters import PARAMETERS
     name, sep, spec = text.partition("=")
     name = name.strip()
     if not sep or not name or not spec:
         raise ValueError(f"--vary {text!r}: expected NAME=a:b:n or NAME=v1,v2,...")
+    kind = getattr(PARAMETERS.get(name), "kind", None)
+    if name == "excitation.seed":
+        raise ValueError(f"--vary {text!r}: excitation.seed is not an axis: each run's seed is derived "
+                         "from --seed (SeedSequence(seed, spawn_key=(point, run))); give --seed instead")
+    if name in PARAMETERS and kind not in ("float", "int"):
+        raise ValueError(f"--vary {text!r}: {name} is a {kind} parameter; only numbers are swept")
     try:
         if ":" in spec:
             parts = spec.split(":")
@@ -65,6 +80,9 @@ def parse_vary(text: str, log: bool = False) -> Axis:
             a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
             if n < 1:
                 raise ValueError
+            if n > MAX_AXIS_VALUES or not (math.isfinite(a) and math.isfinite(b)):
+                raise ValueError(f"--vary {text!r}: expected finite bounds and n from 1 to "
+                                 f"{MAX_AXIS_VALUES}")
             if log:
                 if a <= 0 or b <= 0:
                     raise ValueError(f"--vary {text!r}: --log needs positive bounds")
@@ -72,11 +90,18 @@ def parse_vary(text: str, log: bool = False) -> Axis:
             else:
                 values = np.linspace(a, b, n)
         else:
-            values = np.array([float(v) for v in spec.split(",")])
+            values = np.array([float(v) for v in spec.split(",", MAX_AXIS_VALUES)])
+            if len(values) > MAX_AXIS_VALUES or not np.all(np.isfinite(values)):
+                raise ValueError(f"--vary {text!r}: expected at most {MAX_AXIS_VALUES} finite values")
     except ValueError as exc:
         if str(exc).startswith("--vary"):
             raise
         raise ValueError(f"--vary {text!r}: expected NAME=a:b:n (n an integer >= 1) or NAME=v1,v2,...") from None
+    if kind == "int":
+        odd = [v for v in values if not float(v).is_integer()]
+        if odd:
+            raise ValueError(f"--vary {text!r}: {name} takes integers; {odd[0]:g} is not one")
+        return Axis(name, tuple(int(v) for v in values), log)
     return Axis(name, tuple(float(v) for v in values), log)
 
 
@@ -110,8 +135,14 @@ def make_tasks(parameters: Mapping[str, Any], axes: Sequence[Axis], runs: int, d
     """Grid points (cartesian product, last axis fastest) x runs, each with its derived seed."""
     if runs < 1:
         raise ValueError(f"--runs must be >= 1, got {runs}")
-    if not duration > 0:
-        raise ValueError(f"--duration must be > 0 [s], got {duration}")
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ValueError(f"--duration must be a finite time > 0 [s], got {duration}")
+    points = math.prod(len(a.values) for a in axes)
+    if points * runs > MAX_RUNS:
+        raise ValueError(f"the sweep would be {points} grid points x {runs} runs = {points * runs} runs; "
+                         f"at most {MAX_RUNS}")
+    if isinstance(base_seed, bool) or not isinstance(base_seed, (int, np.integer)) or not 0 <= base_seed < 2**63:
+        raise ValueError(f"--seed {base_seed!r}: expected an integer from 0 to {2**63 - 1}")
     tasks = []
     grid = list(itertools.product(*[a.values for a in axes])) if axes else [()]
     for p, combo in enumerate(grid):

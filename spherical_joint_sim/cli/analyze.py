@@ -67,9 +67,15 @@ def run(args: argparse.Namespace) -> int:
     decimate = args.decimate if args.decimate == "auto" else _int(args.decimate)
     if decimate is None:
         return _fail(f"--decimate must be 'auto' or an integer >= 1, got {args.decimate!r}", 2)
+    from ..core.parameters import ParameterError
+    from ._paths import distinct_outputs, plot_path
+    try:
+        plot_path("--plot", args.plot)
+        distinct_outputs({"--plot": args.plot}, {"the recording": str(path), "--params": args.params})
+    except ParameterError as exc:
+        return _fail(str(exc), 2)
     params = None
     if args.params:
-        from ..core.parameters import ParameterError
         try:
             params = load_parameters(args.params)
         except (ParameterError, OSError) as exc:
@@ -110,7 +116,10 @@ def run(args: argparse.Namespace) -> int:
         reasons = why_no_modes(res, duration=duration, contacts=contacts.onsets,
                                contact_fraction=contacts.fraction, parameters=params)
     if args.plot:
-        plot_spectrum(res, args.plot, reasons)
+        try:
+            plot_spectrum(res, args.plot, reasons)
+        except OSError as exc:
+            return _fail(f"--plot {args.plot}: {exc.strerror or exc}", 2)
     if args.json:
         doc = {"file": str(path), **res.to_dict(), "why_no_modes": reasons, "contacts": contacts.onsets}
         if args.plot:

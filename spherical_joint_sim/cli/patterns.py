@@ -51,6 +51,12 @@ def run(args: argparse.Namespace) -> int:
             return _fail(f"--{name} must be a finite time [s], got {v}")
     if args.start is not None and args.end is not None and not args.end > args.start:
         return _fail(f"--end {args.end:g} must be later than --start {args.start:g}")
+    from ._paths import distinct_outputs, plot_path
+    try:
+        plot_path("--plot", args.plot)
+        distinct_outputs({"--plot": args.plot}, {"the recording": args.path, "--params": args.params})
+    except ParameterError as exc:
+        return _fail(str(exc))
     scene = None
     if args.params:
         try:
@@ -100,8 +106,11 @@ def run(args: argparse.Namespace) -> int:
         start = clearance_of(run_, params)           # (the figure draws the start's clearance)
         title = (f"contact pattern: clearance {start * 1e3:g} mm, {p.get('excitation.source', '?')} "
                  f"excitation, mu {p.get('joint.friction_coefficient', float('nan')):g}")
-        draw_contact_pattern(run_.t, run_.ball_position, run_.socket_position, run_.force, start,
-                             args.plot, title, args.zoom)
+        try:
+            draw_contact_pattern(run_.t, run_.ball_position, run_.socket_position, run_.force, start,
+                                 args.plot, title, args.zoom)
+        except OSError as exc:
+            return _fail(f"--plot {args.plot}: {exc.strerror or exc}")
     if args.json:
         doc = {"source": label, **cp.to_dict()}
         if args.plot:

@@ -1,6 +1,7 @@
 """``simulate --params FILE --duration S --out run.{csv,mcap}``: the node's run without DDS."""
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from ..core.scene import Scene
 from ..integrators import IntegrationError
 from ..core.progress import ProgressBar
 from ..simulation import Simulation
+from ._paths import distinct_outputs, plot_path
 from ._signals import sigterm_raises
 
 HELP = "run a scene offline and write its samples (CSV, or MCAP with the node's topics)"
@@ -70,21 +72,46 @@ class CsvWriter:
     written in one call). Each value is decimal digits that read back to the same float64: the shortest
     such digits for ~99.8 % of values, up to 17 significant digits otherwise, never an inexact one
     (:func:`spherical_joint_sim.core.csvfile.format_rows`); Python ``repr``'s layout (``0.00015``,
-    ``1.5e-05``, ``0.0``)."""
+    ``1.5e-05``, ``0.0``). Unbuffered (``os.write``): ``rows`` counts the complete rows on disk, also
+    after a write error (a full disk), and closing never fails on data left in a buffer."""
 
     def __init__(self, path: Path):
-        self._file = open(path, "wb")
-        self._file.write(CSV_HEADER.encode("ascii") + b"\n")
+        self.path = path
+        self.rows = 0
+        try:
+            self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise OSError(exc.errno, f"cannot create {path}: {exc.strerror}") from None
+        try:
+            self._write(CSV_HEADER.encode("ascii") + b"\n", header=True)
+        except OSError:
+            self.close()
+            raise
 
     def write(self, samples) -> None:
-        self._file.write(format_rows(samples.csv_rows()))
+        self._write(format_rows(samples.csv_rows()))
+
+    def _write(self, data: bytes, header: bool = False) -> None:
+        view, done = memoryview(data), 0
+        try:
+            while done < len(view):
+                done += os.write(self._fd, view[done:])
+        except OSError as exc:
+            self.rows += bytes(view[:done]).count(b"\n") - (1 if header and done == len(view) else 0)
+            raise OSError(exc.errno, f"writing {self.path}: {exc.strerror}") from None
+        self.rows += 0 if header else data.count(b"\n")
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            os.close(fd)
 
     def flush(self) -> None:
-        self._file.flush()
+        pass
+
+    @property
+    def samples_on_disk(self) -> int:
+        return self.rows
 
 
 def run(args) -> int:
@@ -96,6 +123,8 @@ def run(args) -> int:
     out = Path(args.out)
     if out.is_dir():
         raise ParameterError(f"--out {str(out)!r} is a directory")
+    plot_path("--plot", args.plot)
+    distinct_outputs({"--out": args.out, "--plot": args.plot}, {"--params": args.params})
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         writer = open_writer(out, scene)
@@ -114,7 +143,7 @@ def run(args) -> int:
                     keep.append(block)
     except KeyboardInterrupt:                   # (finally closes the file)
         _close(writer, out)
-        print(f"interrupted at t = {sim.t:.6g} s: wrote {written} samples to {out.resolve()}",
+        print(f"interrupted at t = {sim.t:.6g} s: wrote {writer.samples_on_disk} samples to {out.resolve()}",
               file=sys.stderr)
         return 130
     except IntegrationError as exc:
@@ -122,11 +151,11 @@ def run(args) -> int:
         raise IntegrationError(f"{exc} (samples before it in {out}: {written})") from None
     except OSError as exc:
         _close(writer, out)
-        raise OSError(exc.errno, f"writing {out}: {exc.strerror} ({written} samples written)") from None
+        raise OSError(exc.errno, _kept(exc, writer, out)) from None
     try:
         writer.close()
     except OSError as exc:
-        raise OSError(exc.errno, f"writing {out}: {exc.strerror} (the file is incomplete)") from None
+        raise OSError(exc.errno, _kept(exc, writer, out)) from None
     print(f"wrote {written} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
           f"method {scene['solver.method']}) to {out.resolve()}")
     if keep is not None:
@@ -138,6 +167,15 @@ def run(args) -> int:
             raise OSError(exc.errno, f"--plot {args.plot}: {exc.strerror} (the samples are in {out})") from None
         print(f"contact pattern plot: {Path(args.plot).resolve()}")
     return 0
+
+
+def _kept(exc: OSError, writer, out: Path) -> str:
+    """The one line of a write error: what failed, and how many samples the file keeps."""
+    what = exc.strerror or str(exc)
+    if str(out) not in what:
+        what = f"writing {out}: {what}"
+    tail = "" if out.suffix.lower() != ".csv" else "; a row cut short is left out when it is read"
+    return f"{what} ({writer.samples_on_disk} samples kept in {out}{tail})"
 
 
 def _close(writer, out: Path) -> None:

@@ -36,6 +36,10 @@ def run(args: argparse.Namespace) -> int:
     from .simulate import parse_overrides
 
     try:
+        if args.workers is not None and args.workers < 1:
+            raise ValueError(f"--workers must be >= 1 (local worker processes), got {args.workers}")
+        if not args.max_order >= 1:
+            raise ValueError(f"--max-order must be >= 1, got {args.max_order}")
         scene = Scene.from_yaml(args.params).with_values(parse_overrides(args.set))
         axes = [parse_vary(v, args.log) for v in args.vary]
         fixed = {} if args.keep_excitation else {"excitation.source": "arma"}

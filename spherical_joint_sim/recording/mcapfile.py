@@ -126,6 +126,11 @@ class ChunkedFile:
             return self.chunk_size
         return min(self.chunk_size, self.first_chunk_size << self.chunk_count)
 
+    @property
+    def committed_counts(self) -> dict[int, int]:
+        """Messages per channel in the chunks written whole (what the file keeps after a crash)."""
+        return self._committed[1]
+
     def _commit(self) -> None:
         self._committed = (self.message_count, dict(self.channel_counts), self.start_time,
                            self.end_time)

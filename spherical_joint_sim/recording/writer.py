@@ -145,6 +145,13 @@ class McapRecorder:
         return self._flushed
 
     @property
+    def samples_on_disk(self) -> int:
+        """Samples (ball_pose messages) in the chunks that reached the file: what a kill or a write
+        error (a full disk) keeps."""
+        channel = self._channels.get(T.BALL_POSE)
+        return self._file.committed_counts.get(channel, 0) if channel else 0
+
+    @property
     def closed(self) -> bool:
         return self._closed
 

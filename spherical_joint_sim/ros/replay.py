@@ -14,7 +14,7 @@ recordings (no summary) replay up to their last complete chunk.
 of a node, not an output) and ``/clock`` are not waited for; a recording of other topics waits for
 all of them.
 
-Contract of ``--rate F`` (also 1): message k is published at ``t0 + (log_time_k - log_time_0) / F``
+Contract of ``--rate F`` (also 1; ``CONTRACT`` below is what ``--help`` prints): message k is published at ``t0 + (log_time_k - log_time_0) / F``
 of the wall clock or as soon after as the process runs (never earlier, never skipped, in log-time
 order; at the end replay waits up to ``DELIVERY_TIMEOUT`` s for reliable subscribers to acknowledge
 the last messages). Replay does not slow down for a subscriber: each topic is published with its recorded QoS
@@ -26,6 +26,7 @@ per second per topic (at 1 kHz recordings), or is replayed at a lower F.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -36,7 +37,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 
 from ..interface import topics as T
-from ..recording import ChannelInfo, iter_messages, read_channels
+from ..recording import ChannelInfo, NotMcapError, iter_messages, read_channels
 from ..recording.cdr import STAMPED_VALUES, stamped_payload_ok
 from .qos import message_class, rclpy_qos
 
@@ -46,21 +47,33 @@ MATCH_SETTLE = 0.2
 DELIVERY_TIMEOUT = 2.0
 
 
+#: Slowest --rate accepted: a 1 s recording then plays for 11.6 days (a bound: waits stay finite).
+MIN_RATE = 1e-6
+#: Longest --delay and --wait-subscribers [s].
+MAX_WAIT = 1e6
+
+
+class NoTopicError(ValueError):
+    """No recorded topic matches ``--topics`` (the user's choice, not the file's fault)."""
+
+
 class Replay(Node):
     """Publishers for the selected channels of one recording, and the timed playback loop."""
 
     def __init__(self, path: str, *, rate: float = 1.0, clock: bool = False, loop: bool = False,
                  topics: list[str] | None = None):
         super().__init__("replay")
-        if rate <= 0:
-            raise ValueError(f"--rate must be positive, got {rate}")
+        if not MIN_RATE <= rate < float("inf"):
+            raise ValueError(f"--rate must be a finite factor >= {MIN_RATE:g}, got {rate}")
         self.path, self.rate, self.loop = path, rate, loop
         wanted = None if topics is None else set(topics)
+        recorded = read_channels(path)
         self.channels: dict[int, ChannelInfo] = {
-            cid: info for cid, info in read_channels(path).items()
+            cid: info for cid, info in recorded.items()
             if wanted is None or info.topic in wanted or T.basename(info.topic) in wanted}
         if not self.channels:
-            raise ValueError(f"{path}: no recorded topic matches {topics}")
+            raise NoTopicError(f"{path}: no recorded topic matches --topics {' '.join(topics or [])} "
+                               f"(recorded: {', '.join(sorted(i.topic for i in recorded.values())) or 'none'})")
         self.publishers_by_channel = {}
         self.classes_by_channel = {}
         self.stamped_values_by_channel = {}   # float64s of a fixed-layout *Stamped type, else None
@@ -120,9 +133,11 @@ class Replay(Node):
                     return self.published
                 if first is None:
                     first = message.log_time
-                wait = offset_wall + (message.log_time - first) / 1e9 / self.rate - time.monotonic()
-                if wait > 0:
-                    time.sleep(wait)
+                due = offset_wall + (message.log_time - first) / 1e9 / self.rate
+                while (left := due - time.monotonic()) > 0 and rclpy.ok(context=self.context):
+                    time.sleep(min(left, 0.5))                        # (slices: shutdown is heard)
+                if not rclpy.ok(context=self.context):
+                    return self.published
                 if self.clock_publisher is not None and message.log_time != last_clock:
                     self._publish_clock(message.log_time)
                     last_clock = message.log_time
@@ -185,36 +200,70 @@ class Replay(Node):
         return {info.topic for info in self.channels.values()}
 
 
-def _positive(text: str) -> float:
+def _rate(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    if not MIN_RATE <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive finite factor >= {MIN_RATE:g}, got {text}")
     return value
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not 0.0 <= value <= MAX_WAIT:
+        raise argparse.ArgumentTypeError(f"must be from 0 to {MAX_WAIT:g} s, got {text}")
+    return value
+
+
+class _Parser(argparse.ArgumentParser):
+    """Errors in one line (exit 2), as the ``spherical-joint-sim`` command's."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+#: The --rate contract, as ``replay --help`` prints it (the module docstring says the same).
+CONTRACT = """\
+--rate F: message k goes out at t0 + (log_time_k - log_time_0) / F of the wall clock or as soon after
+as the process runs: never earlier, never skipped, in log-time order. Replay does not slow down for a
+subscriber: each topic has its recorded QoS (the sample topics reliable, keep last 100), so a reliable
+subscriber more than 100 messages behind on a topic loses the oldest ones. One that must see every
+message keeps up with 1000 F messages per second per topic (1 kHz recordings), or is replayed at a
+lower F. At the end replay waits up to {:g} s for reliable subscribers to acknowledge.""".format(DELIVERY_TIMEOUT)
+
+
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="replay", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="replay", description=__doc__.splitlines()[0], epilog=CONTRACT,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", help="an .mcap recording")
-    parser.add_argument("--rate", type=_positive, default=1.0,
-                        help="playback speed factor (the contract: see the module's docstring)")
+    parser.add_argument("--rate", type=_rate, default=1.0, metavar="F",
+                        help=f"playback speed factor (default 1; >= {MIN_RATE:g}); the contract is below")
     parser.add_argument("--clock", action="store_true", help="publish /clock from log times")
     parser.add_argument("--loop", action="store_true", help="start over at the end")
     parser.add_argument("--topics", nargs="+", metavar="NAME",
                         help="only these topics (recorded names or basenames)")
-    parser.add_argument("--delay", type=float, default=0.0, help="sleep S seconds before playing")
-    parser.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+    parser.add_argument("--delay", type=_seconds, default=0.0, metavar="S",
+                        help="sleep S seconds before playing")
+    parser.add_argument("--wait-subscribers", type=_seconds, default=0.0, metavar="S",
                         help="wait up to S seconds for a subscriber on each sample topic "
                              "(wrench, ball_pose, socket_pose)")
     return parser.parse_args(argv)
 
 
 def main(args=None) -> int:
-    """``ros2 run spherical_joint_sim replay``: 0 when played, 1 on a bad file, 2 on bad options."""
+    """``ros2 run spherical_joint_sim replay``: 0 when played, 2 on bad options, a path that is no
+    recording or topics it does not hold, 1 on a recording that cannot be read."""
     args = list(sys.argv if args is None else args)
     options = parse_args(rclpy.utilities.remove_ros_args(args)[1:])
+    if not os.path.isfile(options.bag):
+        why = "no such file" if not os.path.exists(options.bag) else "not a regular file"
+        print(f"replay: {options.bag}: {why}", file=sys.stderr)
+        return 2
     rclpy.init(args=args)
     node = None
     status = 0
@@ -234,7 +283,10 @@ def main(args=None) -> int:
             node.get_logger().info(node.report())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, LookupError, OSError) as exc:
+    except (NotMcapError, NoTopicError, OSError) as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        status = 2
+    except (ValueError, LookupError) as exc:          # a recording that cannot be read
         print(f"replay: {exc}", file=sys.stderr)
         status = 1
     finally:
