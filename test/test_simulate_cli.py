@@ -101,3 +101,48 @@ def test_full_disk_says_how_many_samples_the_file_keeps(tmp_path, default_params
     run = load_run(out)
     assert kept == len(run.t) > 100
     assert run.truncated == (suffix == ".csv")           # the MCAP got its summary; the CSV a cut row
+
+
+def test_simulate_records_the_markers_of_the_node(tmp_path, default_params_file):
+    """simulate's MCAP holds the node's topics, markers too: a MarkerArray at node.marker_rate (10 Hz)
+    of simulated time, which rosbags (an independent reader) decodes into the message the node's
+    MarkerPublisher serializes with rclpy for the same sample, field for field (the bytes differ
+    only in CDR padding, which rclpy leaves uninitialised)."""
+    import dataclasses
+    from pathlib import Path
+    from rclpy.serialization import serialize_message
+    from rosbags.highlevel import AnyReader
+    from spherical_joint_sim.recording import read_run
+    from spherical_joint_sim.ros.markers import MarkerPublisher
+    out = tmp_path / "run.mcap"
+    assert main(["simulate", "--params", str(default_params_file), "--duration", "0.35", "--out", str(out)]) == 0
+    reader = AnyReader([Path(out)])
+    reader.open()
+    (conn,) = [c for c in reader.connections if c.topic == "/markers"]
+    assert conn.msgtype == "visualization_msgs/msg/MarkerArray"
+    got = [(t, raw, reader.deserialize(raw, conn.msgtype)) for _, t, raw in reader.messages([conn])]
+    assert [t for t, _, _ in got] == [0, 100_000_000, 200_000_000, 300_000_000]
+    scene = Scene.from_yaml(default_params_file)
+    s = simulate(scene, 0.35)
+    run = read_run(out)
+    np.testing.assert_array_equal(run.ball_position, s.ball_position)
+
+    class Sink:
+        def publish(self, msg):
+            self.bytes = serialize_message(msg)
+
+    node_side = MarkerPublisher(Sink(), "world")
+    for k, (t, raw, msg) in enumerate(got):
+        i = 100 * k
+        assert [m.id for m in msg.markers] == [0, 1, 2] and msg.markers[0].header.frame_id == "world"
+        np.testing.assert_allclose([msg.markers[0].pose.position.x, msg.markers[0].pose.position.y],
+                                   s.ball_position[i, :2])
+        assert msg.markers[1].scale.x == 2 * (scene["joint.ball_radius"] + scene["joint.clearance"])
+        block = dataclasses.replace(s, **{f.name: getattr(s, f.name)[i:i + 1] for f in dataclasses.fields(s)})
+        node_side.publish(block, 0, scene)
+        assert repr(reader.deserialize(node_side.publisher.bytes, conn.msgtype)) == repr(msg)
+    reader.close()
+    off = tmp_path / "off.mcap"
+    assert main(["simulate", "--params", str(default_params_file), "--duration", "0.05", "--out", str(off),
+                 "--set", "node.marker_rate=0"]) == 0
+    assert "/markers" not in read_run(off).topics

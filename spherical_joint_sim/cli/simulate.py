@@ -62,9 +62,53 @@ def open_writer(path: Path, scene: Scene):
     if suffix == ".csv":
         return CsvWriter(path)
     if suffix == ".mcap":
-        from ..recording import McapRecorder
-        return McapRecorder(path, scene.to_parameters())
+        return McapWriter(path, scene)
     raise ValueError(f"--out {str(path)!r}: unknown file type {suffix!r} (use .csv or .mcap)")
+
+
+class McapWriter:
+    """The node's topics into an MCAP (``recording.McapRecorder``): every sample's wrench, poses and
+    excitation, and at ``node.marker_rate`` of simulated time the joint's MarkerArray on ``/markers``
+    (``recording.markers``: the node's contents), each written in time order."""
+
+    def __init__(self, path: Path, scene: Scene):
+        from ..interface import topics as T
+        from ..recording import McapRecorder
+        from ..recording.markers import MarkerSerializer, MarkerTrack
+        self.scene, self.track = scene, MarkerTrack(scene["node.marker_rate"])
+        topics = {base: "/" + base for base in T.RECORDED_TOPICS}
+        if self.track.every_ns:
+            topics[T.MARKERS] = "/" + T.MARKERS
+        self.recorder = McapRecorder(path, scene.to_parameters(), topics=topics)
+        self.markers = MarkerSerializer(T.WORLD_FRAME) if self.track.every_ns else None
+
+    def write(self, samples) -> None:
+        from ..interface import topics as T
+        from ..recording.markers import joint_markers
+        stamps = T.stamp_ns(samples.t)
+        start = 0
+        for i in self.track.due(stamps):
+            self.recorder.write(_rows(samples, start, i + 1))
+            self.recorder.write_message(T.MARKERS, int(stamps[i]),
+                                        self.markers.payload(int(stamps[i]), joint_markers(samples, i, self.scene)))
+            start = i + 1
+        if start < len(samples):
+            self.recorder.write(_rows(samples, start, len(samples)))
+
+    def close(self) -> None:
+        self.recorder.close()
+
+    @property
+    def samples_on_disk(self) -> int:
+        return self.recorder.samples_on_disk
+
+
+def _rows(samples, a: int, b: int):
+    """Samples ``a`` to ``b`` - 1 of a block (the whole block when that is all of it)."""
+    if a == 0 and b == len(samples):
+        return samples
+    from dataclasses import fields, replace
+    return replace(samples, **{f.name: getattr(samples, f.name)[a:b] for f in fields(samples)})
 
 
 class CsvWriter:
