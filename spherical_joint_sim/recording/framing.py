@@ -15,6 +15,7 @@ The reader (``reader.Scan``) works with these pieces:
 """
 from __future__ import annotations
 
+import functools
 import os
 import struct
 import zlib
@@ -238,35 +239,43 @@ def _rows(raw: np.ndarray, data, index: dict[int, np.ndarray]) -> dict[int, np.n
     """``index_offsets`` of a chunk laid out in rows, as the recorder writes it: each channel's
     records one stride apart, of one length, the same count per channel, the first row's records
     tiling the first stride. The indexes only suggest (first offset, stride, count): the records at
-    those offsets are checked (opcode, length, channel: one strided compare per channel), so a
-    damaged entry cannot mislead. None when the chunk is not laid out so (the general check then)."""
-    size, stride, count, heads = len(data), None, None, []
-    for channel, entries in index.items():
-        n = len(entries)
-        if n == 0 or (count is not None and n != count):
-            return None
-        count = n
-        first = int(entries[0, 1])
-        step = size // n if n == 1 else int(entries[1, 1]) - first
-        if step <= 0 or (stride is not None and step != stride) or first + (n - 1) * step + 31 > size:
-            return None
-        stride = step
-        heads_of = np.ndarray((n,), dtype="V11", buffer=data, offset=first, strides=(stride,))
-        head = bytes(heads_of[0])
-        if (head[0] != Opcode.MESSAGE or int.from_bytes(head[9:11], "little") != channel
-                or np.any(heads_of != heads_of[0])):
-            return None
-        heads.append((first, HEAD.size + int.from_bytes(head[1:9], "little")))
-    heads.sort()
-    end = 0
-    for first, length in heads:
-        if first != end:
-            return None
-        end += length
-    if end != stride or stride * count != size:
+    those offsets are checked (opcode, length, channel of every record: one compare of all rows with
+    the first), so a damaged entry cannot mislead. None when the chunk is not laid out so (the
+    general check then)."""
+    size = len(data)
+    counts = {len(e) for e in index.values()}
+    if len(counts) != 1 or 0 in counts:
         return None
-    rows = stride * np.arange(count, dtype=np.int64)
-    return {channel: rows + int(entries[0, 1]) for channel, entries in index.items()}
+    (count,) = counts
+    heads = {c: e[:2, 1].tolist() for c, e in index.items()}
+    firsts = {c: h[0] for c, h in heads.items()}
+    strides = {size // count if count == 1 else h[1] - h[0] for h in heads.values()}
+    if len(strides) != 1:
+        return None
+    (stride,) = strides
+    if stride <= 0 or stride * count != size:
+        return None
+    row = bytes(data[:stride])
+    end = 0
+    for channel, first in sorted(firsts.items(), key=lambda item: item[1]):
+        if first != end or first + 11 > stride or row[first] != Opcode.MESSAGE or \
+                int.from_bytes(row[first + 9:first + 11], "little") != channel:
+            return None
+        end += HEAD.size + int.from_bytes(row[first + 1:first + 9], "little")
+    if end != stride:
+        return None
+    if count > 1:                                # every row's record heads as the first row's
+        heads = raw.reshape(count, stride)[:, _head_columns(tuple(firsts.values()))]
+        if np.any(heads != heads[0]):
+            return None
+    offsets = stride * np.arange(count, dtype=np.int64)
+    return {channel: offsets + first for channel, first in firsts.items()}
+
+
+@functools.lru_cache(maxsize=64)
+def _head_columns(firsts: tuple[int, ...]) -> np.ndarray:
+    """The byte columns of a row that hold its records' heads (opcode, length, channel)."""
+    return np.concatenate([np.arange(f, f + 11) for f in firsts])
 
 
 def walk(data, take=None) -> dict[int, np.ndarray]:

@@ -384,10 +384,10 @@ def _align(base_log, base_stamp, logs, stamps, values, per_sample: bool, windowe
     pos = np.clip(np.searchsorted(s_sorted, base_stamp), 0, len(s_sorted) - 1)
     hit = s_sorted[pos] == base_stamp
     out[hit] = values[order[pos[hit]]]
-    unmatched = ~np.isin(stamps, base_stamp[hit])
-    if windowed and len(base_stamp):            # a window's edge chunks hold messages beyond it
-        unmatched &= (stamps >= base_stamp.min()) & (stamps <= base_stamp.max())
-    return out, hit, int(np.count_nonzero(unmatched))
+    # messages left out: each sample takes one; a window's edge chunks hold messages beyond it
+    inside = len(stamps) if not (windowed and len(base_stamp)) else int(np.count_nonzero(
+        (stamps >= base_stamp.min()) & (stamps <= base_stamp.max())))
+    return out, hit, inside - int(np.count_nonzero(hit))
 
 
 def _window(path, start, end) -> tuple[float | None, float | None]:
