@@ -126,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m spherical_joint_sim.cli.patterns ...`` (the same as the subcommand)."""
-    parser = argparse.ArgumentParser(prog="spherical-joint-sim patterns", description=HELP)
+    from . import OneLineParser
+    parser = OneLineParser(prog="spherical-joint-sim patterns", description=HELP)
     add_arguments(parser)
     return run(parser.parse_args(argv))
 
