@@ -21,7 +21,7 @@ from .framing import (HEAD, KNOWN_OPCODES, PARSE_ERRORS, ChunkRecord, chunk_at, 
 from .mcapfile import MAGIC
 from .summary import has_footer
 
-__all__ = ["Linear", "count", "reason"]
+__all__ = ["Linear", "messages_in", "reason_of"]
 
 _LOOSE_BLOCK = 1 << 20                          # messages outside chunks are decoded per MiB
 #: The record kinds a data section holds (the index kinds belong in the summary).
@@ -93,11 +93,13 @@ def _frames(head: bytes, length: int) -> bool:
     return 28 + 4 + n + 8 + inner == length
 
 
-def count(entries: dict[int, np.ndarray] | None) -> int | None:
+def messages_in(entries: dict[int, np.ndarray] | None) -> int | None:
+    """Messages a chunk's message indexes list (None: none could be read)."""
     return None if not entries else sum(len(e) for e in entries.values())
 
 
-def reason(exc) -> str:
+def reason_of(exc) -> str:
+    """Why a chunk was lost, in words (an exception's message, or the text given)."""
     return exc if isinstance(exc, str) else (str(exc) or type(exc).__name__)
 
 
@@ -323,12 +325,12 @@ class Linear:
                 located = scan._located(chunk, entries or None)
             except PARSE_ERRORS as exc:
                 error = exc
-        messages = count(entries) if located is None else sum(len(o) for o in located.values())
+        messages = messages_in(entries) if located is None else sum(len(o) for o in located.values())
         channels = len(entries or ()) if located is None else len(located)
         self.last = (chunk.offset + chunk.length, chunk.end, (messages or 0) * 16 + channels * 15)
         if located is None:
-            scan.lost.append(LostChunk(chunk.offset, chunk.start, chunk.end, count(entries),
-                                       reason(error)))
+            scan.lost.append(LostChunk(chunk.offset, chunk.start, chunk.end, messages_in(entries),
+                                       reason_of(error)))
             return None
         data = ChunkData(chunk.data, chunk.start, chunk.end, chunk.offset, located)
         if chunk.end < self.lo:
@@ -355,6 +357,6 @@ class Linear:
         try:
             located = self.scan._located(ChunkRecord(-1, 0, 0, 0, data), None)
         except PARSE_ERRORS as exc:
-            self.scan.lost.append(LostChunk(-1, min(times), max(times), len(times), reason(exc)))
+            self.scan.lost.append(LostChunk(-1, min(times), max(times), len(times), reason_of(exc)))
             return None
         return [ChunkData(data, min(times), max(times), -1, located)]

@@ -37,7 +37,7 @@ from .cdr import MESSAGE_HEAD
 from .chunks import ChannelInfo, ChunkData, LostChunk, NotMcapError, RawMessage
 from .framing import (HEAD, PARSE_ERRORS, ChunkRecord, chunk_at, index_offsets, message_index, parse,
                       records, walk)
-from .linear import Linear, count, reason
+from .linear import Linear, messages_in, reason_of
 from .mcapfile import MAGIC
 from .qos import qos_from_yaml
 from .summary import summary_of
@@ -141,7 +141,7 @@ class Scan:
     def _read_summary(self, fd: int, size: int) -> tuple | None:
         """Schemas, channels, statistics and metadata from the summary; the chunk indexes, or None
         when the file is to be scanned (no summary, or one that does not hold). The parsed summary
-        of the last files read is kept (``_summary``): a long window read in time pieces parses it
+        of the last files read is kept (``summary.summary_of``): a long window read in time pieces parses it
         once."""
         got = summary_of(fd, size)
         if isinstance(got, str):
@@ -196,7 +196,7 @@ class Scan:
                 error = exc
         if located is None:
             self.lost.append(LostChunk(offset, index.message_start_time, index.message_end_time,
-                                       count(entries), reason(error)))
+                                       messages_in(entries), reason_of(error)))
             return None
         return ChunkData(chunk.data, chunk.start, chunk.end, chunk.offset, located, before)
 
