@@ -51,6 +51,12 @@ def run(args: argparse.Namespace) -> int:
             return _fail(f"--{name} must be a finite time [s], got {v}")
     if args.start is not None and args.end is not None and not args.end > args.start:
         return _fail(f"--end {args.end:g} must be later than --start {args.start:g}")
+    from ._paths import distinct_outputs, plot_path
+    try:
+        plot_path("--plot", args.plot)
+        distinct_outputs({"--plot": args.plot}, {"the recording": args.path, "--params": args.params})
+    except ParameterError as exc:
+        return _fail(str(exc))
     scene = None
     if args.params:
         try:
@@ -75,18 +81,17 @@ def run(args: argparse.Namespace) -> int:
         path = Path(args.path)
         if not path.is_file():
             return _fail(f"{path}: no such file")
-        from ..analysis.runs import load_run
+        from ..analysis.runs import CsvError, load_run
         from ..recording import NotMcapError
         try:
             run_ = load_run(path, args.start, args.end)
         except Exception as exc:                    # a damaged or foreign file: say which and why
-            return _fail(f"{path}: cannot read the recording: {exc}", 2 if isinstance(exc, NotMcapError) else 1)
+            bad_input = isinstance(exc, (NotMcapError, CsvError))
+            return _fail(f"{path}: cannot read the recording: {exc}", 2 if bad_input else 1)
         label = str(path)
     params = scene.to_parameters() if scene is not None else run_.parameters
-    from ..analysis.runs import clearance_of
-    from ..core.parameters import flatten
-    params = flatten(dict(params)) if params else None
-    clearance = clearance_of(run_, params)
+    from ..analysis.runs import clearance_in_force, clearance_of
+    clearance = clearance_in_force(run_, params)
     if clearance is None:
         return _fail(f"{label}: the file carries no joint.clearance (a CSV): pass --params FILE")
     if run_.socket_position is None:
@@ -95,12 +100,17 @@ def run(args: argparse.Namespace) -> int:
         cp = contact_pattern(run_.t, run_.ball_position, run_.socket_position, clearance, params)
     except ValueError as exc:
         return _fail(f"{label}: {exc}", 1)
+    cp.notes[:0] = list(run_.notes)
     if args.plot:
         p = params or {}
-        title = (f"contact pattern: clearance {clearance * 1e3:g} mm, {p.get('excitation.source', '?')} "
+        start = clearance_of(run_, params)           # (the figure draws the start's clearance)
+        title = (f"contact pattern: clearance {start * 1e3:g} mm, {p.get('excitation.source', '?')} "
                  f"excitation, mu {p.get('joint.friction_coefficient', float('nan')):g}")
-        draw_contact_pattern(run_.t, run_.ball_position, run_.socket_position, run_.force, clearance,
-                             args.plot, title, args.zoom, "; ".join(cp.notes) or None)
+        try:
+            draw_contact_pattern(run_.t, run_.ball_position, run_.socket_position, run_.force, start,
+                                 args.plot, title, args.zoom, "; ".join(cp.notes) or None)
+        except OSError as exc:
+            return _fail(f"--plot {args.plot}: {exc.strerror or exc}")
     if args.json:
         doc = {"source": label, **cp.to_dict()}
         if args.plot:
@@ -116,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m spherical_joint_sim.cli.patterns ...`` (the same as the subcommand)."""
-    parser = argparse.ArgumentParser(prog="spherical-joint-sim patterns", description=HELP)
+    from . import OneLineParser
+    parser = OneLineParser(prog="spherical-joint-sim patterns", description=HELP)
     add_arguments(parser)
     return run(parser.parse_args(argv))
 

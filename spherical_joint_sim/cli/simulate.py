@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-
+import os
 import sys
 from pathlib import Path
 
@@ -13,6 +13,7 @@ from ..core.scene import Scene
 from ..integrators import IntegrationError
 from ..core.progress import ProgressBar
 from ..simulation import Simulation
+from ._paths import distinct_outputs, plot_path
 from ._signals import stop_signals_raise
 
 HELP = "run a scene offline and write its samples (CSV, or MCAP with the node's topics)"
@@ -65,9 +66,53 @@ def open_writer(path: Path, scene: Scene):
         raise ValueError(f"--out {str(path)!r}: recordings of a truss (truss.cells = {scene.joints}) are not "
                          "written yet; use a .csv")
     if suffix == ".mcap":
-        from ..recording import McapRecorder
-        return McapRecorder(path, scene.to_parameters())
+        return McapWriter(path, scene)
     raise ValueError(f"--out {str(path)!r}: unknown file type {suffix!r} (use .csv or .mcap)")
+
+
+class McapWriter:
+    """The node's topics into an MCAP (``recording.McapRecorder``): every sample's wrench, poses and
+    excitation, and at ``node.marker_rate`` of simulated time the joint's MarkerArray on ``/markers``
+    (``recording.markers``: the node's contents), each written in time order."""
+
+    def __init__(self, path: Path, scene: Scene):
+        from ..interface import topics as T
+        from ..recording import McapRecorder
+        from ..recording.markers import MarkerSerializer, MarkerTrack
+        self.scene, self.track = scene, MarkerTrack(scene["node.marker_rate"])
+        topics = {base: "/" + base for base in T.RECORDED_TOPICS}
+        if self.track.every_ns:
+            topics[T.MARKERS] = "/" + T.MARKERS
+        self.recorder = McapRecorder(path, scene.to_parameters(), topics=topics)
+        self.markers = MarkerSerializer(T.WORLD_FRAME) if self.track.every_ns else None
+
+    def write(self, samples) -> None:
+        from ..interface import topics as T
+        from ..recording.markers import joint_markers
+        stamps = T.stamp_ns(samples.t)
+        start = 0
+        for i in self.track.due(stamps):
+            self.recorder.write(_rows(samples, start, i + 1))
+            self.recorder.write_message(T.MARKERS, int(stamps[i]),
+                                        self.markers.payload(int(stamps[i]), joint_markers(samples, i, self.scene)))
+            start = i + 1
+        if start < len(samples):
+            self.recorder.write(_rows(samples, start, len(samples)))
+
+    def close(self) -> None:
+        self.recorder.close()
+
+    @property
+    def samples_on_disk(self) -> int:
+        return self.recorder.samples_on_disk
+
+
+def _rows(samples, a: int, b: int):
+    """Samples ``a`` to ``b`` - 1 of a block (the whole block when that is all of it)."""
+    if a == 0 and b == len(samples):
+        return samples
+    from dataclasses import fields, replace
+    return replace(samples, **{f.name: getattr(samples, f.name)[a:b] for f in fields(samples)})
 
 
 class CsvWriter:
@@ -75,21 +120,46 @@ class CsvWriter:
     written in one call). Each value is decimal digits that read back to the same float64: the shortest
     such digits for ~99.8 % of values, up to 17 significant digits otherwise, never an inexact one
     (:func:`spherical_joint_sim.core.csvfile.format_rows`); Python ``repr``'s layout (``0.00015``,
-    ``1.5e-05``, ``0.0``)."""
+    ``1.5e-05``, ``0.0``). Unbuffered (``os.write``): ``rows`` counts the complete rows on disk, also
+    after a write error (a full disk), and closing never fails on data left in a buffer."""
 
     def __init__(self, path: Path, joints: int = 1):
-        self._file = open(path, "wb")
-        self._file.write(csv_header(joints).encode("ascii") + b"\n")
+        self.path = path
+        self.rows = 0
+        try:
+            self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise OSError(exc.errno, f"cannot create {path}: {exc.strerror}") from None
+        try:
+            self._write(csv_header(joints).encode("ascii") + b"\n", header=True)
+        except OSError:
+            self.close()
+            raise
 
     def write(self, samples) -> None:
-        self._file.write(format_rows(samples.csv_rows()))
+        self._write(format_rows(samples.csv_rows()))
+
+    def _write(self, data: bytes, header: bool = False) -> None:
+        view, done = memoryview(data), 0
+        try:
+            while done < len(view):
+                done += os.write(self._fd, view[done:])
+        except OSError as exc:
+            self.rows += bytes(view[:done]).count(b"\n") - (1 if header and done == len(view) else 0)
+            raise OSError(exc.errno, f"writing {self.path}: {exc.strerror}") from None
+        self.rows += 0 if header else data.count(b"\n")
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            os.close(fd)
 
     def flush(self) -> None:
-        self._file.flush()
+        pass
+
+    @property
+    def samples_on_disk(self) -> int:
+        return self.rows
 
 
 def run(args) -> int:
@@ -101,6 +171,8 @@ def run(args) -> int:
     out = Path(args.out)
     if out.is_dir():
         raise ParameterError(f"--out {str(out)!r} is a directory")
+    plot_path("--plot", args.plot)
+    distinct_outputs({"--out": args.out, "--plot": args.plot}, {"--params": args.params})
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
         writer = open_writer(out, scene)
@@ -124,7 +196,7 @@ def run(args) -> int:
                     keep.append(block)
     except KeyboardInterrupt:                   # (finally closes the file)
         _close(writer, out)
-        print(f"interrupted at t = {sim.t:.6g} s: wrote {written} samples to {out.resolve()}",
+        print(f"interrupted at t = {sim.t:.6g} s: wrote {writer.samples_on_disk} samples to {out.resolve()}",
               file=sys.stderr)
         return 130
     except IntegrationError as exc:
@@ -133,11 +205,11 @@ def run(args) -> int:
             from None
     except OSError as exc:
         _close(writer, out)
-        raise OSError(exc.errno, f"writing {out}: {exc.strerror} ({written} samples written)") from None
+        raise OSError(exc.errno, _kept(exc, writer, out)) from None
     try:
         writer.close()
     except OSError as exc:
-        raise OSError(exc.errno, f"writing {out}: {exc.strerror} (the file is incomplete)") from None
+        raise OSError(exc.errno, _kept(exc, writer, out)) from None
     print(f"wrote {written} samples ({args.duration} s at {scene['node.rate']:g} Hz, "
           f"method {scene['solver.method']}) to {out.resolve()}")
     unresolved = min(samplings, key=lambda s: s.median if s.median == s.median else math.inf).note
@@ -165,6 +237,15 @@ def _drive_beyond_the_joint(scene: Scene) -> str:
             f"joint carries at rest ({limit * 1e3:.3g} mm: the clearance, half a clearance of penetration and the "
             "link springs' deflection under that contact force), far outside the contact law's range; use a "
             "smaller excitation.amplitude. The integration stopped: ")
+
+
+def _kept(exc: OSError, writer, out: Path) -> str:
+    """The one line of a write error: what failed, and how many samples the file keeps."""
+    what = exc.strerror or str(exc)
+    if str(out) not in what:
+        what = f"writing {out}: {what}"
+    tail = "" if out.suffix.lower() != ".csv" else "; a row cut short is left out when it is read"
+    return f"{what} ({writer.samples_on_disk} samples kept in {out}{tail})"
 
 
 def _close(writer, out: Path) -> None:

@@ -5,7 +5,8 @@ The record layout follows rosbag2: profile ``ros2``, schemas ``ros2msg`` with th
 text, ``cdr`` messages with log time = publish time = simulation time, channel metadata
 ``offered_qos_profiles`` (rosbag2 metadata version 9 YAML) and ``topic_type_hash``, ``rosbag2``
 metadata records at open and close, then summary, statistics and chunk indexes (``mcapfile``).
-The run's parameters go into the metadata record ``spherical_joint_sim`` (key ``parameters``, JSON).
+The run's parameters go into the metadata record ``spherical_joint_sim`` (key ``parameters``, JSON of
+the flat dotted-name map).
 """
 from __future__ import annotations
 
@@ -20,11 +21,12 @@ import numpy as np
 from mcap.opcode import Opcode
 import yaml
 
+from ..core.parameters import flatten
 from ..core.samples import Samples
 from ..interface import topics as T
 from ..interface.msgdefs import definition, type_hash
 from .cdr import MESSAGE_HEAD, RECORD_HEADER, cdr_payloads, message_records
-from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, ROS_DISTRO,
+from .layout import (LIBRARY, METADATA_NAME, PACKAGE_VERSION, PARAMETER_CHANGE, ROS_DISTRO,
                      ROSBAG2_METADATA_VERSION)
 from .mcapfile import ChunkedFile
 from .qos import qos_to_data, qos_to_yaml
@@ -109,8 +111,8 @@ class McapRecorder:
                                  first_chunk_size=first_chunk_size, stream=stream)
         try:
             project = {"format_version": "1", "package_version": PACKAGE_VERSION}
-            if parameters is not None:
-                project["parameters"] = json.dumps(parameters, default=_json_default)
+            if parameters is not None:                  # the one shape: flat dotted names
+                project["parameters"] = json.dumps(flatten(parameters), default=_json_default)
             self._file.add_metadata(METADATA_NAME, project)
             schema_ids: dict[str, int] = {}
             self._channels: dict[str, int] = {}
@@ -141,6 +143,13 @@ class McapRecorder:
     def flushed_message_count(self) -> int:
         """Messages in chunks already written to the file (what survives a SIGKILL)."""
         return self._flushed
+
+    @property
+    def samples_on_disk(self) -> int:
+        """Samples (ball_pose messages) in the chunks that reached the file: what a kill or a write
+        error (a full disk) keeps."""
+        channel = self._channels.get(T.BALL_POSE)
+        return self._file.committed_counts.get(channel, 0) if channel else 0
 
     @property
     def closed(self) -> bool:
@@ -209,6 +218,23 @@ class McapRecorder:
         block = message_records(self._channels[T.EXCITATION], frame_id or self._frames[T.EXCITATION],
                                 stamp, log, value)
         self._append(block, log, [(self._channels[T.EXCITATION], 0)])
+
+    def write_parameter_change(self, log_time_ns: int, changes: Mapping) -> None:
+        """Record parameters changed while the run goes on, in force from ``log_time_ns`` (integer
+        ns of the recording's log time) on: one Metadata record ``spherical_joint_sim.parameter_change``
+        (keys ``log_time``, ``parameters``: JSON of the flat dotted names), written to the file at once
+        (a killed run keeps it). rosbag2 and Foxglove skip metadata records they do not know;
+        ``read_run`` returns them (``RecordedRun.parameter_changes``, ``parameters_at``)."""
+        self._check_open()
+        log = int(log_time_ns)
+        if log < 0:
+            raise ValueError(f"{self.path}: negative log time {log_time_ns} ns")
+        flat = flatten(changes)
+        if not flat:
+            raise ValueError(f"{self.path}: a parameter change names no parameter")
+        text = json.dumps(flat, default=_json_default)
+        with self._writing():
+            self._file.add_metadata(PARAMETER_CHANGE, {"log_time": str(log), "parameters": text})
 
     @contextlib.contextmanager
     def _writing(self):
